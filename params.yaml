@@ -1,0 +1,42 @@
+# Fixture tier (DESIGN.md §2): runs with no network on a 2-core CPU; `make repro` ≤ 30 minutes.
+# One section per stage; every key is validated by pipeline/config.py (unknown keys are errors).
+seed: 0
+
+world:
+  num_videos: 48
+  num_frames: 16
+  size: 64
+  max_objects: 3
+  max_speed: 2.5
+  val_fraction: 0.15
+  test_fraction: 0.15
+
+demos:
+  tasks: [door-open-v3, door-close-v3, basketball-v3, shelf-place-v3, button-press-v3,
+          button-press-topdown-v3, faucet-close-v3, faucet-open-v3, handle-press-v3, hammer-v3,
+          assembly-v3]
+  cameras: [corner]
+  train_seeds: {start: 0, stop: 2}
+  eval_seeds: {start: 1000, stop: 1025}
+  resolution: 64
+  max_steps: 500
+  steps_after_success: 10
+  workers: 2
+  keep_failed: false
+
+flow:
+  model: {preset: small, corr_levels: 3, corr_radius: 3, num_updates: 12}
+  train:
+    steps: 300
+    batch_size: 8
+    lr: 0.0004
+    weight_decay: 0.0001
+    schedule: onecycle
+    pct_start: 0.05
+    grad_clip: 1.0
+    checkpoint_every: 100
+    log_every: 10
+  gamma: 0.8
+  crop: 64
+  eval_pairs: 0
+  demos: {offset: 8, estimator: raft}

@@ -1,0 +1,1 @@
+"""langvideo: LSS, LocVLM, MVU and LangToMo as one reproducible pipeline."""

@@ -1,0 +1,90 @@
+"""The `langvideo` command: one thin command per pipeline stage (DESIGN.md §4).
+
+Every command reads params.yaml (or --params), validates it, and calls the stage function of its
+package. Bad input ends with one `error:` line and exit code 2.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import shlex
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from pipeline.config import Params, flatten, load_params, read_yaml
+from pipeline.errors import LangvideoError
+
+app = typer.Typer(help="langvideo: the LSS, LocVLM, MVU and LangToMo pipeline.", no_args_is_help=True,
+                  pretty_exceptions_enable=False)
+
+ParamsOpt = Annotated[Path, typer.Option("--params", help="params file (fixture tier: params.yaml)")]
+ReportsOpt = Annotated[Path, typer.Option("--reports", help="folder for <stage>.json and <stage>.md")]
+
+
+def clean_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Turn a LangvideoError into one stderr line and exit code 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except LangvideoError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
+
+    return wrapper
+
+
+def _params(path: Path) -> Params:
+    return load_params(path)
+
+
+@app.command()
+@clean_errors
+def world(
+    params: ParamsOpt = Path("params.yaml"),
+    out: Annotated[Path, typer.Option(help="output folder")] = Path("data/world"),
+    reports: ReportsOpt = Path("reports"),
+) -> None:
+    """Stage `world`: generate the shapes world (frames, boxes, exact flow, captions, QA)."""
+    p = _params(params)
+    from pipeline.data.world import run_world
+
+    run_world(p.world, p.seed, out, reports)
+
+
+@app.command()
+@clean_errors
+def demos(
+    params: ParamsOpt = Path("params.yaml"),
+    out: Annotated[Path, typer.Option(help="output folder")] = Path("data/demos"),
+    reports: ReportsOpt = Path("reports"),
+) -> None:
+    """Stage `demos`: render MetaWorld expert rollouts with depth, segmentation and actions."""
+    p = _params(params)
+    from pipeline.data.demos import run_demos
+
+    run_demos(p.demos, p.seed, out, reports)
+
+
+@app.command("tier-args")
+@clean_errors
+def tier_args(tier: Annotated[Path, typer.Argument(help="tier file, e.g. configs/quality.yaml")]) -> None:
+    """Print the `-S key=value` arguments that apply a tier file to `dvc exp run`."""
+    load_params(Path("params.yaml"), tier)  # validate the merged params before DVC sees them
+    # values are written as JSON, which DVC parses as YAML
+    args = [f"-S {shlex.quote(f'{k}={json.dumps(v)}')}" for k, v in flatten(read_yaml(tier)).items()]
+    typer.echo(" ".join(args))
+
+
+def main() -> None:
+    app(prog_name="langvideo")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

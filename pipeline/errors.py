@@ -1,0 +1,13 @@
+"""One exception type for bad input; the CLI prints its message as one line and exits non-zero."""
+
+
+class LangvideoError(Exception):
+    """Bad input or a broken artifact: the message says what, where and how to fix it."""
+
+
+class ConfigError(LangvideoError):
+    """A params file with an unknown key or a value of the wrong type."""
+
+
+class ArtifactError(LangvideoError):
+    """A missing, corrupt or wrongly shaped artifact file."""

@@ -1,0 +1,81 @@
+"""params.yaml validation: unknown keys and bad values fail with the key, the file and the allowed keys."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from pipeline.config import Params, flatten, load_params, merge
+from pipeline.errors import ConfigError
+
+
+def test_repo_params_are_valid(root: Path) -> None:
+    params = load_params(root / "params.yaml")
+    assert isinstance(params, Params)
+    assert set(params.demos.train_seeds.seeds()).isdisjoint(params.demos.eval_seeds.seeds())
+
+
+def _write(tmp_path: Path, data: dict) -> Path:
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_unknown_key_names_key_file_and_allowed_keys(tmp_path: Path) -> None:
+    path = _write(tmp_path, {"world": {"num_vidoes": 3}})
+    with pytest.raises(ConfigError) as exc:
+        load_params(path)
+    msg = str(exc.value)
+    assert "world.num_vidoes" in msg and str(path) in msg
+    assert "num_videos" in msg and "num_frames" in msg  # the allowed keys of that section
+
+
+def test_unknown_nested_and_top_level_keys(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"flow\.train\.stepz.*allowed keys here: .*steps"):
+        load_params(_write(tmp_path, {"flow": {"train": {"stepz": 3}}}))
+    with pytest.raises(ConfigError, match=r"unknown key 'wrold'.*demos.*world"):
+        load_params(_write(tmp_path, {"wrold": {}}))
+
+
+def test_wrong_type_and_overlapping_seeds(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"world\.size"):
+        load_params(_write(tmp_path, {"world": {"size": "big"}}))
+    overlap = {"demos": {"train_seeds": {"start": 0, "stop": 10}, "eval_seeds": {"start": 5, "stop": 20}}}
+    with pytest.raises(ConfigError, match="overlap"):
+        load_params(_write(tmp_path, overlap))
+
+
+def test_tier_overrides_merge_and_validate(root: Path, tmp_path: Path) -> None:
+    quality = load_params(root / "params.yaml", root / "configs" / "quality.yaml")
+    assert quality != load_params(root / "params.yaml")
+    bad = tmp_path / "tier.yaml"
+    bad.write_text("flow: {speed: 3}\n")
+    with pytest.raises(ConfigError, match=rf"{bad}.*flow\.speed"):
+        load_params(root / "params.yaml", bad)
+
+
+def test_merge_and_flatten() -> None:
+    assert merge({"a": {"b": 1, "c": 2}}, {"a": {"b": 3}}) == {"a": {"b": 3, "c": 2}}
+    assert flatten({"a": {"b": 1, "l": [1, 2]}, "s": 0}) == {"a.b": 1, "a.l": [1, 2], "s": 0}
+
+
+def test_cli_rejects_unknown_key_with_one_line(tmp_path: Path) -> None:
+    path = _write(tmp_path, {"world": {"num_vidoes": 3}})
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "pipeline", "world", "--params", str(path), "--out", str(out),
+                           "--reports", str(tmp_path / "reports")], capture_output=True, text=True)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and "num_vidoes" in lines[0]
+    assert not out.exists()
+
+
+def test_cli_help_lists_every_stage() -> None:
+    proc = subprocess.run([sys.executable, "-m", "pipeline", "--help"], capture_output=True, text=True)
+    assert proc.returncode == 0
+    for stage in ("world", "demos", "flow"):
+        assert stage in proc.stdout
+        sub = subprocess.run([sys.executable, "-m", "pipeline", stage, "--help"], capture_output=True, text=True)
+        assert sub.returncode == 0 and "--params" in sub.stdout
