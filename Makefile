@@ -6,6 +6,8 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 APT_PKGS := libegl1 libgl1-mesa-dri libosmesa6
 
+# DVC runs stage commands with `python`: the venv's.
+export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= $(MUJOCO_GL)
 export HF_HUB_OFFLINE := 1

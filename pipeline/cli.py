@@ -82,6 +82,18 @@ def tier_args(tier: Annotated[Path, typer.Argument(help="tier file, e.g. configs
     typer.echo(" ".join(args))
 
 
+@app.command("keep-results")
+@clean_errors
+def keep_results(
+    tier: Annotated[str, typer.Argument(help="tier name, e.g. quality")],
+    reports: ReportsOpt = Path("reports"),
+) -> None:
+    """Copy reports/*.json and *.md to results/<tier>/ with the command and commit that made them."""
+    from pipeline.report.keep import keep_results as keep
+
+    keep(tier, reports, Path("results") / tier)
+
+
 def main() -> None:
     app(prog_name="langvideo")
 

@@ -10,7 +10,14 @@ import torch
 
 from pipeline.errors import ArtifactError
 from pipeline.io import (
-    atomic_path, load_npy, load_safetensors, read_table, save_npy, save_safetensors, to_table, write_table,
+    atomic_path,
+    load_npy,
+    load_safetensors,
+    read_table,
+    save_npy,
+    save_safetensors,
+    to_table,
+    write_table,
 )
 
 ROW = {"video_id": "v0", "question": "What is the red circle doing?", "candidates": ["a", "b", "c", "d", "e"],

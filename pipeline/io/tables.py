@@ -12,6 +12,8 @@ from pipeline.errors import ArtifactError
 from pipeline.io.atomic import atomic_path
 from pipeline.io.schemas import SCHEMAS
 
+Rows = list[dict[str, Any]] | dict[str, list[Any]] | pa.Table
+
 
 def _check(table: pa.Table, schema: pa.Schema, where: str) -> None:
     for field in schema:
@@ -25,7 +27,7 @@ def _check(table: pa.Table, schema: pa.Schema, where: str) -> None:
         raise ArtifactError(f"{where}: unexpected columns {extra}; the schema has {schema.names}")
 
 
-def to_table(rows: list[dict[str, Any]] | dict[str, list[Any]] | pa.Table, schema_name: str) -> pa.Table:
+def to_table(rows: Rows, schema_name: str) -> pa.Table:
     """Build a table of the named schema from row dicts or column lists, with types cast exactly."""
     schema = SCHEMAS[schema_name]
     if isinstance(rows, pa.Table):
@@ -38,7 +40,7 @@ def to_table(rows: list[dict[str, Any]] | dict[str, list[Any]] | pa.Table, schem
         raise ArtifactError(f"rows for table '{schema_name}' do not fit its schema: {exc}") from exc
 
 
-def write_table(path: str | Path, rows: list[dict[str, Any]] | dict[str, list[Any]] | pa.Table, schema_name: str) -> None:
+def write_table(path: str | Path, rows: Rows, schema_name: str) -> None:
     table = to_table(rows, schema_name)
     _check(table, SCHEMAS[schema_name], str(path))
     with atomic_path(path) as tmp:

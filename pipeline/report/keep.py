@@ -1,0 +1,37 @@
+"""Keep a tier's reports in git (results/<tier>/) with the command and commit that produced them."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from datetime import UTC, datetime
+from pathlib import Path
+
+from pipeline.errors import LangvideoError
+from pipeline.io.atomic import write_json
+
+
+def _git(*args: str) -> str:
+    return subprocess.run(["git", *args], capture_output=True, text=True, check=False).stdout.strip()
+
+
+def keep_results(tier: str, reports_dir: Path, dest: Path) -> list[Path]:
+    files = sorted(p for p in reports_dir.glob("*") if p.suffix in {".json", ".md"})
+    if not files:
+        raise LangvideoError(f"{reports_dir}: no reports to keep; run the pipeline first (make {tier})")
+    dest.mkdir(parents=True, exist_ok=True)
+    kept = [Path(shutil.copy2(p, dest / p.name)) for p in files]
+    plots = reports_dir / "plots"
+    if plots.is_dir():
+        shutil.copytree(plots, dest / "plots", dirs_exist_ok=True)
+    write_json(dest / "provenance.json", {
+        "tier": tier,
+        "commit": _git("rev-parse", "HEAD"),
+        "dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
+        "command": f"make {tier}",
+        "argv": sys.argv,
+        "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+    })
+    print(f"kept {len(kept)} reports in {dest}")
+    return kept
