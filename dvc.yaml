@@ -4,6 +4,7 @@ stages:
     cmd: python -m pipeline world
     deps:
       - pipeline/data/world.py
+      - pipeline/data/world_qa.py
       - pipeline/io
     params:
       - seed

@@ -10,6 +10,8 @@ world:
   max_speed: 2.5
   val_fraction: 0.15
   test_fraction: 0.15
+  drift_speed: 0.3
+  texture_contrast: 40.0
 
 demos:
   tasks: [door-open-v3, door-close-v3, basketball-v3, shelf-place-v3, button-press-v3,

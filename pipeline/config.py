@@ -66,6 +66,8 @@ class WorldConfig(Section):
     max_speed: float = Field(2.5, gt=0, description="largest translation in pixels per frame")
     val_fraction: float = Field(0.15, ge=0, lt=1, description="share of videos in the val split")
     test_fraction: float = Field(0.15, ge=0, lt=1, description="share of videos in the test split")
+    drift_speed: float = Field(0.3, ge=0, description="largest drift of non-actor objects in pixels per frame")
+    texture_contrast: float = Field(40.0, ge=0, le=100, description="background texture amplitude in grey levels")
 
 
 class DemosConfig(Section):

@@ -1,0 +1,1 @@
+"""Fixture data: the procedural shapes world and MetaWorld expert demos (DESIGN.md §5)."""
