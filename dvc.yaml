@@ -24,8 +24,7 @@ stages:
       - pipeline/data/demos.py
       - pipeline/io
     params:
-      - seed
-      - demos
+      - demos  # env seeds are demos.train_seeds; the expert is deterministic
     outs:
       - data/demos
       - reports/demos.md:

@@ -1,0 +1,208 @@
+"""Stage `demos`: MetaWorld expert rollouts with RGB, metric depth, segmentation, actions (DESIGN.md §3, §5).
+
+Every (task, camera, train seed) is one episode, rolled out by the scripted expert and rendered in
+spawned worker processes (one OpenGL context each). Outputs under out_dir:
+
+    episodes.parquet   one row per kept episode (schema "episodes")
+    steps.parquet      one row per step: obs before the action, action, reward, success after it
+    episodes/<episode_id>/{rgb,depth,seg}.npy, camera.json   N = num_steps + 1 frames (0 = reset)
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import shutil
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from pipeline.config import DemosConfig
+from pipeline.data import metaworld as mw
+from pipeline.io import save_npy, write_json, write_table
+from pipeline.report import markdown_table, write_report
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    task: str
+    camera: str
+    seed: int
+    resolution: int
+    max_steps: int
+    steps_after_success: int
+
+
+def episode_id(task: str, camera: str, seed: int) -> str:
+    return f"{task}__{camera}__{seed:04d}"
+
+
+def episode_specs(cfg: DemosConfig) -> list[EpisodeSpec]:
+    """Tasks × cameras × train seeds, in this fixed order (the order of every output table)."""
+    for task in cfg.tasks:
+        mw.check_task(task, "demos.tasks")
+    for camera in cfg.cameras:
+        mw.check_camera(camera, "demos.cameras")
+    return [EpisodeSpec(t, c, s, cfg.resolution, cfg.max_steps, cfg.steps_after_success)
+            for t in cfg.tasks for c in cfg.cameras for s in cfg.train_seeds.seeds()]
+
+
+@dataclass
+class Rollout:
+    rgb: np.ndarray        # uint8 (N, H, W, 3)
+    depth: np.ndarray      # float32 (N, H, W), metres
+    seg: np.ndarray        # uint8 (N, H, W), 0 other / 1 object / 2 gripper
+    actions: np.ndarray    # float32 (N-1, 4)
+    obs: np.ndarray        # float32 (N-1, 39), before each action
+    rewards: np.ndarray    # float32 (N-1,)
+    success: np.ndarray    # bool (N-1,), after each action
+    first_success_step: int  # -1 when never successful
+    K: np.ndarray          # 3x3 intrinsics of the flipped frames
+    cam_to_world: np.ndarray  # 4x4 camera pose at frame 0 (moving cameras such as gripperPOV change later)
+    render_s: float
+
+
+def rollout(menv: mw.MetaWorldEnv, max_steps: int, steps_after_success: int) -> Rollout:
+    """Run the scripted expert from reset; stop at first success + steps_after_success, or at max_steps."""
+    policy = mw.expert(menv.task)
+    obs = menv.reset()
+    K, cam_to_world = mw.camera_matrices(menv)
+    frames, acts, obss, rews, succ = [], [], [], [], []
+    render_s, first = 0.0, -1
+
+    def snap() -> None:
+        nonlocal render_s
+        t0 = time.perf_counter()
+        frames.append(mw.render(menv))
+        render_s += time.perf_counter() - t0
+
+    snap()
+    for t in range(max_steps):
+        obss.append(obs.astype(np.float32))
+        # clipped to the action space as the env clips it, so stored actions replay exactly; the policies
+        # edit their obs in place, hence the copy
+        action = np.clip(policy.get_action(obs.copy()), -1.0, 1.0).astype(np.float32)
+        obs, reward, success, _ = menv.step(action)
+        acts.append(action)
+        rews.append(reward)
+        succ.append(success)
+        snap()
+        if success and first < 0:
+            first = t
+        if first >= 0 and t >= first + steps_after_success:
+            break
+    rgb, depth, seg = (np.stack(x) for x in zip(*frames, strict=True))
+    return Rollout(rgb, depth, seg, np.stack(acts), np.stack(obss), np.asarray(rews, np.float32),
+                   np.asarray(succ, bool), first, K, cam_to_world, render_s)
+
+
+def write_episode(folder: Path, ro: Rollout, camera: str) -> None:
+    save_npy(folder / "rgb.npy", ro.rgb)
+    save_npy(folder / "depth.npy", ro.depth)
+    save_npy(folder / "seg.npy", ro.seg)
+    write_json(folder / "camera.json", {"camera": camera, "resolution": int(ro.rgb.shape[1]),
+                                        "K": ro.K.tolist(), "cam_to_world": ro.cam_to_world.tolist(),
+                                        "flipped": True})
+
+
+def run_episode(spec: EpisodeSpec, episodes_dir: str, keep_failed: bool) -> dict[str, Any]:
+    """Worker body: roll out one episode, write its arrays if kept, return its table rows."""
+    eid = episode_id(spec.task, spec.camera, spec.seed)
+    menv = mw.make_env(spec.task, spec.camera, spec.seed, spec.resolution)
+    ro = rollout(menv, spec.max_steps, spec.steps_after_success)
+    success, n = ro.first_success_step >= 0, len(ro.actions)
+    kept = success or keep_failed
+    if kept:
+        write_episode(Path(episodes_dir) / eid, ro, spec.camera)
+    episode = {"episode_id": eid, "task": spec.task, "camera": spec.camera, "seed": spec.seed,
+               "num_steps": n, "success": success, "first_success_step": ro.first_success_step,
+               "height": spec.resolution, "width": spec.resolution, "instruction": mw.INSTRUCTIONS[spec.task],
+               "object_name": menv.object_name}
+    steps = {"episode_id": [eid] * n, "step": list(range(n)), "action": ro.actions.tolist(),
+             "obs": ro.obs.tolist(), "reward": ro.rewards.tolist(), "success": ro.success.tolist()}
+    return {"episode": episode, "steps": steps, "kept": kept, "frames": n + 1, "render_s": ro.render_s}
+
+
+def _init_worker() -> None:
+    os.environ.setdefault("LP_NUM_THREADS", "1")  # one llvmpipe thread per worker: the workers fill the cores
+
+
+def _work(args: tuple[EpisodeSpec, str, bool]) -> dict[str, Any]:
+    try:
+        return run_episode(*args)
+    finally:
+        mw.close_renderer()  # free the GL context before the next model (and before the worker exits)
+
+
+def _report(cfg: DemosConfig, results: list[dict[str, Any]], wall_s: float) -> tuple[dict[str, Any], str]:
+    eps = [r["episode"] for r in results]
+    kept = [r for r in results if r["kept"]]
+    rendered = sum(r["frames"] for r in results)
+    render_s = sum(r["render_s"] for r in results)
+    per_task = {t: [e for e in eps if e["task"] == t] for t in cfg.tasks}
+    rate = {t: float(np.mean([e["success"] for e in v])) for t, v in per_task.items()}
+    metrics = {
+        "episodes_attempted": len(eps), "episodes_kept": len(kept), "frames": sum(r["frames"] for r in kept),
+        "frames_rendered": rendered, "success_rate": rate,
+        "success_overall": float(np.mean([e["success"] for e in eps])),
+        "render_fps": rendered / render_s if render_s > 0 else 0.0,  # RGB + depth + seg a frame, one process
+        "wall_s": round(wall_s, 2), "resolution": cfg.resolution, "cameras": list(cfg.cameras),
+    }
+    rows = []
+    for t, v in per_task.items():
+        steps = [e["first_success_step"] + 1 for e in v if e["success"]]
+        rows.append([t, mw.INSTRUCTIONS[t], len(v), sum(e["success"] for e in v), rate[t],
+                     float(np.mean(steps)) if steps else None])
+    failed = [e["episode_id"] for e in eps if not e["success"]]
+    headers = ["task", "instruction", "episodes", "successes", "success rate", "mean steps to success"]
+    md = (f"# demos: MetaWorld expert rollouts\n\n"
+          f"{len(eps)} episodes ({len(cfg.tasks)} tasks × cameras {', '.join(cfg.cameras)} × train seeds "
+          f"{cfg.train_seeds.start}..{cfg.train_seeds.stop - 1}), {cfg.resolution}² px, {len(kept)} kept, "
+          f"{metrics['frames']} frames. Expert success {metrics['success_overall']:.3f} overall; render "
+          f"{metrics['render_fps']:.0f} frames/s a process (RGB + depth + segmentation); wall {wall_s:.0f} s "
+          f"on {cfg.workers} workers.\n\n"
+          + markdown_table(headers, rows)
+          + f"\nFailed episodes: {', '.join(failed) if failed else 'none'}.\n")
+    return metrics, md
+
+
+def run_demos(cfg: DemosConfig, seed: int, out_dir: Path, reports_dir: Path) -> dict:
+    """Stage entry point. `seed` is unused: the env seeds are the train_seeds themselves and the expert is
+    deterministic, so MetaWorld seed s here is seed s of the AVDC protocol."""
+    t0 = time.perf_counter()
+    specs = episode_specs(cfg)  # rejects unknown tasks and cameras before any process starts
+    out_dir = Path(out_dir)
+    partial = out_dir.with_name(f".{out_dir.name}.partial")  # built aside, swapped in when complete
+    shutil.rmtree(partial, ignore_errors=True)
+    (partial / "episodes").mkdir(parents=True)
+    jobs = [(s, str(partial / "episodes"), cfg.keep_failed) for s in specs]
+    results: list[dict[str, Any]] = []
+    ctx = mp.get_context("spawn")  # no fork after an OpenGL context exists (DESIGN.md §3)
+    try:
+        # a worker that dies (e.g. in the GL driver) raises BrokenProcessPool here instead of hanging
+        workers = min(cfg.workers, len(jobs))
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool, \
+                tqdm(total=len(jobs), desc="demos", unit="episode") as bar:
+            for r in pool.map(_work, jobs):  # in job order: outputs do not depend on which worker ran what
+                results.append(r)
+                bar.update()
+                bar.set_postfix(success=f"{sum(x['episode']['success'] for x in results)}/{len(results)}")
+        kept = [r for r in results if r["kept"]]
+        write_table(partial / "episodes.parquet", [r["episode"] for r in kept], "episodes")
+        write_table(partial / "steps.parquet",
+                    {k: [v for r in kept for v in r["steps"][k]] for k in results[0]["steps"]}, "steps")
+        shutil.rmtree(out_dir, ignore_errors=True)
+        os.replace(partial, out_dir)
+    finally:
+        shutil.rmtree(partial, ignore_errors=True)
+    metrics, md = _report(cfg, results, time.perf_counter() - t0)
+    write_report(reports_dir, "demos", metrics, md)
+    print(f"demos: {metrics['episodes_kept']}/{metrics['episodes_attempted']} episodes kept, "
+          f"{metrics['frames']} frames, expert success {metrics['success_overall']:.3f}, "
+          f"{metrics['render_fps']:.0f} render frames/s, {metrics['wall_s']:.0f} s")
+    return metrics
