@@ -50,6 +50,8 @@ def test_wrong_type_and_overlapping_seeds(tmp_path: Path) -> None:
 def test_tier_overrides_merge_and_validate(root: Path, tmp_path: Path) -> None:
     quality = load_params(root / "params.yaml", root / "configs" / "quality.yaml")
     assert quality != load_params(root / "params.yaml")
+    paper = load_params(root / "params.yaml", root / "configs" / "paper.yaml")
+    assert paper.demos.cameras == ["corner", "corner2", "corner3"] and paper.demos.eval_seeds.seeds() == list(range(25))
     bad = tmp_path / "tier.yaml"
     bad.write_text("flow: {speed: 3}\n")
     with pytest.raises(ConfigError, match=rf"{bad}.*flow\.speed"):
