@@ -27,7 +27,8 @@ demos:
   keep_failed: false
 
 flow:
-  model: {preset: small, corr_levels: 3, corr_radius: 3, num_updates: 12}
+  # raft_small widths, 3 correlation levels so 64 px frames fit; convex upsampling for object edges
+  model: {preset: small, corr_levels: 3, corr_radius: 3, num_updates: 12, convex_upsample: true, upscale: 1}
   train:
     steps: 300
     batch_size: 8
@@ -40,5 +41,10 @@ flow:
     log_every: 10
   gamma: 0.8
   crop: 64
+  max_shift: 8        # pans of x_{t+1}, shrinking from 8 px to 0 over the first 80 % of the steps
+  pan_fraction: 0.8
+  paste_shift: 4      # a pasted object moved by up to 4 px in every sample
   eval_pairs: 0
-  demos: {offset: 8, estimator: raft}
+  # 300 CPU steps do not make RAFT beat DIS (reports/flow.json says which wins): the demos get the flow of
+  # the best baseline at this tier; configs/quality.yaml switches them to raft
+  demos: {offset: 8, estimator: dis_fast, bf16: false}

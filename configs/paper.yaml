@@ -12,3 +12,13 @@ demos:
   eval_seeds: {start: 0, stop: 25}      # AVDC evaluation seeds 0–24 per camera
   resolution: 128
   workers: 8
+
+flow:
+  # raft_large widths with 4 correlation levels (torchvision's raft_large; needs ≥128 px) at 128²
+  model: {preset: large, corr_levels: 4, corr_radius: 4, num_updates: 12, convex_upsample: true}
+  train: {steps: 100000, batch_size: 10, lr: 0.0004, weight_decay: 0.0001, pct_start: 0.05, grad_clip: 1.0,
+          checkpoint_every: 5000, log_every: 100, num_workers: 4}   # RAFT's FlyingChairs recipe
+  crop: 128
+  max_shift: 8    # pans shrink from one 1/8 grid cell to 0
+  paste_shift: 8
+  demos: {estimator: raft}

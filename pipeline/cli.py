@@ -17,7 +17,7 @@ from typing import Annotated, Any
 import typer
 
 from pipeline.config import Params, flatten, load_params, read_yaml
-from pipeline.errors import LangvideoError
+from pipeline.errors import ConfigError, LangvideoError
 
 app = typer.Typer(help="langvideo: the LSS, LocVLM, MVU and LangToMo pipeline.", no_args_is_help=True,
                   pretty_exceptions_enable=False)
@@ -70,6 +70,36 @@ def demos(
     from pipeline.data.demos import run_demos
 
     run_demos(p.demos, p.seed, out, reports)
+
+
+@app.command()
+@clean_errors
+def flow(
+    video: Annotated[Path | None, typer.Argument(help="a video file: its flow instead of the stage")] = None,
+    params: ParamsOpt = Path("params.yaml"),
+    out: Annotated[Path | None, typer.Option(help="output folder (stage: data/flow)")] = None,
+    reports: ReportsOpt = Path("reports"),
+    world_dir: Annotated[Path, typer.Option("--world", help="shapes-world folder")] = Path("data/world"),
+    demos_dir: Annotated[Path, typer.Option("--demos", help="demos folder")] = Path("data/demos"),
+    model: Annotated[Path, typer.Option(help="flow model folder")] = Path("models/flow"),
+    ckpt: Annotated[Path, typer.Option(help="training checkpoints")] = Path("models/.checkpoints/flow"),
+    estimator: Annotated[str, typer.Option(help="VIDEO only: raft, dis_ultrafast, dis_fast, dis_medium, "
+                                                "farneback")] = "raft",
+    offset: Annotated[int, typer.Option(help="VIDEO only: flow from frame t to t + offset")] = 1,
+    max_side: Annotated[int, typer.Option(help="VIDEO only: shrink frames to this longest side")] = 256,
+) -> None:
+    """Stage `flow`: train the RAFT-style model, score it against OpenCV, flow every demo; or flow VIDEO."""
+    if video is not None:
+        from pipeline.flow.video import run_video
+
+        if out is None:
+            raise ConfigError("flow VIDEO needs --out DIR, the folder for the flow and its renderings")
+        run_video(video, out, estimator=estimator, model_dir=model, offset=offset, max_side=max_side)
+        return
+    from pipeline.flow.stage import run_flow
+
+    p = _params(params)
+    run_flow(p.flow, p.seed, world_dir, demos_dir, model, out or Path("data/flow"), reports, ckpt)
 
 
 @app.command("tier-args")

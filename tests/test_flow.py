@@ -1,0 +1,344 @@
+"""Flow stage: loss, exact augmentation, metrics, DIS on a known translation, the RAFT variant, demo
+flow layout, the user-video tool and the whole stage on a tiny shapes world."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from pipeline.cli import app
+from pipeline.config import FlowConfig, FlowDemosConfig, FlowModelConfig, TrainConfig, WorldConfig
+from pipeline.data.world import run_world
+from pipeline.errors import ArtifactError
+from pipeline.flow.augment import flip_transpose, paste_object, photometric, shift_second
+from pipeline.flow.baselines import DIS_PRESETS, ClassicalFlow
+from pipeline.flow.configuration_flow import RAFTConfig
+from pipeline.flow.demo_flow import episode_flow
+from pipeline.flow.loss import sequence_loss
+from pipeline.flow.metrics import FlowScore
+from pipeline.flow.modeling_flow import RAFTFlow
+from pipeline.flow.stage import run_flow
+from pipeline.flow.video import run_video
+from pipeline.flow.viz import flow_to_rgb
+from pipeline.io import load_npy, read_table, write_table
+
+torch.set_num_threads(1)
+
+
+def texture(size: int, seed: int = 0, sigma: float = 1.5) -> np.ndarray:
+    """A smooth random RGB texture, uint8 (size, size, 3)."""
+    noise = np.random.default_rng(seed).uniform(0, 255, (size, size, 3)).astype(np.float32)
+    tex = cv2.GaussianBlur(noise, (0, 0), sigma)
+    return ((tex - tex.min()) / (tex.max() - tex.min()) * 255).astype(np.uint8)
+
+
+def translate(image: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    """image content moved by (dx, dy): pixel (x, y) of `image` lands at (x + dx, y + dy)."""
+    m = np.float32([[1, 0, dx], [0, 1, dy]])
+    return cv2.warpAffine(image, m, image.shape[1::-1], flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+
+
+# ------------------------------------------------------------------------------------------- loss, metrics
+
+def test_sequence_loss_matches_hand_computation() -> None:
+    gt = torch.zeros(1, 2, 1, 2)
+    gt[0, :, 0, 0] = torch.tensor([1.0, 2.0])
+    p1, p2 = torch.zeros(1, 2, 1, 2), gt.clone()
+    p2[0, 0, 0, 1] = 4.0  # an error of 4 px, but on an invalid pixel
+    valid = torch.tensor([[[1.0, 0.0]]])
+    # update 1 (weight γ^1): |1| + |2| = 3 on the one valid pixel; update 2 (weight γ^0): 0 on the valid pixel
+    assert sequence_loss([p1, p2], gt, valid, gamma=0.5).item() == pytest.approx(0.5 * 3.0 + 1.0 * 0.0)
+    valid_all = torch.ones(1, 1, 2)
+    assert sequence_loss([p1, p2], gt, valid_all, gamma=0.5).item() == pytest.approx(0.5 * 3 / 2 + 4 / 2)
+
+
+def test_flow_score_by_hand() -> None:
+    gt = np.zeros((1, 2, 2, 2))
+    gt[0, 0, 0] = [10.0, 0.0]   # object pixel moving 10 px right
+    pred = gt.copy()
+    pred[0, 0, 0] = [6.0, 3.0]  # EPE 5: > 3 px and > 5 % of 10 -> outlier
+    pred[0, 1, 1] = [0.0, 1.0]  # background EPE 1: not an outlier
+    pred[0, 1, 0] = [9.0, 9.0]  # occluded: ignored
+    valid = np.array([[[1, 1], [0, 1]]])
+    objects = np.array([[[1, 0], [0, 0]]])
+    s = FlowScore()
+    s.add(pred, gt, valid, objects)
+    assert s.result() == pytest.approx({"epe": 6 / 3, "epe_objects": 5.0, "epe_background": 0.5,
+                                        "outliers": 1 / 3})
+
+
+# ------------------------------------------------------------------------------------------- augmentation
+
+def _integer_pair(dx: int, dy: int) -> tuple[torch.Tensor, ...]:
+    """x_t textured, x_{t+1} = x_t moved by whole pixels (dx, dy) in its middle: exact flow there."""
+    img1 = torch.from_numpy(texture(32, seed=1)).permute(2, 0, 1).float()
+    img2 = torch.roll(img1, shifts=(dy, dx), dims=(1, 2))
+    flow = torch.tensor([float(dx), float(dy)]).view(2, 1, 1).repeat(1, 32, 32)
+    valid = torch.zeros(32, 32)
+    valid[6:-6, 6:-6] = 1
+    return img1, img2, flow, valid, valid.clone()
+
+
+def _warp_error(img1: torch.Tensor, img2: torch.Tensor, flow: torch.Tensor, valid: torch.Tensor) -> float:
+    """max |x_t(p) − x_{t+1}(p + f(p))| over valid pixels, for integer flows."""
+    h, w = valid.shape
+    ys, xs = torch.nonzero(valid > 0, as_tuple=True)
+    tx, ty = xs + flow[0, ys, xs].round().long(), ys + flow[1, ys, xs].round().long()
+    assert ((tx >= 0) & (tx < w) & (ty >= 0) & (ty < h)).all()
+    return float((img1[:, ys, xs] - img2[:, ty, tx]).abs().max())
+
+
+@pytest.mark.parametrize("hflip,vflip,transpose", [(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)])
+def test_dihedral_augmentation_keeps_flow_exact(hflip: int, vflip: int, transpose: int) -> None:
+    img1, img2, flow, valid, mask = _integer_pair(2, -1)
+    assert _warp_error(img1, img2, flow, valid) == 0
+    out = flip_transpose(img1, img2, flow, valid, mask, bool(hflip), bool(vflip), bool(transpose))
+    a, b, f, v, _ = out
+    assert _warp_error(a, b, f, v) == 0
+    expect = np.array([2.0 * (-1) ** hflip, -1.0 * (-1) ** vflip])[::-1 if transpose else 1]
+    assert f[:, 16, 16].tolist() == expect.tolist()
+
+
+def test_shift_of_second_frame_keeps_flow_exact() -> None:
+    img1, img2, flow, valid, _ = _integer_pair(1, 2)
+    b, f, v = shift_second(img2, flow, valid, sx=-3, sy=5)
+    assert f[:, 0, 0].tolist() == [-2.0, 7.0]
+    assert 0 < v.sum() < valid.sum()  # pixels now moving out of the frame became invalid
+    assert _warp_error(img1, b, f, v) == 0
+
+
+def test_pasted_moving_object_keeps_flow_exact() -> None:
+    img1, img2, flow, valid, mask = _integer_pair(1, 0)
+    valid = torch.ones_like(valid)
+    valid[:, -1] = 0  # the last column moves out of the frame
+    patch = torch.full((3, 6, 6), 255.0)
+    patch[:, 2:4, 2:4] = 0.0  # a square with a dark centre
+    patch_mask = torch.ones(6, 6, dtype=torch.bool)
+    a, b, f, v, m = paste_object(img1, img2, flow, valid, mask, patch, patch_mask, top=10, left=10, dx=3, dy=-2)
+    assert f[:, 12, 12].tolist() == [3.0, -2.0] and m[12, 12] == 1 and v[12, 12] == 1
+    assert v[9, 13] == 0  # background whose target (14, 9) the object covers at t+1: occluded
+    assert v[20, 20] == 1 and f[:, 20, 20].tolist() == [1.0, 0.0]  # untouched background
+    assert _warp_error(a, b, f, v) == 0
+
+
+def test_symmetric_photometric_jitter_treats_both_frames_alike() -> None:
+    img = torch.from_numpy(texture(16)).permute(2, 0, 1).float()
+    results = [photometric(img, img.clone(), torch.Generator().manual_seed(s)) for s in range(20)]
+    same = [torch.equal(a, b) for a, b in results]
+    assert any(same) and not all(same)  # symmetric jitter (p 0.8) is one draw; asymmetric (p 0.2) two
+    assert not torch.equal(results[same.index(True)][0], img)  # and it did change the colours
+    assert all(0 <= a.min() and a.max() <= 255 for a, _ in results)
+
+
+# ------------------------------------------------------------------------------------------- baselines, viz
+
+@pytest.mark.parametrize("name", list(DIS_PRESETS))
+def test_dis_recovers_a_textured_translation_within_0_2_px(name: str) -> None:
+    tex = texture(64)
+    dx, dy = 1.5, -0.75
+    flow = ClassicalFlow(name)(tex[None], translate(tex, dx, dy)[None])[0]
+    assert flow.shape == (64, 64, 2) and flow.dtype == np.float32
+    err = np.linalg.norm(flow[8:-8, 8:-8] - [dx, dy], axis=-1)  # away from the reflected border
+    assert err.mean() < 0.2
+
+
+def test_colour_wheel_encodes_direction_and_speed() -> None:
+    flow = np.zeros((1, 4, 2), np.float32)
+    flow[0, 1] = [1, 0]    # right: red
+    flow[0, 2] = [-2, 0]   # left, twice as fast: cyan at full brightness
+    flow[0, 3] = [0, 0.5]  # down, a quarter of the scale
+    rgb = flow_to_rgb(flow, max_magnitude=2.0)
+    assert rgb[0, 0].tolist() == [0, 0, 0]
+    assert rgb[0, 1].tolist() == [127, 0, 0]
+    assert rgb[0, 2].tolist() == [0, 255, 255]
+    assert rgb[0, 3, 1] == 63 and rgb[0, 3, 2] == 0
+
+
+# ------------------------------------------------------------------------------------------- the RAFT variant
+
+def test_raft_variant_runs_at_64_px_where_torchvision_raft_small_cannot(tmp_path: Path) -> None:
+    from torchvision.models.optical_flow import raft_small
+
+    x = torch.zeros(1, 3, 64, 64)
+    with pytest.raises(ValueError, match="too small"):
+        raft_small(weights=None)(x, x, num_flow_updates=1)  # 4 correlation levels need 128 px
+    torch.manual_seed(0)
+    model = RAFTFlow(RAFTConfig(corr_levels=3, num_updates=3)).eval()
+    a = np.stack([texture(64, 1), texture(64, 2)])
+    b = np.stack([translate(a[0], 1, 0), translate(a[1], 0, 1)])
+    with torch.no_grad():
+        preds = model(torch.from_numpy(a).permute(0, 3, 1, 2), torch.from_numpy(b).permute(0, 3, 1, 2))
+    assert len(preds) == 3 and preds[-1].shape == (2, 2, 64, 64)
+    model.save_pretrained(tmp_path / "m")
+    assert json.loads((tmp_path / "m" / "config.json").read_text())["corr_levels"] == 3
+    again = RAFTFlow.from_pretrained(tmp_path / "m")
+    np.testing.assert_array_equal(again.predict(a, b), model.predict(a, b))
+    # odd sizes are padded to the model's grid and cropped back
+    assert model.predict(a[:, :50, :60], b[:, :50, :60]).shape == (2, 50, 60, 2)
+
+
+def test_upscaled_raft_small_with_four_levels_runs_at_64_px() -> None:
+    torch.manual_seed(0)
+    model = RAFTFlow(RAFTConfig(corr_levels=4, upscale=2, num_updates=2)).eval()
+    assert model.config.min_size == 64 and model.config.multiple == 4
+    a = texture(64, 7)[None]
+    b = translate(a[0], 2, 0)[None]
+    with torch.no_grad():
+        preds = model(torch.from_numpy(a).permute(0, 3, 1, 2), torch.from_numpy(b).permute(0, 3, 1, 2))
+    assert len(preds) == 2 and preds[-1].shape == (1, 2, 64, 64)
+    assert model.predict(a[:, :60, :60], b[:, :60, :60]).shape == (1, 60, 60, 2)  # multiples of 4 suffice
+
+
+def test_paper_preset_raft_large_four_levels_builds_at_128_px() -> None:
+    torch.manual_seed(0)
+    model = RAFTFlow(RAFTConfig(preset="large", corr_levels=4, corr_radius=4, num_updates=1)).eval()
+    assert model.raft.mask_predictor is not None  # raft_large upsamples convexly
+    assert sum(p.numel() for p in model.parameters()) > 5_000_000
+    frames = np.zeros((1, 128, 128, 3), np.uint8)
+    assert model.predict(frames, frames).shape == (1, 128, 128, 2)
+
+
+def test_untrained_model_predicts_exactly_zero_flow() -> None:
+    torch.manual_seed(0)
+    model = RAFTFlow(RAFTConfig(convex_upsample=True))  # the flow head's last conv starts at zero
+    a, b = texture(64, 5)[None], texture(64, 6)[None]
+    assert not model.predict(a, a).any() and not model.predict(a, b).any()
+
+
+def test_pretrained_folder_errors_name_the_file(tmp_path: Path) -> None:
+    with pytest.raises(ArtifactError, match=r"config.json: file not found"):
+        RAFTFlow.from_pretrained(tmp_path)
+    RAFTFlow(RAFTConfig(convex_upsample=True)).save_pretrained(tmp_path)
+    cfg = json.loads((tmp_path / "config.json").read_text())
+    (tmp_path / "config.json").write_text(json.dumps({**cfg, "convex_upsample": False}))
+    with pytest.raises(ArtifactError, match=r"model.safetensors: weights do not fit config.json"):
+        RAFTFlow.from_pretrained(tmp_path)
+
+
+# ------------------------------------------------------------------------------------------- demo flows
+
+def test_episode_flow_layout_forward_and_relative_backward() -> None:
+    base = texture(96, seed=3)
+    n, k = 7, 2
+    rgb = np.stack([base[8:72, 8 + t:72 + t] for t in range(n)])  # a pan: content moves 1 px left a frame
+    out = episode_flow(rgb, k, ClassicalFlow("dis_medium"))
+    assert out.shape == (n - k, 2, 64, 64, 2) and out.dtype == np.float16
+    mid = out[:, :, 12:-12, 12:-12].astype(np.float32).mean(axis=(2, 3))  # (rows, 2, 2)
+    np.testing.assert_allclose(mid[:, 0], [[-k, 0]] * (n - k), atol=0.2)  # x_i -> x_{i+k}: k px left
+    np.testing.assert_allclose(mid[k:, 1], [[k, 0]] * (n - 2 * k), atol=0.2)  # x_i -> x_{i-k}: k px right
+    assert not out[:k, 1].any()  # no previous frame: zeros
+
+
+# ------------------------------------------------------------------------------------------- user videos
+
+def _write_video(path: Path, frames: list[np.ndarray]) -> None:
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 10, frames[0].shape[1::-1])
+    for f in frames:
+        writer.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+    writer.release()
+
+
+def test_user_video_flow_writes_flow_pictures_and_videos(tmp_path: Path) -> None:
+    base = texture(96, seed=4, sigma=2.5)
+    video = tmp_path / "pan.mp4"
+    _write_video(video, [base[16:80, 16 + t:80 + t] for t in range(5)])
+    summary = run_video(video, tmp_path / "out", estimator="dis_medium", offset=1)
+    flow = np.load(tmp_path / "out" / "flow.npy")
+    assert flow.shape == (4, 64, 64, 2) and flow.dtype == np.float16
+    assert abs(float(flow[:, 16:-16, 16:-16, 0].mean()) + 1) < 0.3  # the pan: 1 px left a frame
+    assert summary["pairs"] == 4
+    for name in ("color/0000.png", "arrows/0003.png", "wheel.png", "flow_color.mp4", "flow_arrows.mp4"):
+        assert (tmp_path / "out" / name).stat().st_size > 0
+    cap = cv2.VideoCapture(str(tmp_path / "out" / "flow_arrows.mp4"))
+    assert cap.isOpened() and int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 4
+    cap.release()
+
+
+def test_corrupt_video_fails_with_one_line_naming_the_file(tmp_path: Path) -> None:
+    bad = tmp_path / "broken.mp4"
+    bad.write_bytes(b"\x00\x00\x00\x18ftypmp42 this is not a video" * 10)
+    args = ["flow", str(bad), "--out", str(tmp_path / "out"), "--estimator", "dis_fast"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert lines[-1].startswith("error: ") and str(bad) in lines[-1]
+    assert not (tmp_path / "out").exists()  # no partial outputs
+    missing = CliRunner().invoke(app, ["flow", str(tmp_path / "absent.mp4"), "--out", str(tmp_path / "o")])
+    assert missing.exit_code == 2 and "absent.mp4: video file not found" in missing.output
+
+
+# ------------------------------------------------------------------------------------------- the stage
+
+def _tiny_demos(world_dir: Path, demos_dir: Path, count: int = 2) -> list[str]:
+    """A demos folder in the demos stage's layout, its frames borrowed from shapes-world videos."""
+    rows = []
+    for i, vid in enumerate(sorted(p.stem for p in (world_dir / "frames").glob("*.npy"))[:count]):
+        rgb = np.load(world_dir / "frames" / f"{vid}.npy")
+        eid = f"button-press-v3__corner__{i:04d}"
+        (demos_dir / "episodes" / eid).mkdir(parents=True)
+        np.save(demos_dir / "episodes" / eid / "rgb.npy", rgb)
+        rows.append({"episode_id": eid, "task": "button-press-v3", "camera": "corner", "seed": i,
+                     "num_steps": len(rgb) - 1, "success": True, "first_success_step": len(rgb) - 2,
+                     "height": rgb.shape[1], "width": rgb.shape[2], "instruction": "press the button",
+                     "object_name": "button"})
+    write_table(demos_dir / "episodes.parquet", rows, "episodes")
+    return [r["episode_id"] for r in rows]
+
+
+@pytest.fixture(scope="module")
+def stage(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    root = tmp_path_factory.mktemp("flow_stage")
+    world = WorldConfig(num_videos=12, num_frames=6, size=64, max_objects=2, val_fraction=0.1,
+                        test_fraction=0.2)
+    run_world(world, 0, root / "world", root / "reports")
+    episodes = _tiny_demos(root / "world", root / "demos")
+    # no pans: 40 steps are too few for the pan phase and the plain phase after it both (the fixture's
+    # 300-step model, pans included, gives ~0.02 px on identical frames)
+    cfg = FlowConfig(model=FlowModelConfig(convex_upsample=True), max_shift=0,
+                     train=TrainConfig(steps=40, batch_size=4, checkpoint_every=20, log_every=10),
+                     demos=FlowDemosConfig(offset=2, estimator="raft"))
+    metrics = run_flow(cfg, 0, root / "world", root / "demos", root / "models" / "flow", root / "flow",
+                       root / "reports", root / "ckpt")
+    return {"root": root, "metrics": metrics, "episodes": episodes, "cfg": cfg}
+
+
+def test_stage_report_scores_every_method(stage: dict) -> None:
+    root = stage["root"]
+    report = json.loads((root / "reports" / "flow.json").read_text())
+    assert set(report["methods"]) == {"raft", "raft_bf16", "dis_ultrafast", "dis_fast", "dis_medium",
+                                      "farneback"}
+    for m in report["methods"].values():
+        assert set(m) >= {"epe", "epe_objects", "epe_background", "outliers", "fps"}
+        assert m["epe"] >= 0 and 0 <= m["outliers"] <= 1 and m["fps"] > 0
+    assert report["resolution"] == [64, 64] and report["train_steps"] == 40
+    md = (root / "reports" / "flow.md").read_text()
+    assert "| raft |" in md and "| dis_medium |" in md
+    assert len(list((root / "reports" / "plots" / "flow").glob("compare_*.png"))) >= 1
+    assert (root / "reports" / "train" / "flow").is_dir()
+
+
+def test_stage_demo_flows_have_declared_shape_dtype_and_index(stage: dict) -> None:
+    root, k = stage["root"], stage["cfg"].demos.offset
+    index = read_table(root / "flow" / "flow_index.parquet", "flow_index").to_pylist()
+    for eid in stage["episodes"]:
+        n = len(np.load(root / "demos" / "episodes" / eid / "rgb.npy", mmap_mode="r"))
+        flow = load_npy(root / "flow" / f"{eid}.npy")
+        assert flow.shape == (n - k, 2, 64, 64, 2) and flow.dtype == np.float16
+        rows = [r for r in index if r["episode_id"] == eid]
+        assert [r["frame"] for r in rows] == list(range(n - k)) == [r["row"] for r in rows]
+        assert [r["has_backward"] for r in rows] == [i >= k for i in range(n - k)]
+        assert {r["file"] for r in rows} == {f"{eid}.npy"} and {r["offset"] for r in rows} == {k}
+        assert not flow[:k, 1].any() and flow[k:, 1].any()
+
+
+def test_stage_trained_model_sees_no_motion_between_identical_frames(stage: dict) -> None:
+    model = RAFTFlow.from_pretrained(stage["root"] / "models" / "flow")
+    frames = np.stack([np.load(p)[0] for p in sorted((stage["root"] / "world" / "frames").glob("*.npy"))[:4]])
+    flow = model.predict(frames, frames)
+    assert np.linalg.norm(flow, axis=-1).mean() < 0.1
