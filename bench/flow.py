@@ -53,7 +53,11 @@ def main() -> None:
     ap.add_argument("--world", type=Path, default=Path("data/world"))
     ap.add_argument("--pairs", type=int, default=64, help="frame pairs per timing")
     ap.add_argument("--repeats", type=int, default=3, help="timings per method; the best counts")
+    ap.add_argument("--threads", type=int, default=0, help="torch and OpenCV threads (0: their defaults)")
     args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+        cv2.setNumThreads(args.threads)
     p = load_params(args.params)
     size = p.world.size
     a, b = frames(args.world, size, args.pairs)

@@ -120,7 +120,8 @@ def test_pasted_moving_object_keeps_flow_exact() -> None:
     patch = torch.full((3, 6, 6), 255.0)
     patch[:, 2:4, 2:4] = 0.0  # a square with a dark centre
     patch_mask = torch.ones(6, 6, dtype=torch.bool)
-    a, b, f, v, m = paste_object(img1, img2, flow, valid, mask, patch, patch_mask, top=10, left=10, dx=3, dy=-2)
+    a, b, f, v, m = paste_object(img1, img2, flow, valid, mask, patch, patch_mask, top=10, left=10,
+                                 dx=3, dy=-2)
     assert f[:, 12, 12].tolist() == [3.0, -2.0] and m[12, 12] == 1 and v[12, 12] == 1
     assert v[9, 13] == 0  # background whose target (14, 9) the object covers at t+1: occluded
     assert v[20, 20] == 1 and f[:, 20, 20].tolist() == [1.0, 0.0]  # untouched background
