@@ -10,6 +10,7 @@ import torch
 
 from pipeline.errors import ArtifactError
 from pipeline.io import (
+    atomic_dir,
     atomic_path,
     load_npy,
     load_safetensors,
@@ -79,3 +80,16 @@ def test_npy_and_safetensors(tmp_path: Path) -> None:
     (tmp_path / "bad.safetensors").write_bytes(b"\x00" * 5)
     with pytest.raises(ArtifactError, match="bad.safetensors"):
         load_safetensors(tmp_path / "bad.safetensors")
+
+
+def test_atomic_dir_replaces_whole_or_keeps_the_old_folder(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    with pytest.raises(RuntimeError), atomic_dir(out) as tmp:
+        (tmp / "new.txt").write_text("half")
+        raise RuntimeError("crash mid-stage")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"] and (out / "old.txt").is_file()
+    with atomic_dir(out) as tmp:
+        (tmp / "new.txt").write_text("new")
+    assert [p.name for p in out.iterdir()] == ["new.txt"]

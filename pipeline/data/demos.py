@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-import shutil
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -24,7 +23,7 @@ from tqdm import tqdm
 
 from pipeline.config import DemosConfig
 from pipeline.data import metaworld as mw
-from pipeline.io import save_npy, write_json, write_table
+from pipeline.io import atomic_dir, save_npy, write_json, write_table
 from pipeline.report import markdown_table, write_report
 
 
@@ -177,13 +176,11 @@ def run_demos(cfg: DemosConfig, seed: int, out_dir: Path, reports_dir: Path) -> 
     t0 = time.perf_counter()
     specs = episode_specs(cfg)  # rejects unknown tasks and cameras before any process starts
     out_dir = Path(out_dir)
-    partial = out_dir.with_name(f".{out_dir.name}.partial")  # built aside, swapped in when complete
-    shutil.rmtree(partial, ignore_errors=True)
-    (partial / "episodes").mkdir(parents=True)
-    jobs = [(s, str(partial / "episodes"), cfg.keep_failed) for s in specs]
     results: list[dict[str, Any]] = []
     ctx = mp.get_context("spawn")  # no fork after an OpenGL context exists (DESIGN.md §3)
-    try:
+    with atomic_dir(out_dir) as partial:  # built aside, swapped in when complete
+        (partial / "episodes").mkdir()
+        jobs = [(s, str(partial / "episodes"), cfg.keep_failed) for s in specs]
         # a worker that dies (e.g. in the GL driver) raises BrokenProcessPool here instead of hanging
         workers = min(cfg.workers, len(jobs))
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool, \
@@ -196,10 +193,6 @@ def run_demos(cfg: DemosConfig, seed: int, out_dir: Path, reports_dir: Path) -> 
         write_table(partial / "episodes.parquet", [r["episode"] for r in kept], "episodes")
         write_table(partial / "steps.parquet",
                     {k: [v for r in kept for v in r["steps"][k]] for k in results[0]["steps"]}, "steps")
-        shutil.rmtree(out_dir, ignore_errors=True)
-        os.replace(partial, out_dir)
-    finally:
-        shutil.rmtree(partial, ignore_errors=True)
     metrics, md = _report(cfg, results, time.perf_counter() - t0)
     write_report(reports_dir, "demos", metrics, md)
     print(f"demos: {metrics['episodes_kept']}/{metrics['episodes_attempted']} episodes kept, "

@@ -8,8 +8,6 @@ rendered by inverse-mapping pixel centres, so its forward flow is exactly T_{t+1
 
 from __future__ import annotations
 
-import os
-import shutil
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -22,7 +20,7 @@ from tqdm import tqdm
 from pipeline.config import WorldConfig
 from pipeline.data.world_qa import CATEGORIES, COLORS, MOTIONS, caption, make_qa
 from pipeline.errors import ArtifactError, ConfigError
-from pipeline.io import save_npy, write_table
+from pipeline.io import atomic_dir, save_npy, write_table
 from pipeline.report import markdown_table, write_report
 
 __all__ = ["CATEGORIES", "COLORS", "MOTIONS", "SPLITS", "VideoSpec", "WorldObject", "boxes_from_masks",
@@ -304,17 +302,12 @@ def boxes_from_masks(masks: np.ndarray, num_objects: int) -> tuple[np.ndarray, n
 
 # ------------------------------------------------------------------------------ stage
 
-def _prepare_out(out_dir: Path) -> Path:
-    """A fresh temporary folder beside out_dir; refuses to replace a folder that is not a world."""
+def _check_out(out_dir: Path) -> None:
+    """Refuse to replace a folder that is not a world (a mistyped --out must not be wiped)."""
     if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())) \
             and not (out_dir / "videos.parquet").is_file():
         raise ArtifactError(f"{out_dir}: exists and is not a shapes-world folder (no videos.parquet); "
                             "pass an empty or new --out folder")
-    tmp = out_dir.with_name(f".{out_dir.name}.{os.getpid()}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    for sub in ("frames", "flow_gt", "occlusion", "masks"):
-        (tmp / sub).mkdir(parents=True)
-    return tmp
 
 
 def _report(metrics: dict[str, Any]) -> str:
@@ -335,10 +328,12 @@ def run_world(cfg: WorldConfig, seed: int, out_dir: Path, reports_dir: Path) -> 
                           "leaves no training videos; make their sum less than 1")
     start = time.perf_counter()
     out_dir = Path(out_dir)
-    tmp = _prepare_out(out_dir)
+    _check_out(out_dir)
     videos, objects, qa = [], [], []
     flow_sum, moving, occluded, pixels = 0.0, 0, 0, 0
-    try:
+    with atomic_dir(out_dir) as tmp:  # no partial outputs: the folder appears whole or not at all
+        for sub in ("frames", "flow_gt", "occlusion", "masks"):
+            (tmp / sub).mkdir()
         for index in tqdm(range(cfg.num_videos), desc="world", unit="video"):
             spec = sample_video(cfg, seed, index)
             frames, masks = render(spec, cfg.num_frames)
@@ -362,10 +357,6 @@ def run_world(cfg: WorldConfig, seed: int, out_dir: Path, reports_dir: Path) -> 
         write_table(tmp / "videos.parquet", videos, "videos")
         write_table(tmp / "objects.parquet", objects, "objects")
         write_table(tmp / "qa.parquet", qa, "qa")
-        shutil.rmtree(out_dir, ignore_errors=True)
-        os.replace(tmp, out_dir)  # no partial outputs: the folder appears whole or not at all
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
 
     splits = Counter(v["split"] for v in videos)
     metrics = {

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import shutil
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +10,7 @@ from tqdm import tqdm
 
 from pipeline.errors import ArtifactError
 from pipeline.flow.estimators import Estimator
-from pipeline.io import load_npy, read_table, save_npy, write_table
+from pipeline.io import atomic_dir, load_npy, read_table, save_npy, write_table
 
 INDEX_NAME = "flow_index.parquet"
 
@@ -45,11 +43,8 @@ def run_demo_flows(episodes: list[dict[str, Any]], demos_dir: Path, out_dir: Pat
 
     The folder is built beside out_dir and swapped in when complete: no partial outputs, no stale files.
     """
-    partial = out_dir.with_name(f".{out_dir.name}.partial")
-    shutil.rmtree(partial, ignore_errors=True)
-    partial.mkdir(parents=True)
     index: list[dict[str, Any]] = []
-    try:
+    with atomic_dir(out_dir) as partial:
         for ep in tqdm(episodes, desc=f"demo flow k={k}", unit="episode"):
             eid = ep["episode_id"]
             path = demos_dir / "episodes" / eid / "rgb.npy"
@@ -62,8 +57,4 @@ def run_demo_flows(episodes: list[dict[str, Any]], demos_dir: Path, out_dir: Pat
             index += [{"episode_id": eid, "frame": i, "offset": k, "file": f"{eid}.npy", "row": i,
                        "has_backward": i >= k} for i in range(len(flow))]
         write_table(partial / INDEX_NAME, index, "flow_index")
-        shutil.rmtree(out_dir, ignore_errors=True)
-        os.replace(partial, out_dir)
-    finally:
-        shutil.rmtree(partial, ignore_errors=True)
     return {"episodes": len(episodes), "rows": len(index), "offset": k}
