@@ -46,5 +46,6 @@ lint: setup
 # Quality tier (DESIGN.md §2): the fixture pipeline with configs/quality.yaml's overrides, as a DVC
 # experiment; its reports are copied under results/quality/ with the command and commit.
 quality: setup
-	$(VENV)/bin/dvc exp run $$($(PY) -m pipeline tier-args configs/quality.yaml)
+	$(PY) -m pipeline tier-args configs/quality.yaml > .dvc/tmp/quality.args
+	xargs -a .dvc/tmp/quality.args $(VENV)/bin/dvc exp run  # xargs undoes tier-args' shell quotes
 	$(PY) -m pipeline keep-results quality
