@@ -107,8 +107,9 @@ def flow(
 def tier_args(tier: Annotated[Path, typer.Argument(help="tier file, e.g. configs/quality.yaml")]) -> None:
     """Print the `-S key=value` arguments that apply a tier file to `dvc exp run`."""
     load_params(Path("params.yaml"), tier)  # validate the merged params before DVC sees them
-    # values are written as JSON, which DVC parses as YAML
-    args = [f"-S {shlex.quote(f'{k}={json.dumps(v)}')}" for k, v in flatten(read_yaml(tier)).items()]
+    # values are written as JSON, which DVC parses as YAML; `++` (Hydra: add or override) also sets the keys
+    # that params.yaml leaves at their defaults
+    args = [f"-S {shlex.quote(f'++{k}={json.dumps(v)}')}" for k, v in flatten(read_yaml(tier)).items()]
     typer.echo(" ".join(args))
 
 
