@@ -1,5 +1,7 @@
 """params.yaml validation: unknown keys and bad values fail with the key, the file and the allowed keys."""
 
+import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -56,6 +58,23 @@ def test_tier_overrides_merge_and_validate(root: Path, tmp_path: Path) -> None:
     bad.write_text("flow: {speed: 3}\n")
     with pytest.raises(ConfigError, match=rf"{bad}.*flow\.speed"):
         load_params(root / "params.yaml", bad)
+
+
+@pytest.mark.parametrize("tier", ["quality", "paper"])
+def test_tier_args_applied_by_dvc_give_the_merged_params(root: Path, tmp_path: Path, tier: str) -> None:
+    """`make quality` hands tier-args to `dvc exp run` through xargs: DVC's own override parser must turn
+    params.yaml into exactly the params that load_params merges (keys absent from params.yaml included)."""
+    from dvc.utils.hydra import apply_overrides
+
+    tier_file = root / "configs" / f"{tier}.yaml"
+    proc = subprocess.run([sys.executable, "-m", "pipeline", "tier-args", str(tier_file)], cwd=root,
+                          capture_output=True, text=True, check=True)
+    words = shlex.split(proc.stdout)  # what xargs passes on
+    assert words[0::2] == ["-S"] * (len(words) // 2)
+    params = tmp_path / "params.yaml"
+    shutil.copy(root / "params.yaml", params)
+    apply_overrides(params, words[1::2])
+    assert load_params(params) == load_params(root / "params.yaml", tier_file)
 
 
 def test_merge_and_flatten() -> None:

@@ -28,8 +28,11 @@ def keep_results(tier: str, reports_dir: Path, dest: Path) -> list[Path]:
     write_json(dest / "provenance.json", {
         "tier": tier,
         "commit": _git("rev-parse", "HEAD"),
-        "dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
+        # `dvc exp run -S` itself rewrites params.yaml and dvc.lock: only other edits make the tree dirty
+        "dirty": bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".",
+                           ":(exclude)params.yaml", ":(exclude)dvc.lock")),
         "command": f"make {tier}",
+        "overrides": f"configs/{tier}.yaml",
         "argv": sys.argv,
         "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
     })

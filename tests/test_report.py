@@ -1,0 +1,61 @@
+"""keep_results: a tier's reports copied into git with the commit, and a dirty flag that ignores DVC's own edits."""
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from pipeline.errors import LangvideoError
+from pipeline.report import markdown_table
+from pipeline.report.keep import keep_results
+
+
+def _git(repo: Path, *args: str) -> str:
+    return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True, check=True).stdout
+
+
+@pytest.fixture
+def repo(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    _git(tmp_path, "init", "-q")
+    for name in ("params.yaml", "dvc.lock", "code.py"):
+        (tmp_path / name).write_text("a: 1\n")
+    _git(tmp_path, "add", ".")
+    _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "init")
+    reports = tmp_path / "reports"
+    (reports / "plots" / "flow").mkdir(parents=True)
+    (reports / "flow.json").write_text('{"epe": 0.1}')
+    (reports / "flow.md").write_text("# Flow\n")
+    (reports / "plots" / "flow" / "a.png").write_bytes(b"png")
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def test_keep_results_copies_reports_and_plots_with_the_commit(repo: Path) -> None:
+    # dvc exp run -S rewrites params.yaml and dvc.lock: the tree still counts as clean
+    (repo / "params.yaml").write_text("a: 2\n")
+    (repo / "dvc.lock").write_text("changed\n")
+    kept = keep_results("quality", repo / "reports", repo / "results" / "quality")
+    dest = repo / "results" / "quality"
+    assert sorted(p.name for p in kept) == ["flow.json", "flow.md"]
+    assert (dest / "plots" / "flow" / "a.png").read_bytes() == b"png"
+    prov = json.loads((dest / "provenance.json").read_text())
+    assert prov["commit"] == _git(repo, "rev-parse", "HEAD").strip()
+    assert prov["dirty"] is False and prov["command"] == "make quality"
+
+
+def test_keep_results_marks_other_edits_dirty(repo: Path) -> None:
+    (repo / "code.py").write_text("a: 3\n")
+    keep_results("quality", repo / "reports", repo / "results" / "quality")
+    assert json.loads((repo / "results" / "quality" / "provenance.json").read_text())["dirty"] is True
+
+
+def test_keep_results_without_reports_fails_and_writes_nothing(repo: Path) -> None:
+    with pytest.raises(LangvideoError, match="no reports"):
+        keep_results("quality", repo / "empty", repo / "results" / "quality")
+    assert not (repo / "results").exists()
+
+
+def test_markdown_table_by_hand() -> None:  # floats to 4 significant digits, None as a dash
+    assert markdown_table(["a", "b"], [[1, 0.12345], ["x", None]]) == (
+        "| a | b |\n|---|---|\n| 1 | 0.1235 |\n| x | — |\n")
