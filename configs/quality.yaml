@@ -11,5 +11,5 @@ flow:
   train: {steps: 3000, bf16: true, checkpoint_every: 250}
   max_shift: 4        # pans shrink from 4 px (8 px, one grid cell, at the enlarged size) to 0 ...
   pan_fraction: 0.3   # ... over 30 % of the steps; the rest fine-tune on the world's own (static) background
-                      # (a scratch run of this recipe: test EPE 0.034 px at step 1000, 0.032 at 1250)
+                      # (measured: test EPE 0.0248 px after 3000 steps, DIS fast 0.0388; results/quality/)
   demos: {estimator: raft, bf16: true}
