@@ -16,8 +16,9 @@ import numpy as np
 import torch
 
 from pipeline.config import load_params
-from pipeline.flow.baselines import CLASSICAL, ClassicalFlow
+from pipeline.flow.baselines import CLASSICAL
 from pipeline.flow.configuration_flow import RAFTConfig
+from pipeline.flow.estimators import make_estimator
 from pipeline.flow.modeling_flow import RAFTFlow
 from pipeline.report import markdown_table
 
@@ -66,13 +67,10 @@ def main() -> None:
              else RAFTFlow(RAFTConfig.from_params(p.flow.model)))
     rows = []
     for batch, bf16 in ((1, False), (16, False), (16, True)):
-        def raft(x: np.ndarray, y: np.ndarray, bs: int = batch, h: bool = bf16) -> np.ndarray:
-            return model.predict(x, y, batch_size=bs, bf16=h)
-
-        fps = timed(raft, a, b, args.repeats)
+        fps = timed(make_estimator("raft", model, batch, bf16), a, b, args.repeats)
         rows.append([f"raft ({'bf16' if bf16 else 'fp32'}, batch {batch})", fps, 1000 / fps])
     for name in CLASSICAL:
-        fps = timed(ClassicalFlow(name), a, b, args.repeats)
+        fps = timed(make_estimator(name), a, b, args.repeats)
         rows.append([name, fps, 1000 / fps])
     h, w = a.shape[1:3]
     print(f"flow frames/s at {h}×{w}, {len(a)} pairs, {torch.get_num_threads()} torch threads, "

@@ -16,7 +16,7 @@ from typing import Annotated, Any
 
 import typer
 
-from pipeline.config import Params, flatten, load_params, read_yaml
+from pipeline.config import flatten, load_params, read_yaml
 from pipeline.errors import ConfigError, LangvideoError
 
 app = typer.Typer(help="langvideo: the LSS, LocVLM, MVU and LangToMo pipeline.", no_args_is_help=True,
@@ -40,10 +40,6 @@ def clean_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
     return wrapper
 
 
-def _params(path: Path) -> Params:
-    return load_params(path)
-
-
 @app.command()
 @clean_errors
 def world(
@@ -52,7 +48,7 @@ def world(
     reports: ReportsOpt = Path("reports"),
 ) -> None:
     """Stage `world`: generate the shapes world (frames, boxes, exact flow, captions, QA)."""
-    p = _params(params)
+    p = load_params(params)
     from pipeline.data.world import run_world
 
     run_world(p.world, p.seed, out, reports)
@@ -66,7 +62,7 @@ def demos(
     reports: ReportsOpt = Path("reports"),
 ) -> None:
     """Stage `demos`: render MetaWorld expert rollouts with depth, segmentation and actions."""
-    p = _params(params)
+    p = load_params(params)
     from pipeline.data.demos import run_demos
 
     run_demos(p.demos, p.seed, out, reports)
@@ -98,14 +94,14 @@ def flow(
         return
     from pipeline.flow.stage import run_flow
 
-    p = _params(params)
+    p = load_params(params)
     run_flow(p.flow, p.seed, world_dir, demos_dir, model, out or Path("data/flow"), reports, ckpt)
 
 
 @app.command("tier-args")
 @clean_errors
 def tier_args(tier: Annotated[Path, typer.Argument(help="tier file, e.g. configs/quality.yaml")]) -> None:
-    """Print the `-S key=value` arguments that apply a tier file to `dvc exp run`."""
+    """Print the `-S ++key=value` arguments that apply a tier file to `dvc exp run` (pipe them through xargs)."""
     load_params(Path("params.yaml"), tier)  # validate the merged params before DVC sees them
     # values are written as JSON, which DVC parses as YAML; `++` (Hydra: add or override) also sets the keys
     # that params.yaml leaves at their defaults

@@ -25,10 +25,11 @@ def eval_indices(pairs: WorldPairs, max_pairs: int) -> np.ndarray:
     return np.linspace(0, n - 1, max_pairs).round().astype(int)
 
 
-def score_methods(estimators: dict[str, Estimator], pairs: WorldPairs, idx: np.ndarray
+def score_methods(estimators: dict[str, Estimator], held_out: tuple[np.ndarray, ...]
                   ) -> tuple[dict[str, dict[str, float | None]], dict[str, np.ndarray]]:
-    """EPE, EPE on objects / background, outlier rate and frames/s of each method on the pairs `idx`."""
-    frames1, frames2, flow_gt, valid, objects = pairs.gather(idx)
+    """EPE, EPE on objects / background, outlier rate and frames/s of each method on the held-out pairs
+    (WorldPairs.gather: frames1, frames2, flow, valid, objects)."""
+    frames1, frames2, flow_gt, valid, objects = held_out
     results, flows = {}, {}
     for name, estimate in tqdm(estimators.items(), desc="flow eval", unit="method"):
         estimate(frames1[:1], frames2[:1])  # warm-up: first-call allocations do not count toward frames/s
@@ -37,7 +38,7 @@ def score_methods(estimators: dict[str, Estimator], pairs: WorldPairs, idx: np.n
         seconds = time.perf_counter() - start
         score = FlowScore()
         score.add(flow, flow_gt, valid, objects)
-        results[name] = {**score.result(), "fps": len(idx) / seconds}
+        results[name] = {**score.result(), "fps": len(frames1) / seconds}
         flows[name] = flow
     return results, flows
 
@@ -65,10 +66,10 @@ def comparison_figure(frame: np.ndarray, flow_gt: np.ndarray, valid: np.ndarray,
     return np.concatenate([np.concatenate(top, 1), np.concatenate(bottom, 1)], 0)
 
 
-def write_comparisons(plots_dir: Path, pairs: WorldPairs, idx: np.ndarray, flows: dict[str, np.ndarray],
+def write_comparisons(plots_dir: Path, held_out: tuple[np.ndarray, ...], flows: dict[str, np.ndarray],
                       count: int = 3) -> list[Path]:
     """PNG figures of the `count` held-out pairs with the most object motion (the hardest to get right)."""
-    frames1, _, flow_gt, valid, objects = pairs.gather(idx)
+    frames1, _, flow_gt, valid, objects = held_out
     motion = [np.linalg.norm(f, axis=-1)[o].sum() for f, o in zip(flow_gt, objects, strict=True)]
     picks = np.argsort(-np.asarray(motion), kind="stable")[:count]
     figures = [comparison_figure(frames1[j], flow_gt[j], valid[j], {n: f[j] for n, f in flows.items()})

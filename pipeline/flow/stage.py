@@ -95,9 +95,10 @@ def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model
                   "raft_bf16": make_estimator("raft", model, RAFT_EVAL_BATCH, bf16=True),
                   **{name: make_estimator(name) for name in CLASSICAL}}
     idx = eval_indices(test, cfg.eval_pairs)
-    methods, flows = score_methods(estimators, test, idx)
+    held_out = test.gather(idx)
+    methods, flows = score_methods(estimators, held_out)
     shown = {k: v for k, v in flows.items() if k != "raft_bf16"}  # bf16 looks the same: one RAFT column
-    write_comparisons(reports_dir / "plots" / "flow", test, idx, shown)
+    write_comparisons(reports_dir / "plots" / "flow", held_out, shown)
 
     demo_method = "raft_bf16" if cfg.demos.estimator == "raft" and cfg.demos.bf16 else cfg.demos.estimator
     demos = run_demo_flows(episodes, demos_dir, out_dir, cfg.demos.offset, estimators[demo_method])

@@ -78,7 +78,8 @@ def run_video(video: Path, out_dir: Path, estimator: str = "raft",
     for s in tqdm(range(0, n, 16), desc=f"flow {video.name}", unit="batch"):
         e = min(s + 16, n)
         flows[s:e] = estimate(frames[s:e], frames[s + offset:e + offset])
-    scale = float(np.percentile(np.linalg.norm(flows, axis=-1), 99)) or 1.0  # one colour scale for the video
+    magnitude = np.linalg.norm(flows, axis=-1)
+    scale = float(np.percentile(magnitude, 99)) or 1.0  # one colour scale for the video
     step = max(8, min(frames.shape[1:3]) // 16)
     upscale = max(1, 256 // max(frames.shape[1:3]))
     color, arrows = [], []
@@ -94,7 +95,7 @@ def run_video(video: Path, out_dir: Path, estimator: str = "raft",
     summary = {"video": str(video), "frames": len(frames), "pairs": n, "offset": offset,
                "estimator": estimator,
                "size": list(frames.shape[1:3]), "color_scale_px": scale,
-               "mean_magnitude_px": float(np.linalg.norm(flows, axis=-1).mean())}
+               "mean_magnitude_px": float(magnitude.mean())}
     write_json(out_dir / "summary.json", summary)
     print(f"flow: {n} pairs of {video.name} ({frames.shape[2]}×{frames.shape[1]}, {estimator}) -> {out_dir}")
     return summary
