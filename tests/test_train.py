@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -150,6 +151,21 @@ def test_crash_then_resume_continues_the_loss_curve_and_the_dvclive_log(tmp_path
         assert (tmp_path / "run" / name).read_bytes() == (tmp_path / "ref" / name).read_bytes(), name
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [
         "ema-00000012.safetensors", "model-00000012.safetensors", "state.pt"]  # older weights removed
+
+
+def test_rerun_on_a_complete_checkpoint_rewrites_the_deleted_dvclive_log(tmp_path):
+    """DVC deletes a stage's outputs (the dvclive folder) before rerunning it, e.g. after an edit of the
+    evaluation code: the finished checkpoint must still give the whole training log back."""
+    cfg = tiny_config(12)
+    live = tmp_path / "live"
+    first = _tiny_fit(tmp_path / "run", cfg, live_dir=live)
+    tsv = live / "plots" / "metrics" / "train" / "loss.tsv"
+    expected = tsv.read_text()
+    shutil.rmtree(live)
+    again = _tiny_fit(tmp_path / "run", cfg, live_dir=live)
+    assert again.resumed_from == 12 and again.losses == first.losses
+    assert tsv.read_text() == expected
+    assert (live / "plots" / "metrics" / "train" / "lr.tsv").is_file()
 
 
 def test_checkpoint_of_the_same_run_resumes_and_of_another_run_is_ignored(tmp_path, capsys):

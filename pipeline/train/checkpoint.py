@@ -22,7 +22,7 @@ from pipeline.errors import ArtifactError
 from pipeline.io import atomic_path
 
 STATE = "state.pt"
-FORMAT = 1
+FORMAT = 2  # 2: the dvclive rows (log) are part of the state
 NOT_HASHED = {"checkpoint_every", "log_every", "num_workers"}  # they do not change the loss curve
 
 
@@ -71,8 +71,9 @@ def _weights_name(kind: str, step: int) -> str:
 
 def save_checkpoint(ckpt_dir: Path, *, run_id: str, step: int, model: nn.Module, ema: nn.Module | None,
                     optimizer: torch.optim.Optimizer, scheduler: torch.optim.lr_scheduler.LRScheduler,
-                    losses: list[float], rng: list[str]) -> None:
-    """Write the checkpoint after `step` optimiser steps; `rng` holds one rng_state() per rank."""
+                    losses: list[float], log: list[tuple[int, dict[str, float]]], rng: list[str]) -> None:
+    """Write the checkpoint after `step` optimiser steps; `log` holds the (step, metrics) rows logged so far,
+    `rng` one rng_state() per rank."""
     modules = {"model": model} if ema is None else {"model": model, "ema": ema}
     weights = {kind: _weights_name(kind, step) for kind in modules}
     for kind, module in modules.items():
@@ -81,7 +82,7 @@ def save_checkpoint(ckpt_dir: Path, *, run_id: str, step: int, model: nn.Module,
             save_file(_untied(module), str(tmp), metadata={"checkpoint": f"run {run_id} step {step}"})
     state = {
         "format": FORMAT, "run_hash": run_id, "step": step, "weights": weights,
-        "losses": torch.tensor(losses, dtype=torch.float64),
+        "losses": torch.tensor(losses, dtype=torch.float64), "log": [[s, m] for s, m in log],
         "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "rng": rng,
     }
     # through a file object, so the archive's inner name is fixed and equal runs write equal bytes
@@ -118,4 +119,5 @@ def load_checkpoint(ckpt_dir: Path, run_id: str, model: nn.Module, ema: nn.Modul
             raise ArtifactError(f"{file}: missing, but {path} names it; delete {ckpt_dir} to start over")
         load_model(module, file, strict=True)
     state["losses"] = state["losses"].tolist()
+    state["log"] = [(int(s), m) for s, m in state["log"]]
     return state

@@ -187,10 +187,10 @@ def _fit(model: nn.Module, batch_fn: BatchFn, loss_fn: LossFn, cfg: TrainConfig,
 
     state = load_checkpoint(ckpt_dir, run_id, model, ema, verbose=env.is_main)
     if state is None:
-        start, losses = 0, []
+        start, losses, logged = 0, [], []
         seed_everything(derive_seed(seed, GLOBAL_STREAM, env.rank))  # dropout etc.: one stream per rank
     else:
-        start, losses = state["step"], state["losses"]
+        start, losses, logged = state["step"], state["losses"], state["log"]
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
         set_rng_state(state["rng"][env.rank])
@@ -199,9 +199,9 @@ def _fit(model: nn.Module, batch_fn: BatchFn, loss_fn: LossFn, cfg: TrainConfig,
         rngs = all_gather_text(rng_state(), env.world_size, device) if env.enabled else [rng_state()]
         if env.is_main:
             save_checkpoint(ckpt_dir, run_id=run_id, step=step, model=model, ema=ema, optimizer=optimizer,
-                            scheduler=scheduler, losses=losses, rng=rngs)
+                            scheduler=scheduler, losses=losses, log=logged, rng=rngs)
 
-    live = open_live(Path(live_dir), start) if env.is_main and live_dir is not None else None
+    live = open_live(Path(live_dir), logged) if env.is_main and live_dir is not None else None
     bar = tqdm(total=cfg.steps, initial=start, desc=desc, disable=not env.is_main, dynamic_ncols=True)
     try:
         with _SigtermFlag() as sigterm:
@@ -219,8 +219,10 @@ def _fit(model: nn.Module, batch_fn: BatchFn, loss_fn: LossFn, cfg: TrainConfig,
                 losses.append(loss)
                 bar.set_postfix(loss=f"{loss:.4g}", refresh=False)
                 bar.update(1)
-                if live is not None and (step % cfg.log_every == 0 or step == cfg.steps - 1):
-                    log_step(live, step, {**metrics, "loss": loss})
+                if step % cfg.log_every == 0 or step == cfg.steps - 1:  # kept in the checkpoint, live or not
+                    logged.append((step, {**metrics, "loss": loss}))
+                    if live is not None:
+                        log_step(live, *logged[-1])
                 done = step + 1
                 if done % cfg.checkpoint_every == 0 or done == cfg.steps or stop:
                     save(done)
