@@ -108,8 +108,9 @@ def load_checkpoint(ckpt_dir: Path, run_id: str, model: nn.Module, ema: nn.Modul
     if not isinstance(state, dict) or state.get("run_hash") != run_id or state.get("format") != FORMAT:
         if verbose:
             other = state.get("run_hash") if isinstance(state, dict) else None
-            print(f"{ckpt_dir}: ignoring a checkpoint of another run (hash {other}, this run {run_id}); "
-                  "it will be overwritten", flush=True)
+            fmt = state.get("format") if isinstance(state, dict) else None
+            print(f"{ckpt_dir}: ignoring a checkpoint of another run (hash {other} format {fmt}, this run "
+                  f"{run_id} format {FORMAT}); it will be overwritten", flush=True)
         return None
     for kind, module in (("model", model), ("ema", ema)):
         if module is None:
