@@ -14,7 +14,7 @@ export HF_HUB_OFFLINE := 1
 export TRANSFORMERS_OFFLINE := 1
 export DVC_NO_ANALYTICS := 1
 
-.PHONY: setup apt repro test bench lint quality
+.PHONY: setup apt repro test bench device-smoke lint quality
 
 setup: apt $(STAMP)
 
@@ -40,10 +40,14 @@ test: setup
 bench: setup
 	$(PY) bench/flow.py
 
+# every model of the pipeline trained and evaluated a few steps on `DEVICE` (auto: CUDA when present)
+device-smoke: setup
+	$(PY) bench/device_smoke.py --device $(or $(DEVICE),auto)
+
 lint: setup
 	$(VENV)/bin/ruff check pipeline tests bench
 
-# Quality tier (DESIGN.md §2): the fixture pipeline with configs/quality.yaml's overrides, as a DVC
+# Quality tier (docs/design.md §2): the fixture pipeline with configs/quality.yaml's overrides, as a DVC
 # experiment; its reports are copied under results/quality/ with the command and commit.
 quality: setup
 	$(PY) -m pipeline tier-args configs/quality.yaml > .dvc/tmp/quality.args

@@ -1,11 +1,22 @@
-# Stage order of DESIGN.md §1. Each stage lists exactly the params it reads, its code, and its outs.
+# Stage order of docs/design.md §1. Each stage lists exactly the params it reads, the code it can import
+# (`python -m pipeline STAGE` runs pipeline/commands/STAGE.py alone; tests/test_deps.py checks these lists
+# against the static import graph), and its outs.
 stages:
   world:
     cmd: python -m pipeline world
     deps:
+      - pipeline/__init__.py
+      - pipeline/__main__.py
+      - pipeline/commands/__init__.py
+      - pipeline/commands/world.py
+      - pipeline/config.py
+      - pipeline/errors.py
+      - pipeline/data/__init__.py
       - pipeline/data/world.py
+      - pipeline/data/world_params.py
       - pipeline/data/world_qa.py
       - pipeline/io
+      - pipeline/report
     params:
       - seed
       - world
@@ -20,9 +31,18 @@ stages:
   demos:
     cmd: python -m pipeline demos
     deps:
-      - pipeline/data/metaworld.py
+      - pipeline/__init__.py
+      - pipeline/__main__.py
+      - pipeline/commands/__init__.py
+      - pipeline/commands/demos.py
+      - pipeline/config.py
+      - pipeline/errors.py
+      - pipeline/data/__init__.py
       - pipeline/data/demos.py
+      - pipeline/data/demos_params.py
+      - pipeline/data/metaworld.py
       - pipeline/io
+      - pipeline/report
     params:
       - demos  # env seeds are demos.train_seeds; the expert is deterministic
     outs:
@@ -36,13 +56,22 @@ stages:
   flow:
     cmd: python -m pipeline flow
     deps:
+      - pipeline/__init__.py
+      - pipeline/__main__.py
+      - pipeline/commands/__init__.py
+      - pipeline/commands/flow.py
+      - pipeline/config.py
+      - pipeline/errors.py
       - pipeline/flow
-      - pipeline/train
       - pipeline/io
+      - pipeline/report
+      - pipeline/train
       - data/world
       - data/demos
     params:
       - seed
+      - device
+      - deterministic
       - flow
     outs:
       - models/flow

@@ -1,6 +1,8 @@
-# Fixture tier (DESIGN.md §2): runs with no network on a 2-core CPU; `make repro` ≤ 30 minutes.
-# One section per stage; every key is validated by pipeline/config.py (unknown keys are errors).
+# Fixture tier (docs/design.md §2): runs with no network on a 2-core CPU; `make repro` ≤ 30 minutes.
+# One section per stage, each validated by its package's params module (unknown keys are errors).
 seed: 0
+device: auto          # torch device of training and inference: auto (CUDA when present), cpu, cuda, cuda:N
+deterministic: true   # torch deterministic algorithms: byte-identical outputs on CPU
 
 world:
   num_videos: 48

@@ -15,11 +15,11 @@ import cv2
 import numpy as np
 import torch
 
-from pipeline.config import load_params
 from pipeline.flow.baselines import CLASSICAL
 from pipeline.flow.configuration_flow import RAFTConfig
 from pipeline.flow.estimators import make_estimator
 from pipeline.flow.modeling_flow import RAFTFlow
+from pipeline.params import load_all_params
 from pipeline.report import markdown_table
 
 
@@ -59,7 +59,7 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
         cv2.setNumThreads(args.threads)
-    p = load_params(args.params)
+    p = load_all_params(args.params)
     size = p.world.size
     a, b = frames(args.world, size, args.pairs)
     trained = (args.model / "model.safetensors").is_file()

@@ -1,4 +1,4 @@
-# Paper tier (DESIGN.md §2): the thesis's sizes, on GPUs, pretrained weights from local paths.
+# Paper tier (docs/design.md §2): the thesis's sizes, on GPUs, pretrained weights from local paths.
 # Overrides of params.yaml: `dvc exp run $(langvideo tier-args configs/paper.yaml)`.
 world:
   num_videos: 4000

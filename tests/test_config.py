@@ -9,12 +9,13 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pipeline.config import Params, flatten, load_params, merge
+from pipeline.config import flatten, merge
 from pipeline.errors import ConfigError
+from pipeline.params import Params, load_all_params
 
 
 def test_repo_params_are_valid(root: Path) -> None:
-    params = load_params(root / "params.yaml")
+    params = load_all_params(root / "params.yaml")
     assert isinstance(params, Params)
     assert set(params.demos.train_seeds.seeds()).isdisjoint(params.demos.eval_seeds.seeds())
 
@@ -28,7 +29,7 @@ def _write(tmp_path: Path, data: dict) -> Path:
 def test_unknown_key_names_key_file_and_allowed_keys(tmp_path: Path) -> None:
     path = _write(tmp_path, {"world": {"num_vidoes": 3}})
     with pytest.raises(ConfigError) as exc:
-        load_params(path)
+        load_all_params(path)
     msg = str(exc.value)
     assert "world.num_vidoes" in msg and str(path) in msg
     assert "num_videos" in msg and "num_frames" in msg  # the allowed keys of that section
@@ -36,28 +37,28 @@ def test_unknown_key_names_key_file_and_allowed_keys(tmp_path: Path) -> None:
 
 def test_unknown_nested_and_top_level_keys(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"flow\.train\.stepz.*allowed keys here: .*steps"):
-        load_params(_write(tmp_path, {"flow": {"train": {"stepz": 3}}}))
+        load_all_params(_write(tmp_path, {"flow": {"train": {"stepz": 3}}}))
     with pytest.raises(ConfigError, match=r"unknown key 'wrold'.*demos.*world"):
-        load_params(_write(tmp_path, {"wrold": {}}))
+        load_all_params(_write(tmp_path, {"wrold": {}}))
 
 
 def test_wrong_type_and_overlapping_seeds(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"world\.size"):
-        load_params(_write(tmp_path, {"world": {"size": "big"}}))
+        load_all_params(_write(tmp_path, {"world": {"size": "big"}}))
     overlap = {"demos": {"train_seeds": {"start": 0, "stop": 10}, "eval_seeds": {"start": 5, "stop": 20}}}
     with pytest.raises(ConfigError, match="overlap"):
-        load_params(_write(tmp_path, overlap))
+        load_all_params(_write(tmp_path, overlap))
 
 
 def test_tier_overrides_merge_and_validate(root: Path, tmp_path: Path) -> None:
-    quality = load_params(root / "params.yaml", root / "configs" / "quality.yaml")
-    assert quality != load_params(root / "params.yaml")
-    paper = load_params(root / "params.yaml", root / "configs" / "paper.yaml")
+    quality = load_all_params(root / "params.yaml", root / "configs" / "quality.yaml")
+    assert quality != load_all_params(root / "params.yaml")
+    paper = load_all_params(root / "params.yaml", root / "configs" / "paper.yaml")
     assert paper.demos.cameras == ["corner", "corner2", "corner3"] and paper.demos.eval_seeds.seeds() == list(range(25))
     bad = tmp_path / "tier.yaml"
     bad.write_text("flow: {speed: 3}\n")
     with pytest.raises(ConfigError, match=rf"{bad}.*flow\.speed"):
-        load_params(root / "params.yaml", bad)
+        load_all_params(root / "params.yaml", bad)
 
 
 @pytest.mark.parametrize("tier", ["quality", "paper"])
@@ -74,7 +75,7 @@ def test_tier_args_applied_by_dvc_give_the_merged_params(root: Path, tmp_path: P
     params = tmp_path / "params.yaml"
     shutil.copy(root / "params.yaml", params)
     apply_overrides(params, words[1::2])
-    assert load_params(params) == load_params(root / "params.yaml", tier_file)
+    assert load_all_params(params) == load_all_params(root / "params.yaml", tier_file)
 
 
 def test_merge_and_flatten() -> None:

@@ -1,6 +1,7 @@
 """The `demos` stage: MetaWorld construction, rendering, camera matrices, the stage's tables and arrays."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -9,10 +10,10 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline.config import DemosConfig
 from pipeline.data import metaworld as mw
 from pipeline.data.demos import episode_id, run_demos
-from pipeline.errors import ConfigError
+from pipeline.data.demos_params import DemosConfig
+from pipeline.errors import ConfigError, LangvideoError
 from pipeline.io import load_npy, read_table
 
 RES = 48
@@ -47,7 +48,7 @@ def test_camera_list_is_the_models_camera_list():
 def test_unknown_task_or_camera_rejected_before_any_output(tmp_path, field, bad, allowed):
     cfg = _tiny(**{field: [bad]})
     with pytest.raises(ConfigError) as err:
-        run_demos(cfg, 0, tmp_path / "demos", tmp_path / "reports")
+        run_demos(cfg, tmp_path / "demos", tmp_path / "reports")
     msg = str(err.value)
     assert "\n" not in msg and f"'{bad}'" in msg and allowed in msg and f"demos.{field}" in msg
     assert list(tmp_path.iterdir()) == []
@@ -138,8 +139,8 @@ def tiny_runs(tmp_path_factory):
     """The tiny stage twice with the same params but a different number of workers."""
     base = tmp_path_factory.mktemp("demos")
     cfg = _tiny()
-    metrics = run_demos(cfg, 0, base / "a" / "demos", base / "a" / "reports")
-    run_demos(cfg.model_copy(update={"workers": 1}), 0, base / "b" / "demos", base / "b" / "reports")
+    metrics = run_demos(cfg, base / "a" / "demos", base / "a" / "reports")
+    run_demos(cfg.model_copy(update={"workers": 1}), base / "b" / "demos", base / "b" / "reports")
     return cfg, base, metrics
 
 
@@ -187,7 +188,7 @@ def test_tiny_run_is_byte_identical_across_runs(tiny_runs):
     _, base, _ = tiny_runs
     a, b = base / "a" / "demos", base / "b" / "demos"
     files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
-    assert len(files) == 6 and files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    assert len(files) == 7 and files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())  # 6 + marker
     for rel in files:
         assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
     assert not any(p.name.endswith(".partial") for p in Path(base / "a").iterdir())
@@ -195,7 +196,32 @@ def test_tiny_run_is_byte_identical_across_runs(tiny_runs):
 
 def test_keep_failed_writes_the_truncated_episode(tmp_path):
     cfg = _tiny(tasks=["button-press-topdown-v3"], keep_failed=True, max_steps=10)
-    run_demos(cfg, 0, tmp_path / "demos", tmp_path / "reports")
+    run_demos(cfg, tmp_path / "demos", tmp_path / "reports")
     (ep,) = read_table(tmp_path / "demos" / "episodes.parquet", "episodes").to_pylist()
     assert not ep["success"] and ep["first_success_step"] == -1 and ep["num_steps"] == 10
     assert load_npy(tmp_path / "demos" / "episodes" / ep["episode_id"] / "rgb.npy").shape[0] == 11
+
+
+# --- bad input ------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("field, value, message", [
+    ("tasks", [], "tasks.*at least 1 item"), ("cameras", [], "cameras.*at least 1 item"),
+    ("tasks", ["door-open-v3", "hammer-v3", "door-open-v3"], "door-open-v3 more than once"),
+    ("cameras", ["corner", "corner"], "corner more than once")])
+def test_empty_or_repeated_tasks_and_cameras_are_one_line_errors(tmp_path, root, field, value, message):
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    params["demos"][field] = value
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    args = ["demos", "--params", str(tmp_path / "params.yaml"), "--out", str(tmp_path / "demos")]
+    proc = subprocess.run([sys.executable, "-m", "pipeline", *args], cwd=root, capture_output=True, text=True)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and f"demos.{field}" in lines[0]
+    assert re.search(message, lines[0]), lines[0]
+    assert not (tmp_path / "demos").exists()
+
+
+def test_every_demo_failing_is_an_error_with_no_output(tmp_path):
+    cfg = _tiny(tasks=["button-press-topdown-v3"], max_steps=10)  # the expert needs ~70 steps
+    with pytest.raises(LangvideoError, match="the expert failed all 1 episodes.*keep_failed"):
+        run_demos(cfg, tmp_path / "demos", tmp_path / "reports")
+    assert list(tmp_path.iterdir()) == []

@@ -13,20 +13,23 @@ import torch
 from typer.testing import CliRunner
 
 from pipeline.cli import app
-from pipeline.config import FlowConfig, FlowDemosConfig, FlowModelConfig, TrainConfig, WorldConfig
 from pipeline.data.world import run_world
+from pipeline.data.world_params import WorldConfig
 from pipeline.errors import ArtifactError
 from pipeline.flow.augment import flip_transpose, paste_object, photometric, shift_second
 from pipeline.flow.baselines import DIS_PRESETS, ClassicalFlow
 from pipeline.flow.configuration_flow import RAFTConfig
-from pipeline.flow.demo_flow import episode_flow
+from pipeline.flow.demo_flow import episode_flow, read_episodes
 from pipeline.flow.loss import sequence_loss
 from pipeline.flow.metrics import FlowScore
 from pipeline.flow.modeling_flow import RAFTFlow
-from pipeline.flow.stage import run_flow
+from pipeline.flow.params import FlowConfig, FlowDemosConfig, FlowModelConfig
+from pipeline.flow.stage import flow_loss_fn, run_flow
 from pipeline.flow.video import run_video
 from pipeline.flow.viz import flow_to_rgb
 from pipeline.io import load_npy, read_table, write_table
+from pipeline.train import fit
+from pipeline.train.params import TrainConfig
 
 torch.set_num_threads(1)
 
@@ -343,3 +346,102 @@ def test_stage_trained_model_sees_no_motion_between_identical_frames(stage: dict
     frames = np.stack([np.load(p)[0] for p in sorted((stage["root"] / "world" / "frames").glob("*.npy"))[:4]])
     flow = model.predict(frames, frames)
     assert np.linalg.norm(flow, axis=-1).mean() < 0.1
+    assert model.raft.update_block.flow_head.conv2.weight.abs().sum() > 0  # trained: no longer the zero head
+
+
+# ------------------------------------------------------------------------------------------- training learns
+
+def _translation_batch(step: int, g: torch.Generator) -> dict[str, torch.Tensor]:
+    """Four textures, each moved right by 2–4 whole pixels (exact flow (dx, 0) everywhere)."""
+    rng = np.random.default_rng(int(torch.randint(0, 2**31, (1,), generator=g)))
+    a, b, f = [], [], []
+    for _ in range(4):
+        big = texture(80, int(rng.integers(2**31)))
+        dx = int(rng.integers(2, 5))
+        a.append(big[8:72, 8:72])
+        b.append(big[8:72, 8 - dx:72 - dx])  # b(x + dx) = a(x)
+        f.append(np.broadcast_to(np.float32([dx, 0]), (64, 64, 2)))
+    as_tensor = lambda x: torch.from_numpy(np.stack(x)).permute(0, 3, 1, 2).float()  # noqa: E731
+    return {"image1": as_tensor(a), "image2": as_tensor(b), "flow": as_tensor(f), "valid": torch.ones(4, 64, 64)}
+
+
+def test_a_few_dozen_steps_learn_the_sign_and_axis_of_a_translation(tmp_path: Path) -> None:
+    """The untrained model predicts exactly zero flow, so only a model that learned can pass."""
+    torch.manual_seed(0)
+    model = RAFTFlow(RAFTConfig(num_updates=4))
+    a = texture(80, 123)[8:72, 8:72][None]
+    b = texture(80, 123)[8:72, 5:69][None]  # moved right by 3 px
+    assert not model.predict(a, b).any()
+    cfg = TrainConfig(steps=30, batch_size=4, lr=4e-4, checkpoint_every=100, log_every=10)
+    result = fit(model, _translation_batch, flow_loss_fn(0.8), cfg, seed=0, ckpt_dir=tmp_path / "ckpt",
+                 device="cpu")
+    flow = result.model.predict(a, b)[0, 8:-8, 8:-8].mean(axis=(0, 1))
+    assert 1.5 < flow[0] < 5.0 and abs(flow[1]) < 0.3, flow  # rightwards, along x
+
+
+# ------------------------------------------------------------------------------------------- bad input
+
+def test_config_json_that_disagrees_with_the_weights_or_is_out_of_range_is_one_clear_error(tmp_path: Path) -> None:
+    model_dir = tmp_path / "m"
+    RAFTFlow(RAFTConfig(num_updates=2)).save_pretrained(model_dir)
+    cfg = json.loads((model_dir / "config.json").read_text())
+    cases = {"corr_radius": (4, r"weights do not fit config.json.*shapes \['raft.update_block"),  # size mismatch
+             "num_updates": (0, r"config.json: .*'num_updates'.*greater than or equal to 1"),
+             "upscale": (3, r"config.json: .*'upscale'"),
+             "preset": ("huge", r"config.json: .*'preset'")}
+    video = tmp_path / "v.mp4"
+    _write_video(video, [texture(64, t) for t in range(3)])
+    for key, (value, message) in cases.items():
+        (model_dir / "config.json").write_text(json.dumps({**cfg, key: value}))
+        with pytest.raises(ArtifactError, match=message):
+            RAFTFlow.from_pretrained(model_dir)
+        result = CliRunner().invoke(app, ["flow", str(video), "--out", str(tmp_path / "out"), "--model",
+                                          str(model_dir)])
+        lines = result.output.strip().splitlines()
+        assert result.exit_code == 2 and lines[-1].startswith("error: ") and "Traceback" not in result.output
+        assert not (tmp_path / "out").exists()
+
+
+def test_video_that_stops_decoding_part_way_is_refused(tmp_path: Path) -> None:
+    whole = tmp_path / "whole.avi"
+    writer = cv2.VideoWriter(str(whole), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 64))
+    for t in range(20):
+        writer.write(texture(64, t))
+    writer.release()
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(whole.read_bytes()[: whole.stat().st_size // 2])  # a download that stopped half-way
+    result = CliRunner().invoke(app, ["flow", str(cut), "--out", str(tmp_path / "out"), "--estimator", "dis_fast"])
+    assert result.exit_code == 2
+    assert "cut.avi: decoding stopped after" in result.output and "of the 20 frames" in result.output
+    assert not (tmp_path / "out").exists()
+    assert run_video(whole, tmp_path / "ok", estimator="dis_fast")["frames"] == 20  # the whole file reads
+
+
+def test_a_rerun_into_the_same_out_folder_leaves_no_stale_files(tmp_path: Path) -> None:
+    long, short = tmp_path / "long.mp4", tmp_path / "short.mp4"
+    _write_video(long, [texture(64, t) for t in range(8)])
+    _write_video(short, [texture(64, t) for t in range(4)])
+    run_video(long, tmp_path / "out", estimator="dis_fast")
+    assert len(list((tmp_path / "out" / "color").glob("*.png"))) == 7
+    run_video(short, tmp_path / "out", estimator="dis_fast")
+    assert len(list((tmp_path / "out" / "color").glob("*.png"))) == 3
+    assert len(list((tmp_path / "out" / "arrows").glob("*.png"))) == 3
+
+
+def test_flow_video_out_refuses_a_folder_it_did_not_make_and_leaves_it_untouched(tmp_path: Path) -> None:
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    (clips / "holiday.mp4").write_bytes(b"precious")
+    clip = tmp_path / "clip.mp4"
+    _write_video(clip, [texture(64, t) for t in range(3)])
+    result = CliRunner().invoke(app, ["flow", str(clip), "--out", str(clips), "--estimator", "dis_fast"])
+    lines = result.output.strip().splitlines()
+    assert result.exit_code == 2 and len(lines) == 1 and lines[0].startswith(f"error: {clips}: not empty")
+    assert sorted(p.name for p in clips.iterdir()) == ["holiday.mp4"]
+    assert (clips / "holiday.mp4").read_bytes() == b"precious"
+
+
+def test_demos_without_episodes_are_refused_before_training(tmp_path: Path) -> None:
+    write_table(tmp_path / "demos" / "episodes.parquet", [], "episodes")
+    with pytest.raises(ArtifactError, match="episodes.parquet: no episodes"):
+        read_episodes(tmp_path / "demos")

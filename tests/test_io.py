@@ -1,5 +1,7 @@
 """Artifact I/O: schema rejection with a clear message, atomic writes, no pickle."""
 
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -10,8 +12,10 @@ import torch
 
 from pipeline.errors import ArtifactError
 from pipeline.io import (
+    MARKER,
     atomic_dir,
     atomic_path,
+    check_replaceable,
     load_npy,
     load_safetensors,
     read_table,
@@ -84,12 +88,49 @@ def test_npy_and_safetensors(tmp_path: Path) -> None:
 
 def test_atomic_dir_replaces_whole_or_keeps_the_old_folder(tmp_path: Path) -> None:
     out = tmp_path / "out"
-    out.mkdir()
-    (out / "old.txt").write_text("old")
-    with pytest.raises(RuntimeError), atomic_dir(out) as tmp:
+    with atomic_dir(out, "s") as tmp:  # a new folder
+        (tmp / "old.txt").write_text("old")
+    assert (out / MARKER).read_text() == "s\n"
+    with pytest.raises(RuntimeError), atomic_dir(out, "s") as tmp:
         (tmp / "new.txt").write_text("half")
         raise RuntimeError("crash mid-stage")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"] and (out / "old.txt").is_file()
-    with atomic_dir(out) as tmp:
+    with atomic_dir(out, "s") as tmp:
         (tmp / "new.txt").write_text("new")
-    assert [p.name for p in out.iterdir()] == ["new.txt"]
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "new.txt"]  # old.txt did not survive
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+@pytest.mark.parametrize("owner", [None, "other"])
+def test_atomic_dir_refuses_a_folder_it_did_not_make_and_leaves_it_untouched(tmp_path: Path, owner) -> None:
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    (clips / "holiday.mp4").write_bytes(b"precious")
+    if owner:
+        (clips / MARKER).write_text(f"{owner}\n")
+    with pytest.raises(ArtifactError, match=f"{clips}: not empty and not a folder of stage `s`"), \
+            atomic_dir(clips, "s") as tmp:
+        (tmp / "x").write_text("never swapped in")
+    assert (clips / "holiday.mp4").read_bytes() == b"precious"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["clips"]
+    file = tmp_path / "file"
+    file.write_text("a file")
+    with pytest.raises(ArtifactError, match="is not a folder"):
+        check_replaceable(file, "s")
+    (tmp_path / "empty").mkdir()
+    check_replaceable(tmp_path / "empty", "s")  # an empty folder may be filled
+
+
+@pytest.mark.parametrize("stage", ["world", "demos", "flow"])
+def test_every_stage_refuses_an_out_folder_it_did_not_make_before_any_work(tmp_path: Path, stage: str) -> None:
+    """`langvideo flow --out ~/clips` (the VIDEO argument forgotten) must not train and then wipe ~/clips."""
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    (clips / "holiday.mp4").write_bytes(b"precious")
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-m", "pipeline", stage, "--out", str(clips), "--reports",
+                           str(tmp_path / "reports")], cwd=root, capture_output=True, text=True)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and lines[0].startswith(f"error: {clips}: not empty"), lines
+    assert sorted(p.name for p in clips.iterdir()) == ["holiday.mp4"] and not (tmp_path / "reports").exists()
+    assert (clips / "holiday.mp4").read_bytes() == b"precious"

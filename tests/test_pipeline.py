@@ -1,7 +1,9 @@
 """End to end: `dvc repro` on CI-sized params in a temporary copy of the repository.
 
 Checks the stage order, that an unchanged repro does nothing, that a forced rerun gives the same
-hashes in dvc.lock (byte-identical outputs), and that `dvc exp run -S ...` runs a variant.
+hashes in dvc.lock (byte-identical outputs), that bytecode never makes a stage look changed, that a code
+edit retrains instead of resuming the old checkpoint, and that `dvc exp run -S ...` runs a variant.
+The params are the fixture's own (params.yaml) with only the sizes shrunk, so the real augmentation path runs.
 """
 
 import json
@@ -14,8 +16,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-CI_PARAMS = {
-    "seed": 0,
+from pipeline.config import merge
+
+CI_SIZES = {  # overrides of params.yaml: sizes only; every other setting (augmentation included) is the fixture's
     "world": {"num_videos": 6, "num_frames": 8, "size": 64, "max_objects": 2},
     "demos": {"tasks": ["button-press-topdown-v3", "handle-press-v3"], "cameras": ["corner"],
               "train_seeds": {"start": 0, "stop": 1}, "eval_seeds": {"start": 1000, "stop": 1001},
@@ -24,10 +27,17 @@ CI_PARAMS = {
              "model": {"num_updates": 4}, "eval_pairs": 8, "demos": {"offset": 4}},
 }
 SKIP = {".venv", ".git", "data", "models", "reports", "results", "dvclive", ".pytest_cache", ".ruff_cache"}
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+def ci_params() -> dict:
+    return merge(yaml.safe_load((ROOT / "params.yaml").read_text()), CI_SIZES)
+
+
+def _run(args: list[str], cwd: Path, bytecode: bool = False) -> subprocess.CompletedProcess:
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}", "DVC_NO_ANALYTICS": "1"}
+    if bytecode:  # as on a machine without PYTHONDONTWRITEBYTECODE
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
     proc = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True)
     assert proc.returncode == 0, f"{' '.join(args)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
     return proc
@@ -44,11 +54,12 @@ def _lock_hashes(repo: Path) -> dict[str, str]:
 def repo(tmp_path_factory: pytest.TempPathFactory) -> Path:
     src = Path(__file__).resolve().parents[1]
     dst = tmp_path_factory.mktemp("e2e") / "repo"
-    shutil.copytree(src, dst, ignore=lambda d, names: [n for n in names if Path(d) == src and n in SKIP])
+    shutil.copytree(src, dst, ignore=lambda d, names: [n for n in names if (Path(d) == src and n in SKIP)
+                                                          or n == "__pycache__"])
     for folder in ("data", "models", "reports"):
         (dst / folder).mkdir()
         (dst / folder / ".gitkeep").touch()
-    (dst / "params.yaml").write_text(yaml.safe_dump(CI_PARAMS, sort_keys=False))
+    (dst / "params.yaml").write_text(yaml.safe_dump(ci_params(), sort_keys=False))
     for cmd in (["git", "init", "-q"], ["git", "add", "-A"],
                 ["git", "-c", "user.email=ci@example.org", "-c", "user.name=ci", "commit", "-qm", "ci"]):
         _run(cmd, dst)
@@ -75,6 +86,21 @@ def test_forced_rerun_is_byte_identical(repo: Path) -> None:
         {k: v for k, v in before.items() if k.startswith(("world:", "demos:"))}
 
 
+def test_ci_params_keep_the_fixture_augmentation() -> None:
+    flow = ci_params()["flow"]
+    assert flow["max_shift"] > 0 and flow["paste_shift"] > 0 and flow["pan_fraction"] > 0
+
+
+@pytest.mark.slow
+def test_bytecode_does_not_change_any_stage(repo: Path) -> None:
+    _run([sys.executable, "-c", "import pipeline, pipeline.flow.stage, pipeline.cli"], repo, bytecode=True)
+    assert list((repo / "pipeline").rglob("*.pyc"))  # bytecode was written
+    status = _run([sys.executable, "-m", "dvc", "status"], repo)
+    assert "up to date" in status.stdout.lower(), status.stdout
+    again = _run([sys.executable, "-m", "dvc", "repro"], repo, bytecode=True)
+    assert "Running stage" not in again.stdout, again.stdout
+
+
 @pytest.mark.slow
 def test_experiment_variant_is_listed(repo: Path) -> None:
     _run(["git", "add", "-A"], repo)
@@ -82,3 +108,15 @@ def test_experiment_variant_is_listed(repo: Path) -> None:
     _run([sys.executable, "-m", "dvc", "exp", "run", "world", "-n", "more-videos", "-S", "world.num_videos=7"], repo)
     shown = _run([sys.executable, "-m", "dvc", "exp", "show", "--json"], repo)
     assert "more-videos" in shown.stdout
+
+
+@pytest.mark.slow
+def test_a_code_edit_retrains_instead_of_resuming_the_old_checkpoint(repo: Path) -> None:
+    """Runs last (it edits the copy): DVC reruns flow after a loss edit, and the model must change."""
+    _run([sys.executable, "-m", "dvc", "repro"], repo)  # the experiment above left other params in the workspace
+    before = (repo / "models" / "flow" / "model.safetensors").read_bytes()
+    loss = repo / "pipeline" / "flow" / "loss.py"
+    loss.write_text(loss.read_text().replace(".abs().sum(dim=2)", ".pow(2).sum(dim=2)"))  # L1 -> squared L2
+    rerun = _run([sys.executable, "-m", "dvc", "repro", "flow"], repo)
+    assert "flow train: 6 steps (6 in this run)" in rerun.stdout + rerun.stderr
+    assert (repo / "models" / "flow" / "model.safetensors").read_bytes() != before

@@ -8,7 +8,7 @@ import pytest
 
 from pipeline.errors import LangvideoError
 from pipeline.report import markdown_table
-from pipeline.report.keep import keep_results
+from pipeline.tiers import keep_results
 
 
 def _git(repo: Path, *args: str) -> str:

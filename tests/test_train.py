@@ -1,4 +1,4 @@
-"""The shared training loop: schedules, EMA, clipping, resume, SIGTERM, torchrun (DESIGN.md §7)."""
+"""The shared training loop: schedules, EMA, clipping, resume, SIGTERM, torchrun (docs/design.md §7)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,6 @@ from safetensors.torch import load_file
 from torch import nn
 from train_tiny import TinyMLP, make_batch, mse_loss, tiny_config
 
-from pipeline.config import TrainConfig
 from pipeline.errors import LangvideoError
 from pipeline.train import (
     clip_gradients,
@@ -30,6 +29,7 @@ from pipeline.train import (
     seed_everything,
     step_generator,
 )
+from pipeline.train.params import TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "tests" / "train_tiny.py"
@@ -300,3 +300,40 @@ def test_torchrun_two_ranks_end_identical_and_average_their_own_batches(tmp_path
     assert _result(tmp_path)["losses"][0] != ref.losses[0]  # rank 0's loss is over its own half
     for k, v in _weights(ref.model).items():
         assert torch.allclose(w0[k], v, atol=1e-5), k
+
+
+# --- resume means the same code -------------------------------------------------------------------
+
+def test_code_digest_covers_every_source_file_but_not_bytecode(tmp_path):
+    from pipeline.train.checkpoint import code_digest
+
+    pkg = tmp_path / "pipeline"
+    shutil.copytree(ROOT / "pipeline", pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    before = code_digest(pkg)
+    (pkg / "__pycache__").mkdir()
+    (pkg / "__pycache__" / "config.cpython-311.pyc").write_bytes(b"bytecode")
+    assert code_digest(pkg) == before
+    loss = pkg / "flow" / "loss.py"
+    loss.write_text(loss.read_text().replace(".abs().sum(dim=2)", ".pow(2).sum(dim=2)"))
+    assert code_digest(pkg) != before
+
+
+def test_a_finished_checkpoint_is_not_resumed_after_a_code_edit(tmp_path):
+    """DVC reruns a stage whose code changed; fit must then train afresh, not load the old finished weights."""
+    copy = tmp_path / "repo"
+    shutil.copytree(ROOT / "pipeline", copy / "pipeline", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(TINY, copy / "train_tiny.py")
+    env = {**ENV, "PYTHONPATH": str(copy)}
+    run = [sys.executable, str(copy / "train_tiny.py"), "--ckpt", str(tmp_path / "ckpt"), "--steps", "6"]
+
+    def result(out: str) -> dict:
+        subprocess.run([*run, "--out", str(tmp_path / out)], env=env, check=True, capture_output=True)
+        return json.loads((tmp_path / out / "result.json").read_text())
+
+    first = result("a")
+    assert first["resumed_from"] is None
+    assert result("b")["resumed_from"] == 6  # same code: the finished run is reused
+    optim = copy / "pipeline" / "train" / "optim.py"  # an edit to the loop's code (here: AdamW's betas)
+    optim.write_text(optim.read_text().replace("betas=cfg.betas", "betas=(0.5, 0.9)"))
+    edited = result("c")
+    assert edited["resumed_from"] is None and edited["losses"][1:] != first["losses"][1:]

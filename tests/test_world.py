@@ -1,4 +1,4 @@
-"""The shapes world (DESIGN.md §5): exact flow, occlusion, boxes, splits, QA, determinism."""
+"""The shapes world (docs/design.md §5): exact flow, occlusion, boxes, splits, QA, determinism."""
 
 from __future__ import annotations
 
@@ -9,7 +9,6 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.config import WorldConfig
 from pipeline.data.world import (
     COLORS,
     MOTIONS,
@@ -22,6 +21,7 @@ from pipeline.data.world import (
     split_of,
     video_seed,
 )
+from pipeline.data.world_params import WorldConfig
 from pipeline.errors import ArtifactError, ConfigError
 from pipeline.io import load_npy, read_table
 
@@ -235,7 +235,7 @@ def test_same_params_give_identical_bytes_and_another_seed_differs(world: Path, 
     run_world(CFG, 0, tmp_path / "again", tmp_path / "reports")
     run_world(CFG, 1, tmp_path / "other", tmp_path / "reports")
     files = sorted(p.relative_to(world) for p in world.rglob("*") if p.is_file())
-    assert len(files) == 3 + 4 * CFG.num_videos
+    assert len(files) == 3 + 4 * CFG.num_videos + 1  # tables, arrays, the stage marker
     again = sorted(p.relative_to(tmp_path / "again") for p in (tmp_path / "again").rglob("*") if p.is_file())
     assert again == files
     for rel in files:
@@ -306,6 +306,7 @@ def test_bad_fractions_and_a_foreign_output_folder_are_refused(tmp_path: Path) -
         run_world(bad, 0, tmp_path / "w", tmp_path)
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "notes.txt").write_text("keep me")
-    with pytest.raises(ArtifactError, match="not a shapes-world folder"):
+    with pytest.raises(ArtifactError, match="not a folder of stage `world`"):
         run_world(CFG, 0, tmp_path / "mine", tmp_path)
     assert (tmp_path / "mine" / "notes.txt").read_text() == "keep me"
+

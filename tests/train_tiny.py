@@ -17,8 +17,8 @@ import torch
 from safetensors.torch import save_file
 from torch import nn
 
-from pipeline.config import TrainConfig
 from pipeline.train import fit, seed_everything
+from pipeline.train.params import TrainConfig
 
 DIM, BATCH = 8, 16
 TRUE_W = torch.linspace(-1.0, 1.0, DIM)  # y = x·w + 0.3·sin(2x₀) + noise: mostly linear, quick to fit

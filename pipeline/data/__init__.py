@@ -1,1 +1,1 @@
-"""Fixture data: the procedural shapes world and MetaWorld expert demos (DESIGN.md §5)."""
+"""Fixture data: the procedural shapes world and MetaWorld expert demos (docs/design.md §5)."""

@@ -1,4 +1,4 @@
-"""Stage `demos`: MetaWorld expert rollouts with RGB, metric depth, segmentation, actions (DESIGN.md §3, §5).
+"""Stage `demos`: MetaWorld expert rollouts with RGB, metric depth, segmentation, actions (docs/design.md §3, §5).
 
 Every (task, camera, train seed) is one episode, rolled out by the scripted expert and rendered in
 spawned worker processes (one OpenGL context each). Outputs under out_dir:
@@ -21,8 +21,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from pipeline.config import DemosConfig
 from pipeline.data import metaworld as mw
+from pipeline.data.demos_params import DemosConfig
+from pipeline.errors import LangvideoError
 from pipeline.io import atomic_dir, save_npy, write_json, write_table
 from pipeline.report import markdown_table, write_report
 
@@ -170,15 +171,15 @@ def _report(cfg: DemosConfig, results: list[dict[str, Any]], wall_s: float) -> t
     return metrics, md
 
 
-def run_demos(cfg: DemosConfig, seed: int, out_dir: Path, reports_dir: Path) -> dict:
-    """Stage entry point. `seed` is unused: the env seeds are the train_seeds themselves and the expert is
+def run_demos(cfg: DemosConfig, out_dir: Path, reports_dir: Path) -> dict:
+    """Stage entry point. No params seed: the env seeds are the train_seeds themselves and the expert is
     deterministic, so MetaWorld seed s here is seed s of the AVDC protocol."""
     t0 = time.perf_counter()
     specs = episode_specs(cfg)  # rejects unknown tasks and cameras before any process starts
     out_dir = Path(out_dir)
     results: list[dict[str, Any]] = []
-    ctx = mp.get_context("spawn")  # no fork after an OpenGL context exists (DESIGN.md §3)
-    with atomic_dir(out_dir) as partial:  # built aside, swapped in when complete
+    ctx = mp.get_context("spawn")  # no fork after an OpenGL context exists (docs/design.md §3)
+    with atomic_dir(out_dir, "demos") as partial:  # built aside, swapped in when complete
         (partial / "episodes").mkdir()
         jobs = [(s, str(partial / "episodes"), cfg.keep_failed) for s in specs]
         # a worker that dies (e.g. in the GL driver) raises BrokenProcessPool here instead of hanging
@@ -190,6 +191,10 @@ def run_demos(cfg: DemosConfig, seed: int, out_dir: Path, reports_dir: Path) -> 
                 bar.update()
                 bar.set_postfix(success=f"{sum(x['episode']['success'] for x in results)}/{len(results)}")
         kept = [r for r in results if r["kept"]]
+        if not kept:  # nothing for the flow and LangToMo stages to learn from: fail instead of an empty folder
+            raise LangvideoError(f"demos: the expert failed all {len(results)} episodes ({', '.join(cfg.tasks)} × "
+                             f"{', '.join(cfg.cameras)} × seeds {cfg.train_seeds.start}..{cfg.train_seeds.stop - 1})"
+                             "; raise demos.max_steps, add train_seeds, or set demos.keep_failed: true")
         write_table(partial / "episodes.parquet", [r["episode"] for r in kept], "episodes")
         write_table(partial / "steps.parquet",
                     {k: [v for r in kept for v in r["steps"][k]] for k in results[0]["steps"]}, "steps")

@@ -1,8 +1,8 @@
-"""MetaWorld v3 environments: construction, cameras, rendering, segmentation by name, experts (DESIGN.md §3).
+"""MetaWorld v3 environments: construction, cameras, rendering, segmentation by name, experts (docs/design.md §3).
 
 Used by the `demos` stage and, unchanged, by closed-loop evaluation, so that both see the same
 seeds, cameras and render settings. Import diffusers (if a caller needs it) before this module:
-the other order crashed with a segmentation fault (DESIGN.md §3).
+the other order crashed with a segmentation fault (docs/design.md §3).
 """
 
 from __future__ import annotations
@@ -156,7 +156,7 @@ def segmentation_lut(model: mujoco.MjModel, object_name: str) -> np.ndarray:
 
 
 def make_env(task: str, camera: str, seed: int, resolution: int) -> MetaWorldEnv:
-    """Build `task` with object and goal positions drawn from `seed` alone (DESIGN.md §3)."""
+    """Build `task` with object and goal positions drawn from `seed` alone (docs/design.md §3)."""
     check_task(task)
     check_camera(camera)
     env = ALL_V3_ENVIRONMENTS[task](render_mode="rgb_array", camera_name=camera, width=resolution,
@@ -185,7 +185,7 @@ _current: dict[str, Any] = {"model": None, "renderer": None}
 
 
 def make_renderer(model: mujoco.MjModel, resolution: int) -> mujoco.Renderer:
-    """The fast render settings, identical for data collection and evaluation (DESIGN.md §3)."""
+    """The fast render settings, identical for data collection and evaluation (docs/design.md §3)."""
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, resolution)
     model.vis.global_.offheight = max(model.vis.global_.offheight, resolution)
     renderer = mujoco.Renderer(model, resolution, resolution)
@@ -219,7 +219,7 @@ def close_renderer() -> None:
 def render(menv: MetaWorldEnv, flip: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(rgb uint8 HxWx3, depth float32 HxW metres along the optical axis, seg uint8 HxW) now.
 
-    flip=True turns the frame upside down (np.flipud) into AVDC's orientation (DESIGN.md §3).
+    flip=True turns the frame upside down (np.flipud) into AVDC's orientation (docs/design.md §3).
     Pixels that see no geometry read the far clipping distance (about 117 m in these scenes).
     """
     r = renderer_for(menv)

@@ -1,4 +1,4 @@
-"""The procedural shapes world (DESIGN.md §5): textured shapes on a static textured background, one
+"""The procedural shapes world (docs/design.md §5): textured shapes on a static textured background, one
 motion program per video (its action label), and exact ground truth read from the generator's own state.
 
 Coordinates: pixel (x, y) covers [x, x+1) × [y, y+1) and is sampled at its centre (x + 0.5, y + 0.5).
@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from pipeline.config import WorldConfig
+from pipeline.data.world_params import WorldConfig
 from pipeline.data.world_qa import CATEGORIES, COLORS, MOTIONS, caption, make_qa
-from pipeline.errors import ArtifactError, ConfigError
+from pipeline.errors import ConfigError
 from pipeline.io import atomic_dir, save_npy, write_table
 from pipeline.report import markdown_table, write_report
 
@@ -302,16 +302,8 @@ def boxes_from_masks(masks: np.ndarray, num_objects: int) -> tuple[np.ndarray, n
 
 # ------------------------------------------------------------------------------ stage
 
-def _check_out(out_dir: Path) -> None:
-    """Refuse to replace a folder that is not a world (a mistyped --out must not be wiped)."""
-    if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())) \
-            and not (out_dir / "videos.parquet").is_file():
-        raise ArtifactError(f"{out_dir}: exists and is not a shapes-world folder (no videos.parquet); "
-                            "pass an empty or new --out folder")
-
-
 def _report(metrics: dict[str, Any]) -> str:
-    md = "# Shapes world (DESIGN.md §5)\n\n"
+    md = "# Shapes world (docs/design.md §5)\n\n"
     md += markdown_table(["split", "videos"], [[s, metrics["splits"][s]] for s in SPLITS])
     md += "\n" + markdown_table(["motion program", "videos"], sorted(metrics["motions"].items()))
     md += "\n" + markdown_table(["qtype", "QA items"], sorted(metrics["qtypes"].items()))
@@ -328,10 +320,9 @@ def run_world(cfg: WorldConfig, seed: int, out_dir: Path, reports_dir: Path) -> 
                           "leaves no training videos; make their sum less than 1")
     start = time.perf_counter()
     out_dir = Path(out_dir)
-    _check_out(out_dir)
     videos, objects, qa = [], [], []
     flow_sum, moving, occluded, pixels = 0.0, 0, 0, 0
-    with atomic_dir(out_dir) as tmp:  # no partial outputs: the folder appears whole or not at all
+    with atomic_dir(out_dir, "world") as tmp:  # no partial outputs: the folder appears whole or not at all
         for sub in ("frames", "flow_gt", "occlusion", "masks"):
             (tmp / sub).mkdir()
         for index in tqdm(range(cfg.num_videos), desc="world", unit="video"):

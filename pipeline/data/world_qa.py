@@ -1,4 +1,4 @@
-"""The language of the shapes world (DESIGN.md §5): its vocabulary, captions and question-answer items.
+"""The language of the shapes world (docs/design.md §5): its vocabulary, captions and question-answer items.
 
 Every QA item has exactly 5 candidates, and the answer's position is uniform, drawn from the video seed.
 """

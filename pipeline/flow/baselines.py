@@ -1,4 +1,4 @@
-"""Classical baselines in the same harness: OpenCV DIS presets and Farnebäck (DESIGN.md §6 Flow)."""
+"""Classical baselines in the same harness: OpenCV DIS presets and Farnebäck (docs/design.md §6 Flow)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ CLASSICAL = (*DIS_PRESETS, "farneback")
 
 
 def _gray(frame: np.ndarray) -> np.ndarray:
-    # DIS needs C-contiguous 8-bit grey images (DESIGN.md §3)
+    # DIS needs C-contiguous 8-bit grey images (docs/design.md §3)
     return np.ascontiguousarray(cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY))
 
 

@@ -1,4 +1,4 @@
-"""RAFT-style flow model configuration, saved as config.json beside model.safetensors (DESIGN.md §1, §6)."""
+"""RAFT-style flow model configuration, saved as config.json beside model.safetensors (docs/design.md §1, §6)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,10 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from pipeline.config import FlowModelConfig
+from pydantic import ValidationError
+
 from pipeline.errors import ArtifactError
+from pipeline.flow.params import FlowModelConfig
 
 STRIDE = 8  # torchvision's RAFT feature/context encoders downsample by 8 (fixed in RAFT.forward)
 
@@ -25,12 +27,14 @@ class RAFTConfig:
     upscale: int = 1               # frames enlarged this many times before RAFT, flow shrunk back after
 
     def __post_init__(self) -> None:
-        if self.preset not in ("small", "large"):
-            raise ArtifactError(f"RAFTConfig: preset '{self.preset}' is not 'small' or 'large'")
-        if not 1 <= self.corr_levels <= 4:
-            raise ArtifactError(f"RAFTConfig: corr_levels {self.corr_levels} is outside 1..4")
-        if self.upscale not in (1, 2, 4, 8):
-            raise ArtifactError(f"RAFTConfig: upscale {self.upscale} is not 1, 2, 4 or 8")
+        # the same rules as params.yaml's flow.model: a hand-edited config.json gets the params' checks
+        try:
+            FlowModelConfig.model_validate(asdict(self), strict=True)
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            key = ".".join(str(p) for p in first["loc"])
+            raise ArtifactError(f"RAFTConfig: bad value for '{key}': {first['msg']} (got {first.get('input')!r})"
+                                ) from None
 
     @property
     def min_size(self) -> int:
@@ -56,7 +60,10 @@ class RAFTConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ArtifactError(f"{where}: unknown keys {unknown}; a RAFT config has {sorted(known)}")
-        return cls(**data)
+        try:
+            return cls(**data)
+        except ArtifactError as exc:
+            raise ArtifactError(f"{where}: {exc}; fix it or retrain the flow model (dvc repro flow)") from None
 
     @classmethod
     def from_json(cls, path: str | Path) -> RAFTConfig:

@@ -1,4 +1,4 @@
-"""Frame pairs with exact ground-truth flow from the shapes world (data/world, DESIGN.md §5)."""
+"""Frame pairs with exact ground-truth flow from the shapes world (data/world, docs/design.md §5)."""
 
 from __future__ import annotations
 

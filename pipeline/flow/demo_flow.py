@@ -34,7 +34,13 @@ def episode_flow(rgb: np.ndarray, k: int, estimate: Estimator) -> np.ndarray:
 
 
 def read_episodes(demos_dir: Path) -> list[dict[str, Any]]:
-    return read_table(Path(demos_dir) / "episodes.parquet", "episodes").to_pylist()
+    """The demo episodes to flow; none at all is an error (the demos stage keeps only successful ones)."""
+    path = Path(demos_dir) / "episodes.parquet"
+    episodes = read_table(path, "episodes").to_pylist()
+    if not episodes:
+        raise ArtifactError(f"{path}: no episodes, so there is no demo flow to make; rerun the demos stage "
+                            "with more demos.train_seeds or demos.keep_failed: true")
+    return episodes
 
 
 def run_demo_flows(episodes: list[dict[str, Any]], demos_dir: Path, out_dir: Path, k: int,
@@ -44,7 +50,7 @@ def run_demo_flows(episodes: list[dict[str, Any]], demos_dir: Path, out_dir: Pat
     The folder is built beside out_dir and swapped in when complete: no partial outputs, no stale files.
     """
     index: list[dict[str, Any]] = []
-    with atomic_dir(out_dir) as partial:
+    with atomic_dir(out_dir, "flow") as partial:
         for ep in tqdm(episodes, desc=f"demo flow k={k}", unit="episode"):
             eid = ep["episode_id"]
             path = demos_dir / "episodes" / eid / "rgb.npy"

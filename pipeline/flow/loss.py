@@ -1,4 +1,4 @@
-"""RAFT's sequence loss over the GRU updates (RAFT eq. 7, DESIGN.md §6 Flow: γ = 0.8)."""
+"""RAFT's sequence loss over the GRU updates (RAFT eq. 7, docs/design.md §6 Flow: γ = 0.8)."""
 
 from __future__ import annotations
 

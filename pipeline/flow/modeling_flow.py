@@ -1,4 +1,4 @@
-"""The RAFT-style estimator: torchvision's RAFT with fewer correlation levels for 64 px frames (DESIGN §6)."""
+"""The RAFT-style estimator: torchvision's RAFT with fewer correlation levels for 64 px frames (docs/design.md §6)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from torchvision.models.optical_flow.raft import CorrBlock, MaskPredictor
 from pipeline.errors import ArtifactError
 from pipeline.flow.configuration_flow import RAFTConfig
 from pipeline.io import load_safetensors, save_safetensors, write_json
+from pipeline.train.device import autocast
 
 CONFIG_NAME, WEIGHTS_NAME = "config.json", "model.safetensors"
 HIDDEN = {"small": 96, "large": 128}  # GRU hidden sizes of raft_small / raft_large
@@ -56,8 +57,10 @@ class RAFTFlow(nn.Module):
     @torch.no_grad()
     def predict(self, frames1: np.ndarray, frames2: np.ndarray, batch_size: int = 16,
                 bf16: bool = False) -> np.ndarray:
-        """(B, H, W, 3) uint8 pairs -> (B, H, W, 2) float32 flow of the last update, any H and W."""
+        """(B, H, W, 3) uint8 pairs -> (B, H, W, 2) float32 flow of the last update, any H and W; runs on the
+        model's device (move it there first, e.g. make_estimator(..., device=))."""
         self.eval()
+        device = next(self.parameters()).device
         b, h, w, _ = frames1.shape
         # replicate-pad up to a multiple of 8 and at least the pyramid's minimum side, then crop back
         m = self.config.multiple
@@ -65,12 +68,12 @@ class RAFTFlow(nn.Module):
         pw = max(-(-w // m) * m, self.config.min_size) - w
         out = np.empty((b, h, w, 2), np.float32)
         for s in range(0, b, batch_size):
-            pair = [torch.from_numpy(np.ascontiguousarray(f[s:s + batch_size])).permute(0, 3, 1, 2).float()
-                    for f in (frames1, frames2)]
+            pair = [torch.from_numpy(np.ascontiguousarray(f[s:s + batch_size])).to(device).permute(0, 3, 1, 2)
+                    .float() for f in (frames1, frames2)]
             pair = [F.pad(x, (0, pw, 0, ph), mode="replicate") if ph or pw else x for x in pair]
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            with autocast(device, bf16):
                 flow = self(*pair)[-1]
-            out[s:s + batch_size] = flow.float()[:, :, :h, :w].permute(0, 2, 3, 1).numpy()
+            out[s:s + batch_size] = flow.float()[:, :, :h, :w].permute(0, 2, 3, 1).cpu().numpy()
         return out
 
     def save_pretrained(self, model_dir: str | Path) -> None:
@@ -83,9 +86,14 @@ class RAFTFlow(nn.Module):
         model_dir = Path(model_dir)
         model = cls(RAFTConfig.from_json(model_dir / CONFIG_NAME))
         state = load_safetensors(model_dir / WEIGHTS_NAME)
-        missing, unexpected = model.load_state_dict(state, strict=False)
-        if missing or unexpected:
+        expected = model.state_dict()
+        missing = [k for k in expected if k not in state]
+        unexpected = [k for k in state if k not in expected]
+        resized = [f"{k} {tuple(state[k].shape)} vs {tuple(v.shape)}" for k, v in expected.items()
+                   if k in state and state[k].shape != v.shape]
+        if missing or unexpected or resized:  # checked here: load_state_dict would raise a multi-line traceback
             raise ArtifactError(f"{model_dir / WEIGHTS_NAME}: weights do not fit {CONFIG_NAME} "
-                                f"(missing {missing[:3]}, unexpected {unexpected[:3]}); "
-                                "retrain the flow model")
+                                f"(missing {missing[:3]}, unexpected {unexpected[:3]}, shapes {resized[:2]}); "
+                                "the two files come from different models: retrain the flow model")
+        model.load_state_dict(state)
         return model.eval()

@@ -8,7 +8,6 @@ from typing import Any
 
 import torch
 
-from pipeline.config import FlowConfig
 from pipeline.errors import ConfigError
 from pipeline.flow.baselines import CLASSICAL
 from pipeline.flow.configuration_flow import RAFTConfig
@@ -18,8 +17,11 @@ from pipeline.flow.estimators import make_estimator
 from pipeline.flow.evaluate import eval_indices, score_methods, write_comparisons
 from pipeline.flow.loss import mean_epe, sequence_loss
 from pipeline.flow.modeling_flow import RAFTFlow
+from pipeline.flow.params import FlowConfig
+from pipeline.io import atomic_dir, check_replaceable
 from pipeline.report import markdown_table, write_report
 from pipeline.train import TrainResult, fit
+from pipeline.train.device import resolve_device, set_deterministic
 
 RAFT_EVAL_BATCH = 16  # pairs per RAFT forward pass in evaluation and demo flows
 
@@ -49,15 +51,15 @@ def _fingerprint(cfg: FlowConfig, train: WorldPairs) -> dict[str, Any]:
     return {"flow": flow, "data": train.fingerprint()}
 
 
-def train_raft(cfg: FlowConfig, seed: int, train: WorldPairs, ckpt_dir: Path, live_dir: Path | None
-               ) -> tuple[RAFTFlow, TrainResult]:
+def train_raft(cfg: FlowConfig, seed: int, train: WorldPairs, ckpt_dir: Path, live_dir: Path | None,
+               device: str = "auto") -> tuple[RAFTFlow, TrainResult]:
     """Train a fresh model with the shared loop (pans during the first pan_fraction of the steps)."""
     torch.manual_seed(seed)  # the initial weights
     model = RAFTFlow(RAFTConfig.from_params(cfg.model))
     pan_steps = round(cfg.pan_fraction * cfg.train.steps)
     batch_fn = train.batch_fn(cfg.train.batch_size, cfg.crop, cfg.max_shift, pan_steps, cfg.paste_shift)
     result = fit(model, batch_fn, flow_loss_fn(cfg.gamma), cfg.train, seed=seed, ckpt_dir=ckpt_dir,
-                 live_dir=live_dir, desc="flow train", fingerprint=_fingerprint(cfg, train))
+                 live_dir=live_dir, desc="flow train", fingerprint=_fingerprint(cfg, train), device=device)
     return (result.ema or result.model).eval(), result
 
 
@@ -81,18 +83,24 @@ def _markdown(methods: dict[str, dict[str, Any]], resolution: tuple[int, int], p
 
 
 def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model_dir: Path, out_dir: Path,
-             reports_dir: Path, ckpt_dir: Path) -> dict[str, Any]:
+             reports_dir: Path, ckpt_dir: Path, device: str = "auto", deterministic: bool = True) -> dict[str, Any]:
     world_dir, demos_dir, model_dir, out_dir = map(Path, (world_dir, demos_dir, model_dir, out_dir))
     reports_dir, ckpt_dir = Path(reports_dir), Path(ckpt_dir)
+    # validate every input and output before the long work starts
+    for folder in (out_dir, model_dir):
+        check_replaceable(folder, "flow")
     train, test = WorldPairs(world_dir, "train"), WorldPairs(world_dir, "test")
     _check_crop(cfg, RAFTConfig.from_params(cfg.model), train.size)
-    episodes = read_episodes(demos_dir)  # validate every input before the long work starts
+    episodes = read_episodes(demos_dir)
+    resolve_device(device)
+    set_deterministic(deterministic)
 
-    model, result = train_raft(cfg, seed, train, ckpt_dir, reports_dir / "train" / "flow")
-    model.save_pretrained(model_dir)
+    model, result = train_raft(cfg, seed, train, ckpt_dir, reports_dir / "train" / "flow", device)
+    with atomic_dir(model_dir, "flow") as partial:
+        model.save_pretrained(partial)
 
-    estimators = {"raft": make_estimator("raft", model, RAFT_EVAL_BATCH),
-                  "raft_bf16": make_estimator("raft", model, RAFT_EVAL_BATCH, bf16=True),
+    estimators = {"raft": make_estimator("raft", model, RAFT_EVAL_BATCH, device=device),
+                  "raft_bf16": make_estimator("raft", model, RAFT_EVAL_BATCH, bf16=True, device=device),
                   **{name: make_estimator(name) for name in CLASSICAL}}
     idx = eval_indices(test, cfg.eval_pairs)
     held_out = test.gather(idx)

@@ -12,7 +12,9 @@ from tqdm import tqdm
 from pipeline.errors import ArtifactError, ConfigError
 from pipeline.flow.estimators import make_estimator
 from pipeline.flow.viz import color_wheel, draw_arrows, flow_to_rgb, write_png
-from pipeline.io import atomic_path, save_npy, write_json
+from pipeline.io import atomic_dir, atomic_path, check_replaceable, save_npy, write_json
+
+STAGE = "flow-video"  # the marker of folders `langvideo flow VIDEO --out` makes
 
 
 def read_video(path: Path, max_side: int = 0, max_frames: int = 0) -> tuple[np.ndarray, float]:
@@ -25,6 +27,7 @@ def read_video(path: Path, max_side: int = 0, max_frames: int = 0) -> tuple[np.n
             raise ArtifactError(f"{path}: cannot open as a video (corrupt or unsupported format); "
                                 "re-encode it, e.g. `ffmpeg -i IN -c:v libx264 OUT.mp4`")
         fps = cap.get(cv2.CAP_PROP_FPS) or 0.0
+        declared = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))  # from the container; <= 0 when it does not say
         frames = []
         while not max_frames or len(frames) < max_frames:
             ok, bgr = cap.read()
@@ -38,6 +41,10 @@ def read_video(path: Path, max_side: int = 0, max_frames: int = 0) -> tuple[np.n
             frames.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
     finally:
         cap.release()
+    wanted = min(declared, max_frames) if max_frames else declared
+    if 0 < len(frames) < wanted:  # a flow of the readable prefix would pass for the whole video
+        raise ArtifactError(f"{path}: decoding stopped after {len(frames)} of the {declared} frames the file "
+                            "declares (truncated or corrupt); re-encode or re-download it")
     if len(frames) < 2:
         raise ArtifactError(f"{path}: {len(frames)} readable frame(s); a flow needs at least 2 "
                             "(the file is corrupt, empty or not a video)")
@@ -60,17 +67,19 @@ def write_mp4(path: Path, frames: list[np.ndarray], fps: float) -> None:
 
 def run_video(video: Path, out_dir: Path, estimator: str = "raft",
               model_dir: Path | None = Path("models/flow"), offset: int = 1, max_side: int = 256,
-              max_frames: int = 0) -> dict[str, Any]:
+              max_frames: int = 0, device: str = "auto") -> dict[str, Any]:
     """Flow x_t -> x_{t+offset} of every frame: flow.npy (T−offset, H, W, 2) float16, PNGs and MP4s.
 
     Writes out_dir/flow.npy, color/NNNN.png, arrows/NNNN.png, flow_color.mp4, flow_arrows.mp4, wheel.png
-    and summary.json. Flow is in pixels of the (possibly shrunk) frames.
+    and summary.json, as one folder swapped in whole (no PNGs of an earlier, longer video survive). Flow is in
+    pixels of the (possibly shrunk) frames.
     """
     video, out_dir = Path(video), Path(out_dir)
     if offset < 1:
         raise ConfigError(f"--offset {offset}: must be at least 1")
+    check_replaceable(out_dir, STAGE)
     frames, fps = read_video(video, max_side, max_frames)
-    estimate = make_estimator(estimator, model_dir if estimator == "raft" else None)
+    estimate = make_estimator(estimator, model_dir if estimator == "raft" else None, device=device)
     if offset >= len(frames):
         raise ConfigError(f"--offset {offset}: {video} has only {len(frames)} frames")
     n = len(frames) - offset
@@ -83,19 +92,19 @@ def run_video(video: Path, out_dir: Path, estimator: str = "raft",
     step = max(8, min(frames.shape[1:3]) // 16)
     upscale = max(1, 256 // max(frames.shape[1:3]))
     color, arrows = [], []
-    for t in range(n):
-        color.append(flow_to_rgb(flows[t], scale))
-        arrows.append(draw_arrows(frames[t], flows[t], step=step, upscale=upscale, gain=step / (2 * scale)))
-        write_png(out_dir / "color" / f"{t:04d}.png", color[-1])
-        write_png(out_dir / "arrows" / f"{t:04d}.png", arrows[-1])
-    write_mp4(out_dir / "flow_color.mp4", color, fps)
-    write_mp4(out_dir / "flow_arrows.mp4", arrows, fps)
-    write_png(out_dir / "wheel.png", color_wheel(128))
-    save_npy(out_dir / "flow.npy", flows.astype(np.float16))
-    summary = {"video": str(video), "frames": len(frames), "pairs": n, "offset": offset,
-               "estimator": estimator,
-               "size": list(frames.shape[1:3]), "color_scale_px": scale,
-               "mean_magnitude_px": float(magnitude.mean())}
-    write_json(out_dir / "summary.json", summary)
+    with atomic_dir(out_dir, STAGE) as partial:
+        for t in range(n):
+            color.append(flow_to_rgb(flows[t], scale))
+            arrows.append(draw_arrows(frames[t], flows[t], step=step, upscale=upscale, gain=step / (2 * scale)))
+            write_png(partial / "color" / f"{t:04d}.png", color[-1])
+            write_png(partial / "arrows" / f"{t:04d}.png", arrows[-1])
+        write_mp4(partial / "flow_color.mp4", color, fps)
+        write_mp4(partial / "flow_arrows.mp4", arrows, fps)
+        write_png(partial / "wheel.png", color_wheel(128))
+        save_npy(partial / "flow.npy", flows.astype(np.float16))
+        summary = {"video": str(video), "frames": len(frames), "pairs": n, "offset": offset,
+                   "estimator": estimator, "size": list(frames.shape[1:3]), "color_scale_px": scale,
+                   "mean_magnitude_px": float(magnitude.mean())}
+        write_json(partial / "summary.json", summary)
     print(f"flow: {n} pairs of {video.name} ({frames.shape[2]}×{frames.shape[1]}, {estimator}) -> {out_dir}")
     return summary

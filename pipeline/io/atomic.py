@@ -1,4 +1,4 @@
-"""Atomic writers: write to a temporary name beside the target, then rename (DESIGN.md §7)."""
+"""Atomic writers: write to a temporary name beside the target, then rename (docs/design.md §7)."""
 
 from __future__ import annotations
 
@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 import torch
 from safetensors.torch import save_file
+
+from pipeline.errors import ArtifactError
 
 
 @contextmanager
@@ -29,19 +31,49 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
             tmp.unlink()
 
 
-@contextmanager
-def atomic_dir(path: str | Path) -> Iterator[Path]:
-    """Yield an empty folder beside `path`; on success it replaces `path` whole, on error it is removed."""
+MARKER = ".langvideo-stage"  # in every folder a stage makes: the stage's name, so it may replace that folder
+
+
+def check_replaceable(path: str | Path, stage: str) -> None:
+    """Refuse, with one line naming the folder, to replace anything but a missing or empty folder or one that
+    `stage` made itself (its marker file names the stage); call it before the long work, atomic_dir calls it
+    again before the swap."""
     path = Path(path)
+    if not path.exists() and not path.is_symlink():
+        return
+    if not path.is_dir() or path.is_symlink():
+        raise ArtifactError(f"{path}: exists and is not a folder; stage `{stage}` writes a folder there, so "
+                            "pass a new or empty output folder")
+    if not any(path.iterdir()):
+        return
+    marker = path / MARKER
+    owner = marker.read_text().strip() if marker.is_file() else None
+    if owner != stage:
+        made_by = f"made by stage `{owner}`" if owner else f"has no {MARKER} marker"
+        raise ArtifactError(f"{path}: not empty and not a folder of stage `{stage}` ({made_by}); it is left "
+                            "untouched: pass a new or empty output folder, or delete this one yourself")
+
+
+@contextmanager
+def atomic_dir(path: str | Path, stage: str) -> Iterator[Path]:
+    """Yield an empty folder beside `path` holding the stage's marker; on success it replaces `path` whole,
+    on error it is removed. Only a folder that check_replaceable(path, stage) allows is ever replaced."""
+    path = Path(path)
+    check_replaceable(path, stage)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    old = path.with_name(f".{path.name}.{os.getpid()}.old")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
+    (tmp / MARKER).write_text(f"{stage}\n")
     try:
         yield tmp
-        shutil.rmtree(path, ignore_errors=True)
+        check_replaceable(path, stage)  # it may have appeared or changed while the stage ran
+        if path.exists():
+            os.replace(path, old)  # two renames: a kill between them leaves the old folder aside, never a mix
         os.replace(tmp, path)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def save_npy(path: str | Path, array: np.ndarray) -> None:

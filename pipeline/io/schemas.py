@@ -1,4 +1,4 @@
-"""Every artifact table's pyarrow schema, defined once (DESIGN.md §5, §7)."""
+"""Every artifact table's pyarrow schema, defined once (docs/design.md §5, §7)."""
 
 import pyarrow as pa
 

@@ -1,4 +1,4 @@
-"""The shared training loop: seeding, DDP, checkpoint/resume, EMA, schedules, dvclive (DESIGN.md §7)."""
+"""The shared training loop: seeding, DDP, checkpoint/resume, EMA, schedules, dvclive (docs/design.md §7)."""
 
 from pipeline.train.checkpoint import run_hash
 from pipeline.train.ema import ema_update, make_ema

@@ -1,4 +1,4 @@
-"""Checkpoints of the shared loop: weights as safetensors, the rest in state.pt, no pickle (DESIGN.md §7).
+"""Checkpoints of the shared loop: weights as safetensors, the rest in state.pt, no pickle (docs/design.md §7).
 
 Layout of ckpt_dir: model-<step>.safetensors, ema-<step>.safetensors (when EMA is on) and state.pt, which
 names them. state.pt is written last, so it is the commit point: a kill at any moment leaves either the
@@ -17,18 +17,29 @@ import torch
 from safetensors.torch import load_model, save_file
 from torch import nn
 
-from pipeline.config import TrainConfig
 from pipeline.errors import ArtifactError
 from pipeline.io import atomic_path
+from pipeline.train.params import TrainConfig
 
 STATE = "state.pt"
 FORMAT = 2  # 2: the dvclive rows (log) are part of the state
 NOT_HASHED = {"checkpoint_every", "log_every", "num_workers"}  # they do not change the loss curve
+PACKAGE = Path(__file__).resolve().parents[1]  # the `pipeline` package whose code a run hash covers
+
+
+def code_digest(package: Path = PACKAGE) -> str:
+    """sha256 of every .py file of the package (path and bytes): a checkpoint resumes only under the same
+    code, so an edit that makes DVC rerun a stage trains afresh instead of loading the old weights."""
+    h = hashlib.sha256()
+    for file in sorted(package.rglob("*.py")):
+        h.update(file.relative_to(package).as_posix().encode() + b"\0" + file.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
 
 
 def run_hash(cfg: TrainConfig, seed: int, model: nn.Module, world_size: int = 1,
              fingerprint: Any = None) -> str:
-    """Identity of a run: cfg + seed + model class and parameter shapes + world size + the caller's extras."""
+    """Identity of a run: cfg + seed + model class and parameter shapes + world size + the caller's extras +
+    the package's code (code_digest)."""
     spec = {
         "cfg": cfg.model_dump(mode="json", exclude=NOT_HASHED),
         "seed": seed,
@@ -36,6 +47,7 @@ def run_hash(cfg: TrainConfig, seed: int, model: nn.Module, world_size: int = 1,
         "shapes": [[k, list(v.shape), str(v.dtype)] for k, v in model.state_dict().items()],
         "world_size": world_size,
         "fingerprint": fingerprint,
+        "code": code_digest(),
     }
     return hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -110,7 +122,8 @@ def load_checkpoint(ckpt_dir: Path, run_id: str, model: nn.Module, ema: nn.Modul
             other = state.get("run_hash") if isinstance(state, dict) else None
             fmt = state.get("format") if isinstance(state, dict) else None
             print(f"{ckpt_dir}: ignoring a checkpoint of another run (hash {other} format {fmt}, this run "
-                  f"{run_id} format {FORMAT}); it will be overwritten", flush=True)
+                  f"{run_id} format {FORMAT}: code, params, data or shapes differ); training afresh, it will be "
+                  "overwritten", flush=True)
         return None
     for kind, module in (("model", model), ("ema", ema)):
         if module is None:

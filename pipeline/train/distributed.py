@@ -8,6 +8,8 @@ from dataclasses import dataclass
 import torch
 import torch.distributed as dist
 
+from pipeline.train.device import dist_backend
+
 
 @dataclass(frozen=True)
 class DistEnv:
@@ -37,7 +39,7 @@ def init_distributed(device: torch.device) -> DistEnv:
         torch.cuda.set_device(local_rank)  # before the group forms, so nccl binds each rank to its own GPU
     owns = not dist.is_initialized()
     if owns:
-        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+        dist.init_process_group(dist_backend(device))
     return DistEnv(rank=rank, world_size=world_size, local_rank=local_rank, owns_group=owns)
 
 

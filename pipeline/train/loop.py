@@ -1,4 +1,4 @@
-"""fit(): the one training loop every stage reuses (DESIGN.md §7 "Training").
+"""fit(): the one training loop every stage reuses (docs/design.md §7 "Training").
 
 Data is a pure function of the step, batch_fn(step, generator(seed, step, rank)), and everything else a
 step depends on (weights, optimiser, schedule, EMA, RNG states, loss history) is in the checkpoint, so a
@@ -23,13 +23,14 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
-from pipeline.config import TrainConfig
 from pipeline.errors import LangvideoError
 from pipeline.train.checkpoint import load_checkpoint, run_hash, save_checkpoint
+from pipeline.train.device import autocast, resolve_device
 from pipeline.train.distributed import DistEnv, all_gather_text, all_reduce_sum, init_distributed
 from pipeline.train.ema import ema_update, make_ema
 from pipeline.train.live import log_step, open_live
 from pipeline.train.optim import clip_gradients, make_optimizer, make_scheduler
+from pipeline.train.params import TrainConfig
 from pipeline.train.seeding import (
     GLOBAL_STREAM,
     derive_seed,
@@ -96,11 +97,6 @@ def to_device(batch: Any, device: torch.device) -> Any:
     return batch
 
 
-def _device_of(model: nn.Module) -> torch.device:
-    tensor = next(model.parameters(), None)
-    return tensor.device if tensor is not None else torch.device("cpu")
-
-
 class _SigtermFlag:
     """While active, SIGTERM only sets `requested`; the loop then finishes its step, saves and exits 143."""
 
@@ -127,7 +123,7 @@ def _train_step(net: nn.Module, model: nn.Module, ema: nn.Module | None, batch: 
                 optimizer: torch.optim.Optimizer, scheduler: torch.optim.lr_scheduler.LRScheduler,
                 cfg: TrainConfig, device: torch.device) -> dict[str, float]:
     """Forward (optionally under bf16 autocast), backward, clip, AdamW step, schedule step, EMA update."""
-    with torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
+    with autocast(device, cfg.bf16):
         out = loss_fn(net, batch)
     if not isinstance(out, Mapping) or "loss" not in out:
         got = list(out) if isinstance(out, Mapping) else type(out).__name__
@@ -146,24 +142,24 @@ def _train_step(net: nn.Module, model: nn.Module, ema: nn.Module | None, batch: 
 
 def fit(model: nn.Module, batch_fn: BatchFn, loss_fn: LossFn, cfg: TrainConfig, *, seed: int,
         ckpt_dir: Path, live_dir: Path | None = None, desc: str = "train",
-        fingerprint: Any = None) -> TrainResult:
-    """Train `model` for cfg.steps AdamW steps and return it, resuming from ckpt_dir when it holds a
-    checkpoint of the same run.
+        fingerprint: Any = None, device: str | torch.device = "auto") -> TrainResult:
+    """Train `model` for cfg.steps AdamW steps on `device` and return it, resuming from ckpt_dir when it holds
+    a checkpoint of the same run (same code, params, data and shapes: checkpoint.run_hash).
 
     batch_fn(step, g) builds the batch of `step` from the CPU generator g (seeded from seed, step, rank);
-    fit moves its tensors to the model's device. loss_fn(model, batch) returns {"loss": scalar, ...other
+    fit moves its tensors to the device. loss_fn(model, batch) returns {"loss": scalar, ...other
     scalar metrics}; it must call model(...) (under torchrun that is the DDP wrapper, whose forward
     synchronises gradients). `fingerprint` (JSON-able, optional) joins the checkpoint hash: pass what
-    else defines the run (the stage's own params), so a changed stage never resumes a stale checkpoint.
+    else defines the run (the stage's own params, a digest of its data), so a changed stage never resumes
+    a stale checkpoint. `device`: the `device` param (auto: CUDA when present; under torchrun each rank
+    takes cuda:LOCAL_RANK, with nccl; gloo on CPU).
     cfg.batch_size is for batch_fn to read (fit never builds batches itself); cfg.num_workers > 0 runs
     batch_fn in forked DataLoader workers, with the same batches as in-process.
     SIGTERM: the current step finishes, a checkpoint is written, SystemExit(143) is raised.
     """
-    device = _device_of(model)
+    device = resolve_device(device)
     env = init_distributed(device)
-    if env.enabled and device.type == "cuda":
-        device = torch.device("cuda", env.local_rank)  # one GPU per rank
-        model.to(device)
+    model.to(device)
     try:
         return _fit(model, batch_fn, loss_fn, cfg, seed, Path(ckpt_dir), live_dir, desc, fingerprint, env,
                     device)

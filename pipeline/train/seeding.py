@@ -1,4 +1,4 @@
-"""Seeds and RNG state: every random stream of a run derives from the params seed (DESIGN.md §7)."""
+"""Seeds and RNG state: every random stream of a run derives from the params seed (docs/design.md §7)."""
 
 from __future__ import annotations
 

@@ -1,19 +1,33 @@
-"""Keep a tier's reports in git (results/<tier>/) with the command and commit that produced them."""
+"""Tier tools: the `dvc exp run -S` overrides of a tier file, and keeping a tier's reports in git
+(results/<tier>/) with the command and commit that produced them (docs/design.md §2)."""
 
 from __future__ import annotations
 
+import json
+import shlex
 import shutil
 import subprocess
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
+from pipeline.config import flatten, read_yaml
 from pipeline.errors import LangvideoError
 from pipeline.io.atomic import write_json
 
 
 def _git(*args: str) -> str:
     return subprocess.run(["git", *args], capture_output=True, text=True, check=False).stdout.strip()
+
+
+def tier_args(tier: Path, params: Path = Path("params.yaml")) -> str:
+    """The `-S ++key=value` words that apply a tier file to `dvc exp run`, shell-quoted (for xargs)."""
+    from pipeline.params import load_all_params
+
+    load_all_params(params, tier)  # validate the merged params before DVC sees them
+    # values are written as JSON, which DVC parses as YAML; `++` (Hydra: add or override) also sets the keys
+    # that params.yaml leaves at their defaults
+    return " ".join(f"-S {shlex.quote(f'++{k}={json.dumps(v)}')}" for k, v in flatten(read_yaml(tier)).items())
 
 
 def keep_results(tier: str, reports_dir: Path, dest: Path) -> list[Path]:

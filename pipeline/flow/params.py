@@ -1,0 +1,57 @@
+"""Params of stage `flow`: the RAFT-style estimator, its training and the demo flows (docs/design.md §6 Flow)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from pipeline.config import Deterministic, Device, Section, Seed, StageParams
+from pipeline.train.params import TrainConfig
+
+
+class FlowModelConfig(Section):
+    """RAFT-style estimator built from torchvision's RAFT class (docs/design.md §6 Flow); config.json of a
+    saved model holds these same fields and is validated by this model too."""
+
+    preset: Literal["small", "large"] = Field("small", description="raft_small or raft_large widths")
+    corr_levels: int = Field(3, ge=1, le=4, description="correlation pyramid levels (4 needs ≥128 px)")
+    corr_radius: int = Field(3, ge=1, le=4, description="correlation lookup radius")
+    num_updates: int = Field(12, ge=1, le=64, description="GRU refinement iterations")
+    convex_upsample: bool = Field(False, description="learned convex upsampling of the 1/8 flow (RAFT §3.3); "
+                                  "false: bilinear, as torchvision's raft_small")
+    upscale: Literal[1, 2, 4, 8] = Field(1, description="enlarge frames this many times before RAFT, for a "
+                                         "finer 1/8 grid on small frames; costs upscale² in time")
+
+
+class FlowDemosConfig(Section):
+    """Flow of every demo episode for LangToMo (§6.5.2)."""
+
+    offset: int = Field(8, ge=1, description="frame offset k between x_i and x_{i+k}")
+    estimator: Literal["raft", "dis_ultrafast", "dis_fast", "dis_medium", "farneback"] = "raft"
+    bf16: bool = Field(False, description="run the raft estimator under bf16 autocast (reports/flow.json "
+                       "scores both precisions as raft and raft_bf16)")
+
+
+class FlowConfig(Section):
+    model: FlowModelConfig = FlowModelConfig()
+    train: TrainConfig = TrainConfig(steps=300, batch_size=8, lr=4e-4, weight_decay=1e-4)
+    gamma: float = Field(0.8, gt=0, le=1, description="sequence loss decay γ")
+    crop: int = Field(64, ge=32, description="training crop size in pixels")
+    max_shift: int = Field(0, ge=0, description="pan x_{t+1} by up to this many whole pixels in training "
+                           "(the flow stays exact); 0 disables")
+    pan_fraction: float = Field(0.8, ge=0, le=1, description="share of the training steps, from the start, "
+                                "that pan (shrinking from max_shift to 0); later steps use the pairs as is")
+    paste_shift: int = Field(0, ge=0, description="paste a training object into every sample, moved by up to "
+                             "this many whole pixels (exact flow, FlyingChairs-style); 0 disables")
+    eval_pairs: int = Field(0, ge=0, description="held-out frame pairs to score; 0 means all")
+    demos: FlowDemosConfig = FlowDemosConfig()
+
+
+class FlowParams(StageParams):
+    """What stage `flow` reads from params.yaml."""
+
+    seed: Seed = 0
+    device: Device = "auto"
+    deterministic: Deterministic = True
+    flow: FlowConfig = FlowConfig()

@@ -1,0 +1,25 @@
+"""Every section of params.yaml in one model, for tools (`langvideo tier-args`) and tests; a stage reads its
+own `<Stage>Params` instead (pipeline/config.py), so this file is a dependency of no stage."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pipeline.config import Deterministic, Device, Seed, StageParams, load_params
+from pipeline.data.demos_params import DemosConfig
+from pipeline.data.world_params import WorldConfig
+from pipeline.flow.params import FlowConfig
+
+
+class Params(StageParams):
+    seed: Seed = 0
+    device: Device = "auto"
+    deterministic: Deterministic = True
+    world: WorldConfig = WorldConfig()
+    demos: DemosConfig = DemosConfig()
+    flow: FlowConfig = FlowConfig()
+
+
+def load_all_params(path: str | Path = "params.yaml", overrides: str | Path | None = None) -> Params:
+    """Every section of params.yaml, validated (optionally merged with a tier file)."""
+    return load_params(path, Params, overrides)

@@ -1,0 +1,86 @@
+"""The `device` and `deterministic` params: device choice, backend, autocast, determinism and the smoke bench."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from torch import nn
+
+from pipeline.errors import ConfigError
+from pipeline.flow.configuration_flow import RAFTConfig
+from pipeline.flow.estimators import make_estimator
+from pipeline.flow.modeling_flow import RAFTFlow
+from pipeline.train.device import autocast, dist_backend, resolve_device, set_deterministic
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_auto_is_the_cpu_without_cuda_and_cuda_is_refused_there() -> None:
+    if torch.cuda.is_available():  # a GPU machine: auto takes the GPU of this rank
+        assert resolve_device("auto") == torch.device("cuda", 0)
+        return
+    assert resolve_device("auto") == torch.device("cpu") == resolve_device("cpu")
+    for name in ("cuda", "cuda:0"):
+        with pytest.raises(ConfigError, match=f"device '{name}': this machine has no CUDA device"):
+            resolve_device(name)
+    with pytest.raises(ConfigError, match="not auto, cpu, cuda or cuda:N"):
+        resolve_device("tpu")
+
+
+def test_on_a_gpu_machine_each_torchrun_rank_takes_its_own_gpu(monkeypatch: pytest.MonkeyPatch) -> None:
+    # no GPU here: the two CUDA queries are stood in for, the choice logic itself is what runs
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 2)
+    monkeypatch.setenv("LOCAL_RANK", "1")
+    assert resolve_device("auto") == torch.device("cuda", 1) == resolve_device("cuda")
+    assert resolve_device("cuda:0") == torch.device("cuda", 0)
+    with pytest.raises(ConfigError, match="cuda:2 does not exist"):
+        resolve_device("cuda:2")
+    assert dist_backend(torch.device("cuda", 1)) == "nccl" and dist_backend(torch.device("cpu")) == "gloo"
+
+
+def test_autocast_follows_the_device_and_the_bf16_switch() -> None:
+    x = torch.randn(4, 4)
+    with autocast(torch.device("cpu"), True):
+        assert (x @ x).dtype == torch.bfloat16
+    with autocast(torch.device("cpu"), False):
+        assert (x @ x).dtype == torch.float32
+
+
+def test_deterministic_switch() -> None:
+    try:
+        set_deterministic(True)
+        assert torch.are_deterministic_algorithms_enabled() and not torch.backends.cudnn.benchmark
+        set_deterministic(False)
+        assert not torch.are_deterministic_algorithms_enabled()
+    finally:
+        set_deterministic(False)
+
+
+def test_device_param_reaches_fit_and_predict(tmp_path: Path) -> None:
+    from train_tiny import TinyMLP, make_batch, mse_loss, tiny_config
+
+    from pipeline.train import fit
+
+    result = fit(TinyMLP(), make_batch, mse_loss, tiny_config(2), seed=0, ckpt_dir=tmp_path, device="cpu")
+    assert next(result.model.parameters()).device.type == "cpu"
+    model = RAFTFlow(RAFTConfig(num_updates=1))
+    estimate = make_estimator("raft", model, device="cpu")
+    frames = torch.zeros(1, 64, 64, 3, dtype=torch.uint8).numpy()
+    assert estimate(frames, frames).shape == (1, 64, 64, 2)
+    if not torch.cuda.is_available():
+        with pytest.raises(ConfigError, match="no CUDA device"):
+            fit(nn.Linear(8, 1), make_batch, mse_loss, tiny_config(1), seed=0, ckpt_dir=tmp_path / "c",
+                device="cuda")
+
+
+def test_device_smoke_bench_runs_every_model_and_prints_its_table() -> None:
+    proc = subprocess.run([sys.executable, "bench/device_smoke.py", "--device", "cpu", "--steps", "2", "--pairs",
+                           "2", "--skip-paper"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = [line for line in proc.stdout.splitlines() if line.startswith("| flow raft")]
+    assert len(rows) == 1 and "| cpu |" in rows[0]
