@@ -1,6 +1,13 @@
 # Stage order of docs/design.md §1. Each stage lists exactly the params it reads, the code it can import
 # (`python -m pipeline STAGE` runs pipeline/commands/STAGE.py alone; tests/test_deps.py checks these lists
-# against the static import graph), and its outs.
+# against the static import graph), and its outs. Reports, figures and training curves are `cache: false`
+# outputs committed to git, so every revision and experiment carries its own (README "Compare variants");
+# wall times and speeds vary run to run, so they live apart in reports/timings/ (no lock entry).
+metrics:
+  - reports/timings/world.json
+  - reports/timings/demos.json
+  - reports/timings/flow.json
+
 stages:
   world:
     cmd: python -m pipeline world
@@ -78,12 +85,14 @@ stages:
       - data/flow
       - reports/flow.md:
           cache: false
-      - reports/plots/flow:
-          cache: false
     metrics:
       - reports/flow.json:
           cache: false
+      - reports/train/flow/metrics.json:
+          cache: false
     plots:
+      - reports/plots/flow:  # compare_*.png: frame, ground truth and every method's flow and EPE map
+          cache: false
       - reports/train/flow/plots/metrics:
           x: step
           cache: false

@@ -36,15 +36,15 @@ def keep_results(tier: str, reports_dir: Path, dest: Path) -> list[Path]:
         raise LangvideoError(f"{reports_dir}: no reports to keep; run the pipeline first (make {tier})")
     dest.mkdir(parents=True, exist_ok=True)
     kept = [Path(shutil.copy2(p, dest / p.name)) for p in files]
-    plots = reports_dir / "plots"
-    if plots.is_dir():
-        shutil.copytree(plots, dest / "plots", dirs_exist_ok=True)
+    for sub in ("plots", "timings", "train"):  # figures, wall times and speeds, training curves
+        if (reports_dir / sub).is_dir():
+            shutil.copytree(reports_dir / sub, dest / sub, dirs_exist_ok=True)
     write_json(dest / "provenance.json", {
         "tier": tier,
         "commit": _git("rev-parse", "HEAD"),
-        # `dvc exp run -S` itself rewrites params.yaml and dvc.lock: only other edits make the tree dirty
+        # `dvc exp run -S` itself rewrites params.yaml, dvc.lock and the reports: only other edits make it dirty
         "dirty": bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".",
-                           ":(exclude)params.yaml", ":(exclude)dvc.lock")),
+                           ":(exclude)params.yaml", ":(exclude)dvc.lock", ":(exclude)reports")),
         "command": f"make {tier}",
         "overrides": f"configs/{tier}.yaml",
         "argv": sys.argv,

@@ -178,7 +178,8 @@ def test_tiny_run_tables_and_arrays(tiny_runs):
         assert np.float32(reward) == np.float32(s["reward"]) and success == s["success"]
     assert metrics["episodes_attempted"] == 2 and metrics["episodes_kept"] == 1 and metrics["frames"] == n + 1
     assert metrics["success_rate"] == {"button-press-topdown-v3": 0.0, "handle-press-v3": 1.0}
-    assert metrics["success_overall"] == 0.5 and metrics["render_fps"] > 0
+    assert metrics["success_overall"] == 0.5
+    assert json.loads((base / "a" / "reports" / "timings" / "demos.json").read_text())["render_fps"] > 0
     report = json.loads((base / "a" / "reports" / "demos.json").read_text())
     assert report["cameras"] == ["corner"] and report["resolution"] == 32
     assert "| handle-press-v3 |" in (base / "a" / "reports" / "demos.md").read_text()

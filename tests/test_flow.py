@@ -318,8 +318,10 @@ def test_stage_report_scores_every_method(stage: dict) -> None:
     assert set(report["methods"]) == {"raft", "raft_bf16", "dis_ultrafast", "dis_fast", "dis_medium",
                                       "farneback"}
     for m in report["methods"].values():
-        assert set(m) >= {"epe", "epe_objects", "epe_background", "outliers", "fps"}
-        assert m["epe"] >= 0 and 0 <= m["outliers"] <= 1 and m["fps"] > 0
+        assert set(m) == {"epe", "epe_objects", "epe_background", "outliers"}  # speeds live in the timings
+        assert m["epe"] >= 0 and 0 <= m["outliers"] <= 1
+    timings = json.loads((root / "reports" / "timings" / "flow.json").read_text())
+    assert set(timings["fps"]) == set(report["methods"]) and min(timings["fps"].values()) > 0
     assert report["resolution"] == [64, 64] and report["train_steps"] == 40
     md = (root / "reports" / "flow.md").read_text()
     assert "| raft |" in md and "| dis_medium |" in md

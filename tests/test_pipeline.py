@@ -6,6 +6,8 @@ edit retrains instead of resuming the old checkpoint, and that `dvc exp run -S .
 The params are the fixture's own (params.yaml) with only the sizes shrunk, so the real augmentation path runs.
 """
 
+import csv
+import io
 import json
 import os
 import shutil
@@ -44,10 +46,14 @@ def _run(args: list[str], cwd: Path, bytecode: bool = False) -> subprocess.Compl
 
 
 def _lock_hashes(repo: Path) -> dict[str, str]:
-    """md5 of every data output in dvc.lock (reports are left out: they carry wall times)."""
+    """md5 of every output in dvc.lock: data, models, reports, figures and curves (timings are no outputs)."""
     lock = yaml.safe_load((repo / "dvc.lock").read_text())
     return {f"{stage}:{out['path']}": out["md5"] for stage, body in lock["stages"].items()
-            for out in body.get("outs", []) if out["path"].startswith("data/")}
+            for out in body.get("outs", [])}
+
+
+def _git(repo: Path, *args: str) -> str:
+    return _run(["git", "-c", "user.email=ci@example.org", "-c", "user.name=ci", *args], repo).stdout
 
 
 @pytest.fixture(scope="module")
@@ -60,10 +66,12 @@ def repo(tmp_path_factory: pytest.TempPathFactory) -> Path:
         (dst / folder).mkdir()
         (dst / folder / ".gitkeep").touch()
     (dst / "params.yaml").write_text(yaml.safe_dump(ci_params(), sort_keys=False))
-    for cmd in (["git", "init", "-q"], ["git", "add", "-A"],
-                ["git", "-c", "user.email=ci@example.org", "-c", "user.name=ci", "commit", "-qm", "ci"]):
-        _run(cmd, dst)
+    _git(dst, "init", "-q")
+    _git(dst, "add", "-A")
+    _git(dst, "commit", "-qm", "ci")
     _run([sys.executable, "-m", "dvc", "repro"], dst)
+    _git(dst, "add", "-A")  # dvc.lock with the reports, figures and curves it describes, as main carries them
+    _git(dst, "commit", "-qm", "baseline")
     return dst
 
 
@@ -77,13 +85,13 @@ def test_repro_builds_every_stage_in_order(repo: Path) -> None:
 
 
 @pytest.mark.slow
-def test_forced_rerun_is_byte_identical(repo: Path) -> None:
+def test_forced_rerun_is_byte_identical_and_leaves_git_clean_but_for_timings(repo: Path) -> None:
     before = _lock_hashes(repo)
-    _run([sys.executable, "-m", "dvc", "repro", "-f", "-s", "world"], repo)
-    _run([sys.executable, "-m", "dvc", "repro", "-f", "-s", "demos"], repo)
-    after = _lock_hashes(repo)
-    assert {k: v for k, v in after.items() if k.startswith(("world:", "demos:"))} == \
-        {k: v for k, v in before.items() if k.startswith(("world:", "demos:"))}
+    assert any(k.startswith("flow:reports/") for k in before) and any(k.startswith("flow:models/") for k in before)
+    _run([sys.executable, "-m", "dvc", "repro", "-f"], repo)
+    assert _lock_hashes(repo) == before
+    changed = [line[3:] for line in _git(repo, "status", "--porcelain").splitlines()]
+    assert changed and all(path.startswith("reports/timings/") for path in changed), changed
 
 
 def test_ci_params_keep_the_fixture_augmentation() -> None:
@@ -101,13 +109,36 @@ def test_bytecode_does_not_change_any_stage(repo: Path) -> None:
     assert "Running stage" not in again.stdout, again.stdout
 
 
+def _epe_column(rows: list[dict[str, str]]) -> str:
+    (column,) = [c for c in rows[0] if c.endswith("methods.raft.epe")]
+    return column
+
+
 @pytest.mark.slow
-def test_experiment_variant_is_listed(repo: Path) -> None:
-    _run(["git", "add", "-A"], repo)
-    _run(["git", "-c", "user.email=ci@example.org", "-c", "user.name=ci", "commit", "-qm", "lock"], repo)
-    _run([sys.executable, "-m", "dvc", "exp", "run", "world", "-n", "more-videos", "-S", "world.num_videos=7"], repo)
-    shown = _run([sys.executable, "-m", "dvc", "exp", "show", "--json"], repo)
-    assert "more-videos" in shown.stdout
+def test_experiments_carry_their_metrics_and_plots(repo: Path, tmp_path: Path) -> None:
+    """`dvc exp run -S` then `dvc exp show` / `dvc metrics diff` / `dvc plots diff` compare the revisions."""
+    _git(repo, "checkout", "-q", "--", "reports/timings")  # the forced rerun above changed only the timings
+    _run([sys.executable, "-m", "dvc", "exp", "run", "-n", "more-videos", "-S", "world.num_videos=8"], repo)
+    shown = _run([sys.executable, "-m", "dvc", "exp", "show", "--csv"], repo).stdout
+    rows = list(csv.DictReader(io.StringIO(shown)))
+    epe = _epe_column(rows)
+    baseline = [r for r in rows if r["typ"] == "baseline" and r["rev"] != "workspace"]  # the branch's commit
+    experiment = [r for r in rows if r["Experiment"] == "more-videos"]
+    assert baseline and experiment, shown
+    for row in (*baseline, *experiment):
+        assert float(row[epe]) >= 0, (row["rev"], row[epe])  # a number, not "!" or empty
+    diff = _run([sys.executable, "-m", "dvc", "metrics", "diff", "HEAD", "more-videos"], repo).stdout
+    assert "methods.raft.epe" in diff and "videos" in diff, diff
+    out = tmp_path / "plots"
+    plots = _run([sys.executable, "-m", "dvc", "plots", "diff", "HEAD", "more-videos", "--json", "-o", str(out)],
+                 repo).stdout
+    data = json.loads(plots)["data"]
+    curves = [k for k in data if "loss.tsv" in k]
+    images = [k for k in data if k.endswith(".png")]
+    assert curves and images, list(data)
+    for key in (*curves, *images):  # both revisions rendered
+        revisions = {r for item in data[key] for r in item.get("revisions", [item.get("revision")])}
+        assert {"HEAD", "more-videos"} <= revisions, (key, data[key])
 
 
 @pytest.mark.slow

@@ -27,18 +27,24 @@ def repo(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     (reports / "flow.json").write_text('{"epe": 0.1}')
     (reports / "flow.md").write_text("# Flow\n")
     (reports / "plots" / "flow" / "a.png").write_bytes(b"png")
+    (reports / "timings").mkdir()
+    (reports / "timings" / "flow.json").write_text('{"fps": 3}')
     monkeypatch.chdir(tmp_path)
     return tmp_path
 
 
 def test_keep_results_copies_reports_and_plots_with_the_commit(repo: Path) -> None:
-    # dvc exp run -S rewrites params.yaml and dvc.lock: the tree still counts as clean
+    # dvc exp run -S rewrites params.yaml, dvc.lock and the git-tracked reports: the tree still counts as clean
+    _git(repo, "add", "reports")
+    _git(repo, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "reports")
+    (repo / "reports" / "flow.json").write_text('{"epe": 0.2}')
     (repo / "params.yaml").write_text("a: 2\n")
     (repo / "dvc.lock").write_text("changed\n")
     kept = keep_results("quality", repo / "reports", repo / "results" / "quality")
     dest = repo / "results" / "quality"
     assert sorted(p.name for p in kept) == ["flow.json", "flow.md"]
     assert (dest / "plots" / "flow" / "a.png").read_bytes() == b"png"
+    assert (dest / "timings" / "flow.json").read_text() == '{"fps": 3}'
     prov = json.loads((dest / "provenance.json").read_text())
     assert prov["commit"] == _git(repo, "rev-parse", "HEAD").strip()
     assert prov["dirty"] is False and prov["command"] == "make quality"

@@ -139,7 +139,9 @@ def _work(args: tuple[EpisodeSpec, str, bool]) -> dict[str, Any]:
         mw.close_renderer()  # free the GL context before the next model (and before the worker exits)
 
 
-def _report(cfg: DemosConfig, results: list[dict[str, Any]], wall_s: float) -> tuple[dict[str, Any], str]:
+def _report(cfg: DemosConfig, results: list[dict[str, Any]], wall_s: float
+            ) -> tuple[dict[str, Any], str, dict[str, float]]:
+    """The stage's metrics and markdown (the same for the same params) and its timings (which vary)."""
     eps = [r["episode"] for r in results]
     kept = [r for r in results if r["kept"]]
     rendered = sum(r["frames"] for r in results)
@@ -150,9 +152,10 @@ def _report(cfg: DemosConfig, results: list[dict[str, Any]], wall_s: float) -> t
         "episodes_attempted": len(eps), "episodes_kept": len(kept), "frames": sum(r["frames"] for r in kept),
         "frames_rendered": rendered, "success_rate": rate,
         "success_overall": float(np.mean([e["success"] for e in eps])),
-        "render_fps": rendered / render_s if render_s > 0 else 0.0,  # RGB + depth + seg a frame, one process
-        "wall_s": round(wall_s, 2), "resolution": cfg.resolution, "cameras": list(cfg.cameras),
+        "resolution": cfg.resolution, "cameras": list(cfg.cameras),
     }
+    timings = {"render_fps": rendered / render_s if render_s > 0 else 0.0,  # RGB + depth + seg a frame, a process
+               "wall_s": round(wall_s, 2), "workers": cfg.workers}
     rows = []
     for t, v in per_task.items():
         steps = [e["first_success_step"] + 1 for e in v if e["success"]]
@@ -163,12 +166,11 @@ def _report(cfg: DemosConfig, results: list[dict[str, Any]], wall_s: float) -> t
     md = (f"# demos: MetaWorld expert rollouts\n\n"
           f"{len(eps)} episodes ({len(cfg.tasks)} tasks × cameras {', '.join(cfg.cameras)} × train seeds "
           f"{cfg.train_seeds.start}..{cfg.train_seeds.stop - 1}), {cfg.resolution}² px, {len(kept)} kept, "
-          f"{metrics['frames']} frames. Expert success {metrics['success_overall']:.3f} overall; render "
-          f"{metrics['render_fps']:.0f} frames/s a process (RGB + depth + segmentation); wall {wall_s:.0f} s "
-          f"on {cfg.workers} workers.\n\n"
+          f"{metrics['frames']} frames. Expert success {metrics['success_overall']:.3f} overall. Render speed "
+          "and wall time: timings/demos.json.\n\n"
           + markdown_table(headers, rows)
           + f"\nFailed episodes: {', '.join(failed) if failed else 'none'}.\n")
-    return metrics, md
+    return metrics, md, timings
 
 
 def run_demos(cfg: DemosConfig, out_dir: Path, reports_dir: Path) -> dict:
@@ -198,9 +200,9 @@ def run_demos(cfg: DemosConfig, out_dir: Path, reports_dir: Path) -> dict:
         write_table(partial / "episodes.parquet", [r["episode"] for r in kept], "episodes")
         write_table(partial / "steps.parquet",
                     {k: [v for r in kept for v in r["steps"][k]] for k in results[0]["steps"]}, "steps")
-    metrics, md = _report(cfg, results, time.perf_counter() - t0)
-    write_report(reports_dir, "demos", metrics, md)
+    metrics, md, timings = _report(cfg, results, time.perf_counter() - t0)
+    write_report(reports_dir, "demos", metrics, md, timings)
     print(f"demos: {metrics['episodes_kept']}/{metrics['episodes_attempted']} episodes kept, "
           f"{metrics['frames']} frames, expert success {metrics['success_overall']:.3f}, "
-          f"{metrics['render_fps']:.0f} render frames/s, {metrics['wall_s']:.0f} s")
+          f"{timings['render_fps']:.0f} render frames/s, {timings['wall_s']:.0f} s")
     return metrics

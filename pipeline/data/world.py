@@ -308,7 +308,7 @@ def _report(metrics: dict[str, Any]) -> str:
     md += "\n" + markdown_table(["motion program", "videos"], sorted(metrics["motions"].items()))
     md += "\n" + markdown_table(["qtype", "QA items"], sorted(metrics["qtypes"].items()))
     keys = ["videos", "frames", "objects", "qa_items", "mean_flow_moving_px", "moving_fraction",
-            "occluded_fraction", "seconds"]
+            "occluded_fraction"]
     md += "\n" + markdown_table(["statistic", "value"], [[k, metrics[k]] for k in keys])
     return md
 
@@ -357,11 +357,12 @@ def run_world(cfg: WorldConfig, seed: int, out_dir: Path, reports_dir: Path) -> 
         "motions": dict(sorted(Counter(v["motion"] for v in videos).items())),
         "qtypes": dict(sorted(Counter(q["qtype"] for q in qa).items())),
         "mean_flow_moving_px": flow_sum / max(moving, 1), "moving_fraction": moving / max(pixels, 1),
-        "occluded_fraction": occluded / max(pixels, 1), "seconds": round(time.perf_counter() - start, 2),
+        "occluded_fraction": occluded / max(pixels, 1),
     }
-    write_report(reports_dir, "world", metrics, _report(metrics))
+    seconds = time.perf_counter() - start
+    write_report(reports_dir, "world", metrics, _report(metrics), timings={"seconds": round(seconds, 2)})
     n_split = "/".join(str(metrics["splits"][s]) for s in SPLITS)
     print(f"world: {len(videos)} videos ({n_split} train/val/test), {len(qa)} QA items, "
           f"mean |flow| {metrics['mean_flow_moving_px']:.2f} px on moving pixels, "
-          f"{metrics['seconds']:.1f} s -> {out_dir}")
+          f"{seconds:.1f} s -> {out_dir}")
     return metrics

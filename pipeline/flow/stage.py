@@ -65,17 +65,17 @@ def train_raft(cfg: FlowConfig, seed: int, train: WorldPairs, ckpt_dir: Path, li
 
 def _markdown(methods: dict[str, dict[str, Any]], resolution: tuple[int, int], pairs: int,
               summary: dict[str, Any]) -> str:
-    rows = [[name, m["epe"], m["epe_objects"], m["epe_background"], 100 * m["outliers"], m["fps"], "—"]
+    rows = [[name, m["epe"], m["epe_objects"], m["epe_background"], 100 * m["outliers"], "—"]
             for name, m in methods.items()]
-    table = markdown_table(["method", "EPE (px)", "EPE objects", "EPE background", "outliers (%)", "frames/s",
-                            "thesis"], rows)
+    table = markdown_table(["method", "EPE (px)", "EPE objects", "EPE background", "outliers (%)", "thesis"], rows)
     h, w = resolution
     return (f"# Flow\n\nHeld-out shapes-world test split: {pairs} frame pairs at {h}×{w}, EPE over "
-            "non-occluded pixels; outlier = EPE > 3 px and > 5 % of |flow|. RAFT frames/s with batches of "
-            f"{RAFT_EVAL_BATCH} pairs, the classical methods one pair at a time, all in this run. The thesis "
-            "reports no flow-estimator figures (it uses RAFT as given), so its column is empty.\n\n"
-            f"{table}\nRAFT-style model: {summary['train_steps']} training steps in "
-            f"{summary['train_seconds']:.0f} s; lower EPE than every classical baseline: "
+            "non-occluded pixels; outlier = EPE > 3 px and > 5 % of |flow|. The thesis reports no flow-estimator "
+            "figures (it uses RAFT as given), so its column is empty. Frames/s of every method, measured in the "
+            f"same run (RAFT in batches of {RAFT_EVAL_BATCH} pairs, the classical methods one pair at a time), "
+            "and the training time are in timings/flow.json: they change from run to run, this file does not."
+            f"\n\n{table}\nRAFT-style model: {summary['train_steps']} training steps; lower EPE than every "
+            "classical baseline: "
             f"{'yes' if summary['raft_beats_baselines'] else 'no'}. "
             f"Demo flows: {summary['demos']['episodes']} episodes, {summary['demos']['rows']} frames, offset "
             f"k = {summary['demos']['offset']}, estimator {summary['demos']['estimator']}.\n\n"
@@ -105,18 +105,20 @@ def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model
     idx = eval_indices(test, cfg.eval_pairs)
     held_out = test.gather(idx)
     methods, flows = score_methods(estimators, held_out)
+    timings = {"fps": {name: m.pop("fps") for name, m in methods.items()}, "train_seconds": result.seconds,
+               "train_resumed_from": result.resumed_from}
     shown = {k: v for k, v in flows.items() if k != "raft_bf16"}  # bf16 looks the same: one RAFT column
     write_comparisons(reports_dir / "plots" / "flow", held_out, shown)
 
     demo_method = "raft_bf16" if cfg.demos.estimator == "raft" and cfg.demos.bf16 else cfg.demos.estimator
     demos = run_demo_flows(episodes, demos_dir, out_dir, cfg.demos.offset, estimators[demo_method])
-    summary = {"train_steps": result.steps, "train_seconds": result.seconds,
+    summary = {"train_steps": result.steps,
                "final_loss": result.losses[-1] if result.losses else None,
                "demos": {**demos, "estimator": demo_method}}
     best = min(CLASSICAL, key=lambda n: methods[n]["epe"])
     summary["raft_beats_baselines"] = methods["raft"]["epe"] < methods[best]["epe"]
     metrics = {"methods": methods, "resolution": list(test.size), "eval_pairs": len(idx), **summary}
-    write_report(reports_dir, "flow", metrics, _markdown(methods, test.size, len(idx), summary))
+    write_report(reports_dir, "flow", metrics, _markdown(methods, test.size, len(idx), summary), timings)
     print(f"flow: RAFT EPE {methods['raft']['epe']:.3f} px vs best baseline {best} "
           f"{methods[best]['epe']:.3f} px on {len(idx)} pairs; {demos['rows']} demo frames -> {out_dir}")
     return metrics
