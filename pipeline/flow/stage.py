@@ -52,7 +52,7 @@ def _fingerprint(cfg: FlowConfig, train: WorldPairs) -> dict[str, Any]:
 
 
 def train_raft(cfg: FlowConfig, seed: int, train: WorldPairs, ckpt_dir: Path, live_dir: Path | None,
-               device: str = "auto") -> tuple[RAFTFlow, TrainResult]:
+               device: str | torch.device = "auto") -> tuple[RAFTFlow, TrainResult]:
     """Train a fresh model with the shared loop (pans during the first pan_fraction of the steps)."""
     torch.manual_seed(seed)  # the initial weights
     model = RAFTFlow(RAFTConfig.from_params(cfg.model))
@@ -83,7 +83,8 @@ def _markdown(methods: dict[str, dict[str, Any]], resolution: tuple[int, int], p
 
 
 def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model_dir: Path, out_dir: Path,
-             reports_dir: Path, ckpt_dir: Path, device: str = "auto", deterministic: bool = True) -> dict[str, Any]:
+             reports_dir: Path, ckpt_dir: Path, device: str | torch.device = "auto",
+             deterministic: bool = True) -> dict[str, Any]:
     world_dir, demos_dir, model_dir, out_dir = map(Path, (world_dir, demos_dir, model_dir, out_dir))
     reports_dir, ckpt_dir = Path(reports_dir), Path(ckpt_dir)
     # validate every input and output before the long work starts
@@ -92,7 +93,7 @@ def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model
     train, test = WorldPairs(world_dir, "train"), WorldPairs(world_dir, "test")
     _check_crop(cfg, RAFTConfig.from_params(cfg.model), train.size)
     episodes = read_episodes(demos_dir)
-    resolve_device(device)
+    device = resolve_device(device)  # once: training, evaluation and the demo flows all run here
     set_deterministic(deterministic)
 
     model, result = train_raft(cfg, seed, train, ckpt_dir, reports_dir / "train" / "flow", device)
