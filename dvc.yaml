@@ -45,6 +45,7 @@ stages:
       - pipeline/config.py
       - pipeline/errors.py
       - pipeline/data/__init__.py
+      - pipeline/data/camera.py
       - pipeline/data/demos.py
       - pipeline/data/demos_params.py
       - pipeline/data/metaworld.py
@@ -69,6 +70,8 @@ stages:
       - pipeline/commands/flow.py
       - pipeline/config.py
       - pipeline/errors.py
+      - pipeline/data/__init__.py
+      - pipeline/data/camera.py
       - pipeline/flow
       - pipeline/io
       - pipeline/report

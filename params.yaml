@@ -21,7 +21,9 @@ demos:
           assembly-v3]
   cameras: [corner]
   train_seeds: {start: 0, stop: 2}
-  eval_seeds: {start: 1000, stop: 1025}
+  val_seeds: {start: 100, stop: 101}    # held out: flow estimator ranking (model selection)
+  test_seeds: {start: 200, stop: 201}   # held out: scored once
+  eval_seeds: {start: 1000, stop: 1025} # closed-loop evaluation starts; no demos recorded
   resolution: 64
   max_steps: 500
   steps_after_success: 10
@@ -46,7 +48,13 @@ flow:
   max_shift: 8        # pans of x_{t+1}, shrinking from 8 px to 0 over the first 80 % of the steps
   pan_fraction: 0.8
   paste_shift: 4      # a pasted object moved by up to 4 px in every sample
-  eval_pairs: 0
-  # 300 CPU steps do not make RAFT beat DIS (reports/flow.json says which wins): the demos get the flow of
-  # the best baseline at this tier; configs/quality.yaml switches them to raft
-  demos: {offset: 8, estimator: dis_fast, bf16: false}
+  runs: 1             # training runs (seeds seed, seed + 1, ...); the best on the val benchmarks is kept
+  # training sources, drawn per sample: shapes world, FlyingChairs-style textured affine pairs, exact flow of
+  # the training demos (offsets 1..demos.offset)
+  mix: {shapes: 0.4, chairs: 0.4, metaworld: 0.2}
+  chairs: {layers: [1, 3], layer_size: [0.2, 0.6], max_translation: 12.0, max_rotation: 10.0, max_scale: 0.1,
+           background_motion: 0.3}
+  eval_pairs: 48      # pairs per benchmark and split (shapes, chairs, metaworld_k1, metaworld_k8 × val, test)
+  # auto: the method ranked best on exact MetaWorld flow of the val episodes at k = offset (reports/flow.md);
+  # exact: the simulator's exact flow
+  demos: {offset: 8, estimator: auto, bf16: false}

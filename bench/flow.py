@@ -28,7 +28,8 @@ def frames(world: Path, size: int, count: int) -> tuple[np.ndarray, np.ndarray]:
         from pipeline.flow.data import WorldPairs
 
         test = WorldPairs(world, "test")
-        frames1, frames2 = test.gather(np.arange(count) % len(test))[:2]
+        held = test.pairs(np.arange(count) % len(test))
+        frames1, frames2 = held.frames1, held.frames2
         return frames1, frames2
     noise = np.random.default_rng(0).uniform(0, 255, (size + 8, size + 8, 3)).astype(np.float32)
     tex = cv2.GaussianBlur(noise, (0, 0), 1.5).astype(np.uint8)

@@ -9,6 +9,8 @@ world:
 demos:
   cameras: [corner, corner2, corner3]   # AVDC protocol (§6.4)
   train_seeds: {start: 100, stop: 120}  # 20 expert demos a task and camera (LangToMo System 1)
+  val_seeds: {start: 300, stop: 305}    # held out: flow ranking / model selection
+  test_seeds: {start: 400, stop: 405}   # held out: scored once
   eval_seeds: {start: 0, stop: 25}      # AVDC evaluation seeds 0–24 per camera
   resolution: 128
   workers: 8

@@ -48,6 +48,9 @@ def test_wrong_type_and_overlapping_seeds(tmp_path: Path) -> None:
     overlap = {"demos": {"train_seeds": {"start": 0, "stop": 10}, "eval_seeds": {"start": 5, "stop": 20}}}
     with pytest.raises(ConfigError, match="overlap"):
         load_all_params(_write(tmp_path, overlap))
+    held_out = {"demos": {"train_seeds": {"start": 0, "stop": 150}}}  # reaches val_seeds 100..101
+    with pytest.raises(ConfigError, match="train_seeds 0..150 and val_seeds 100..101 overlap"):
+        load_all_params(_write(tmp_path, held_out))
 
 
 def test_tier_overrides_merge_and_validate(root: Path, tmp_path: Path) -> None:

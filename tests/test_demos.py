@@ -132,6 +132,10 @@ def test_camera_matrices_lift_object_pixels_onto_the_ball():
     assert np.allclose(uv_back, np.stack([u, v], 1), atol=1e-6)
 
 
+def menv_geoms(task: str) -> int:
+    return mw.make_env(task, "corner", 0, 32).model.ngeom
+
+
 # --- the stage ------------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -148,10 +152,12 @@ def test_tiny_run_tables_and_arrays(tiny_runs):
     cfg, base, metrics = tiny_runs
     out = base / "a" / "demos"
     episodes = read_table(out / "episodes.parquet", "episodes").to_pylist()
-    steps = read_table(out / "steps.parquet", "steps").to_pylist()
-    # the failed button-press-topdown episode is counted but not written
-    assert [e["episode_id"] for e in episodes] == [episode_id("handle-press-v3", "corner", 0)]
-    assert sorted(p.name for p in (out / "episodes").iterdir()) == ["handle-press-v3__corner__0000"]
+    steps = [s for s in read_table(out / "steps.parquet", "steps").to_pylist()
+             if s["episode_id"] == episode_id("handle-press-v3", "corner", 0)]
+    # the failed button-press-topdown episodes are counted but not written; one kept episode per split
+    kept = [episode_id("handle-press-v3", "corner", s) for s in (0, 100, 200)]
+    assert [e["episode_id"] for e in episodes] == kept and [e["split"] for e in episodes] == ["train", "val", "test"]
+    assert sorted(p.name for p in (out / "episodes").iterdir()) == kept
     ep = episodes[0]
     n = ep["num_steps"]
     assert ep["success"] and n == ep["first_success_step"] + 1 + cfg.steps_after_success
@@ -160,11 +166,15 @@ def test_tiny_run_tables_and_arrays(tiny_runs):
     assert [s["success"] for s in steps].index(True) == ep["first_success_step"]
     folder = out / "episodes" / ep["episode_id"]
     shapes = {"rgb": ((n + 1, 32, 32, 3), "uint8"), "depth": ((n + 1, 32, 32), "float32"),
-              "seg": ((n + 1, 32, 32), "uint8")}
+              "seg": ((n + 1, 32, 32), "uint8"), "geom": ((n + 1, 32, 32), "int16"),
+              "poses": ((n + 1, menv_geoms("handle-press-v3"), 3, 4), "float64"), "cameras": ((n + 1, 4, 4), "float64")}
     for name, (shape, dtype) in shapes.items():
         assert load_npy(folder / f"{name}.npy", dtype=dtype).shape == shape
     seg0 = load_npy(folder / "seg.npy")[0]
     assert (seg0 == 1).any() and (seg0 == 2).any()
+    geom0 = load_npy(folder / "geom.npy")[0]  # the geom-id segmentation maps onto the three classes
+    menv0 = mw.make_env("handle-press-v3", "corner", 0, 32)
+    assert np.array_equal(np.where(geom0 >= 0, menv0.seg_lut[np.clip(geom0, 0, None)], 0), seg0)
     cam = json.loads((folder / "camera.json").read_text())
     menv = mw.make_env("handle-press-v3", "corner", 0, 32)
     obs = menv.reset()
@@ -176,9 +186,11 @@ def test_tiny_run_tables_and_arrays(tiny_runs):
         assert np.array_equal(np.asarray(s["obs"], np.float32), obs.astype(np.float32))
         obs, reward, success, _ = menv.step(np.asarray(s["action"], np.float32))
         assert np.float32(reward) == np.float32(s["reward"]) and success == s["success"]
-    assert metrics["episodes_attempted"] == 2 and metrics["episodes_kept"] == 1 and metrics["frames"] == n + 1
+    assert metrics["episodes_attempted"] == 6 and metrics["episodes_kept"] == 3
+    assert metrics["episodes_kept_by_split"] == {"train": 1, "val": 1, "test": 1}
     assert metrics["success_rate"] == {"button-press-topdown-v3": 0.0, "handle-press-v3": 1.0}
     assert metrics["success_overall"] == 0.5
+    assert np.array_equal(load_npy(folder / "cameras.npy")[0], cam_to_world)
     assert json.loads((base / "a" / "reports" / "timings" / "demos.json").read_text())["render_fps"] > 0
     report = json.loads((base / "a" / "reports" / "demos.json").read_text())
     assert report["cameras"] == ["corner"] and report["resolution"] == 32
@@ -189,7 +201,8 @@ def test_tiny_run_is_byte_identical_across_runs(tiny_runs):
     _, base, _ = tiny_runs
     a, b = base / "a" / "demos", base / "b" / "demos"
     files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
-    assert len(files) == 7 and files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())  # 6 + marker
+    # 2 tables + 3 episodes × (6 arrays + camera.json) + marker
+    assert len(files) == 24 and files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
     for rel in files:
         assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
     assert not any(p.name.endswith(".partial") for p in Path(base / "a").iterdir())
@@ -198,7 +211,8 @@ def test_tiny_run_is_byte_identical_across_runs(tiny_runs):
 def test_keep_failed_writes_the_truncated_episode(tmp_path):
     cfg = _tiny(tasks=["button-press-topdown-v3"], keep_failed=True, max_steps=10)
     run_demos(cfg, tmp_path / "demos", tmp_path / "reports")
-    (ep,) = read_table(tmp_path / "demos" / "episodes.parquet", "episodes").to_pylist()
+    ep, *held_out = read_table(tmp_path / "demos" / "episodes.parquet", "episodes").to_pylist()
+    assert [e["split"] for e in held_out] == ["val", "test"]
     assert not ep["success"] and ep["first_success_step"] == -1 and ep["num_steps"] == 10
     assert load_npy(tmp_path / "demos" / "episodes" / ep["episode_id"] / "rgb.npy").shape[0] == 11
 
@@ -223,6 +237,6 @@ def test_empty_or_repeated_tasks_and_cameras_are_one_line_errors(tmp_path, root,
 
 def test_every_demo_failing_is_an_error_with_no_output(tmp_path):
     cfg = _tiny(tasks=["button-press-topdown-v3"], max_steps=10)  # the expert needs ~70 steps
-    with pytest.raises(LangvideoError, match="the expert failed all 1 episodes.*keep_failed"):
+    with pytest.raises(LangvideoError, match="the expert failed every training episode.*keep_failed"):
         run_demos(cfg, tmp_path / "demos", tmp_path / "reports")
     assert list(tmp_path.iterdir()) == []

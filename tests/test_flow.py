@@ -13,13 +13,16 @@ import torch
 from typer.testing import CliRunner
 
 from pipeline.cli import app
+from pipeline.data.demos import run_demos
+from pipeline.data.demos_params import DemosConfig
 from pipeline.data.world import run_world
 from pipeline.data.world_params import WorldConfig
 from pipeline.errors import ArtifactError
 from pipeline.flow.augment import flip_transpose, paste_object, photometric, shift_second
 from pipeline.flow.baselines import DIS_PRESETS, ClassicalFlow
 from pipeline.flow.configuration_flow import RAFTConfig
-from pipeline.flow.demo_flow import episode_flow, read_episodes
+from pipeline.flow.demo_flow import episode_flow, exact_episode_flow, read_episodes
+from pipeline.flow.exact import EpisodeGeometry
 from pipeline.flow.loss import sequence_loss
 from pipeline.flow.metrics import FlowScore
 from pipeline.flow.modeling_flow import RAFTFlow
@@ -62,18 +65,19 @@ def test_sequence_loss_matches_hand_computation() -> None:
 
 
 def test_flow_score_by_hand() -> None:
-    gt = np.zeros((1, 2, 2, 2))
-    gt[0, 0, 0] = [10.0, 0.0]   # object pixel moving 10 px right
+    gt = np.zeros((1, 2, 3, 2))
+    gt[0, 0, 0] = [10.0, 0.0]   # moving 10 px right
+    gt[0, 0, 1] = [0.3, 0.4]    # |f| = 0.5: not above the 0.5 px threshold, so static
     pred = gt.copy()
-    pred[0, 0, 0] = [6.0, 3.0]  # EPE 5: > 3 px and > 5 % of 10 -> outlier
-    pred[0, 1, 1] = [0.0, 1.0]  # background EPE 1: not an outlier
+    pred[0, 0, 0] = [6.0, 3.0]  # EPE 5: > 1 px and > 5 % of 10 -> outlier
+    pred[0, 1, 1] = [0.0, 1.0]  # static EPE 1: not > 1 px, so not an outlier
+    pred[0, 1, 2] = [0.0, 1.5]  # static EPE 1.5: > 1 px and > 5 % of 0 -> outlier
     pred[0, 1, 0] = [9.0, 9.0]  # occluded: ignored
-    valid = np.array([[[1, 1], [0, 1]]])
-    objects = np.array([[[1, 0], [0, 0]]])
+    valid = np.array([[[1, 1, 1], [0, 1, 1]]])
     s = FlowScore()
-    s.add(pred, gt, valid, objects)
-    assert s.result() == pytest.approx({"epe": 6 / 3, "epe_objects": 5.0, "epe_background": 0.5,
-                                        "outliers": 1 / 3})
+    s.add(pred, gt, valid)
+    assert s.result() == pytest.approx({"epe": 7.5 / 5, "epe_moving": 5.0, "epe_static": 2.5 / 4,
+                                        "outliers": 2 / 5, "moving_share": 1 / 5})
 
 
 # ------------------------------------------------------------------------------------------- augmentation
@@ -279,32 +283,21 @@ def test_corrupt_video_fails_with_one_line_naming_the_file(tmp_path: Path) -> No
 
 # ------------------------------------------------------------------------------------------- the stage
 
-def _tiny_demos(world_dir: Path, demos_dir: Path, count: int = 2) -> list[str]:
-    """A demos folder in the demos stage's layout, its frames borrowed from shapes-world videos."""
-    rows = []
-    for i, vid in enumerate(sorted(p.stem for p in (world_dir / "frames").glob("*.npy"))[:count]):
-        rgb = np.load(world_dir / "frames" / f"{vid}.npy")
-        eid = f"button-press-v3__corner__{i:04d}"
-        (demos_dir / "episodes" / eid).mkdir(parents=True)
-        np.save(demos_dir / "episodes" / eid / "rgb.npy", rgb)
-        rows.append({"episode_id": eid, "task": "button-press-v3", "camera": "corner", "seed": i,
-                     "num_steps": len(rgb) - 1, "success": True, "first_success_step": len(rgb) - 2,
-                     "height": rgb.shape[1], "width": rgb.shape[2], "instruction": "press the button",
-                     "object_name": "button"})
-    write_table(demos_dir / "episodes.parquet", rows, "episodes")
-    return [r["episode_id"] for r in rows]
-
-
 @pytest.fixture(scope="module")
 def stage(tmp_path_factory: pytest.TempPathFactory) -> dict:
     root = tmp_path_factory.mktemp("flow_stage")
     world = WorldConfig(num_videos=12, num_frames=6, size=64, max_objects=2, val_fraction=0.1,
                         test_fraction=0.2)
     run_world(world, 0, root / "world", root / "reports")
-    episodes = _tiny_demos(root / "world", root / "demos")
+    # one real MetaWorld task (success at ~40 steps), one episode per split: exact flow needs real geometry
+    demos = DemosConfig(tasks=["handle-press-v3"], train_seeds={"start": 0, "stop": 1}, resolution=64,
+                        max_steps=60, steps_after_success=2)
+    run_demos(demos, root / "demos", root / "reports")
+    episodes = [e["episode_id"] for e in read_table(root / "demos" / "episodes.parquet", "episodes").to_pylist()
+                if e["split"] == "train"]
     # no pans: 40 steps are too few for the pan phase and the plain phase after it both (the fixture's
     # 300-step model, pans included, gives ~0.02 px on identical frames)
-    cfg = FlowConfig(model=FlowModelConfig(convex_upsample=True), max_shift=0,
+    cfg = FlowConfig(model=FlowModelConfig(convex_upsample=True), max_shift=0, eval_pairs=6, runs=2,
                      train=TrainConfig(steps=40, batch_size=4, checkpoint_every=20, log_every=10),
                      demos=FlowDemosConfig(offset=2, estimator="raft"))
     metrics = run_flow(cfg, 0, root / "world", root / "demos", root / "models" / "flow", root / "flow",
@@ -312,26 +305,51 @@ def stage(tmp_path_factory: pytest.TempPathFactory) -> dict:
     return {"root": root, "metrics": metrics, "episodes": episodes, "cfg": cfg}
 
 
-def test_stage_report_scores_every_method(stage: dict) -> None:
+METHOD_NAMES = {"raft", "raft_bf16", "zero", "dis_ultrafast", "dis_fast", "dis_medium", "farneback"}
+
+
+def test_stage_report_scores_every_method_on_every_benchmark_and_split(stage: dict) -> None:
     root = stage["root"]
     report = json.loads((root / "reports" / "flow.json").read_text())
-    assert set(report["methods"]) == {"raft", "raft_bf16", "dis_ultrafast", "dis_fast", "dis_medium",
-                                      "farneback"}
-    for m in report["methods"].values():
-        assert set(m) == {"epe", "epe_objects", "epe_background", "outliers"}  # speeds live in the timings
-        assert m["epe"] >= 0 and 0 <= m["outliers"] <= 1
+    assert set(report["benchmarks"]) == {"val", "test"}
+    for split in ("val", "test"):
+        assert set(report["benchmarks"][split]) == {"shapes", "chairs", "metaworld_k1", "metaworld_k2"}
+        for bench, methods in report["benchmarks"][split].items():
+            assert set(methods) == METHOD_NAMES and 0 < report["pairs"][split][bench] <= 6
+            for m in methods.values():
+                assert set(m) == {"epe", "epe_moving", "epe_static", "outliers", "moving_share"}
+                assert m["epe"] >= 0 and 0 <= m["outliers"] <= 1
+            assert methods["zero"]["epe_static"] < methods["zero"]["epe_moving"]
+    chairs = report["benchmarks"]["test"]["chairs"]
+    assert chairs["zero"]["moving_share"] > 0.5 and chairs["dis_fast"]["epe"] < chairs["zero"]["epe"]
     timings = json.loads((root / "reports" / "timings" / "flow.json").read_text())
-    assert set(timings["fps"]) == set(report["methods"]) and min(timings["fps"].values()) > 0
-    assert report["resolution"] == [64, 64] and report["train_steps"] == 40
+    assert set(timings["fps"]) == METHOD_NAMES and min(timings["fps"].values()) > 0
+    assert [r["seed"] for r in report["raft_runs"]] == [0, 1] and sum(r["kept"] for r in report["raft_runs"]) == 1
+    kept = next(r for r in report["raft_runs"] if r["kept"])
+    assert kept["val_score"] == min(r["val_score"] for r in report["raft_runs"])  # selection reads val only
+    assert kept["test_epe"]["chairs"] == chairs["raft"]["epe"]
     md = (root / "reports" / "flow.md").read_text()
-    assert "| raft |" in md and "| dis_medium |" in md
-    assert len(list((root / "reports" / "plots" / "flow").glob("compare_*.png"))) >= 1
+    assert "| raft |" in md and "| zero |" in md and "## Test: metaworld_k2" in md
+    assert len(list((root / "reports" / "plots" / "flow").glob("compare_chairs_*.png"))) == 2
     assert (root / "reports" / "train" / "flow").is_dir()
+
+
+def test_stage_ranking_names_auto_and_the_demos_estimator_from_val_scores(stage: dict) -> None:
+    root = stage["root"]
+    ranking = json.loads((root / "models" / "flow" / "ranking.json").read_text())
+    report = json.loads((root / "reports" / "flow.json").read_text())
+    assert ranking == report["ranking"] and ranking["split"] == "val"
+    candidates = {"raft", "dis_ultrafast", "dis_fast", "dis_medium", "farneback"}
+    assert ranking["auto"] == min(candidates, key=lambda m: ranking["scores"][m])
+    assert ranking["demos"] == min(candidates, key=lambda m: ranking["demos_scores"][m])
+    assert ranking["scores"]["zero"] == pytest.approx(1.0)
+    assert report["demos"]["estimator"] == "raft" and report["demos"]["chosen_by"] == "raft"
 
 
 def test_stage_demo_flows_have_declared_shape_dtype_and_index(stage: dict) -> None:
     root, k = stage["root"], stage["cfg"].demos.offset
     index = read_table(root / "flow" / "flow_index.parquet", "flow_index").to_pylist()
+    assert {r["episode_id"] for r in index} == set(stage["episodes"])  # training episodes only
     for eid in stage["episodes"]:
         n = len(np.load(root / "demos" / "episodes" / eid / "rgb.npy", mmap_mode="r"))
         flow = load_npy(root / "flow" / f"{eid}.npy")
@@ -340,7 +358,28 @@ def test_stage_demo_flows_have_declared_shape_dtype_and_index(stage: dict) -> No
         assert [r["frame"] for r in rows] == list(range(n - k)) == [r["row"] for r in rows]
         assert [r["has_backward"] for r in rows] == [i >= k for i in range(n - k)]
         assert {r["file"] for r in rows} == {f"{eid}.npy"} and {r["offset"] for r in rows} == {k}
-        assert not flow[:k, 1].any() and flow[k:, 1].any()
+        assert not flow[:k, 1].any()
+
+
+def test_exact_demo_flow_warps_the_next_frame_onto_the_current_one(stage: dict) -> None:
+    """The simulator's flow of a real episode explains the rendered motion far better than no motion."""
+    root, k = stage["root"], 4
+    eid = stage["episodes"][0]
+    folder = root / "demos" / "episodes" / eid
+    rgb = load_npy(folder / "rgb.npy", np.uint8, 4).astype(np.float32)
+    flows = exact_episode_flow(EpisodeGeometry.load(folder), k)
+    assert flows.shape == (len(rgb) - k, 2, 64, 64, 2) and not flows[:k, 1].any()
+    yy, xx = np.mgrid[0:64, 0:64].astype(np.float32)
+    warp_err, still_err = [], []
+    for i in range(0, len(rgb) - k, 3):
+        f = flows[i, 0].astype(np.float32)
+        moved = np.linalg.norm(f, axis=-1) > 1.0
+        if moved.sum() < 5:
+            continue
+        warped = cv2.remap(rgb[i + k], xx + f[..., 0], yy + f[..., 1], cv2.INTER_LINEAR)
+        warp_err.append(np.abs(warped - rgb[i]).mean(-1)[moved].mean())
+        still_err.append(np.abs(rgb[i + k] - rgb[i]).mean(-1)[moved].mean())
+    assert len(warp_err) >= 3 and np.mean(warp_err) < 0.6 * np.mean(still_err)
 
 
 def test_stage_trained_model_sees_no_motion_between_identical_frames(stage: dict) -> None:
@@ -349,6 +388,21 @@ def test_stage_trained_model_sees_no_motion_between_identical_frames(stage: dict
     flow = model.predict(frames, frames)
     assert np.linalg.norm(flow, axis=-1).mean() < 0.1
     assert model.raft.update_block.flow_head.conv2.weight.abs().sum() > 0  # trained: no longer the zero head
+
+
+def test_flow_video_auto_uses_the_ranking_and_names_it(stage: dict, tmp_path: Path) -> None:
+    model_dir = stage["root"] / "models" / "flow"
+    ranking = json.loads((model_dir / "ranking.json").read_text())
+    video = tmp_path / "v.mp4"
+    _write_video(video, [texture(64, t) for t in range(3)])
+    result = CliRunner().invoke(app, ["flow", str(video), "--out", str(tmp_path / "out"), "--model", str(model_dir)])
+    assert result.exit_code == 0, result.output
+    assert f"estimator {ranking['auto']}, ranked best by {model_dir / 'ranking.json'}" in result.output
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["estimator"] == ranking["auto"] and summary["requested"] == "auto"
+    missing = CliRunner().invoke(app, ["flow", str(video), "--out", str(tmp_path / "o2"), "--model",
+                                       str(tmp_path / "nowhere")])
+    assert missing.exit_code == 2 and "no estimator ranking" in missing.output
 
 
 # ------------------------------------------------------------------------------------------- training learns
@@ -398,7 +452,7 @@ def test_config_json_that_disagrees_with_the_weights_or_is_out_of_range_is_one_c
         with pytest.raises(ArtifactError, match=message):
             RAFTFlow.from_pretrained(model_dir)
         result = CliRunner().invoke(app, ["flow", str(video), "--out", str(tmp_path / "out"), "--model",
-                                          str(model_dir)])
+                                          str(model_dir), "--estimator", "raft"])
         lines = result.output.strip().splitlines()
         assert result.exit_code == 2 and lines[-1].startswith("error: ") and "Traceback" not in result.output
         assert not (tmp_path / "out").exists()

@@ -20,8 +20,13 @@ def command(
     demos_dir: Annotated[Path, typer.Option("--demos", help="demos folder")] = Path("data/demos"),
     model: Annotated[Path, typer.Option(help="flow model folder")] = Path("models/flow"),
     ckpt: Annotated[Path, typer.Option(help="training checkpoints")] = Path("models/.checkpoints/flow"),
-    estimator: Annotated[str, typer.Option(help="VIDEO only: raft, dis_ultrafast, dis_fast, dis_medium, "
-                                                "farneback")] = "raft",
+    estimator: Annotated[str, typer.Option(help="VIDEO or --sintel: auto (the method the model's ranking.json "
+                                                "ranks best on held-out pairs), raft, dis_ultrafast, dis_fast, "
+                                                "dis_medium, farneback, zero")] = "auto",
+    sintel: Annotated[Path | None, typer.Option(help="score every method on an MPI-Sintel-style folder (the one "
+                                                     "holding training/) instead of running the stage")] = None,
+    sintel_pass: Annotated[str, typer.Option(help="--sintel only: clean or final")] = "clean",
+    max_pairs: Annotated[int, typer.Option(help="--sintel only: score this many pairs, evenly spaced; 0: all")] = 0,
     offset: Annotated[int, typer.Option(help="VIDEO only: flow from frame t to t + offset")] = 1,
     max_side: Annotated[int, typer.Option(help="VIDEO only: shrink frames to this longest side")] = 256,
     device: Annotated[str, typer.Option(help="VIDEO only: auto, cpu, cuda or cuda:N")] = "auto",
@@ -29,6 +34,11 @@ def command(
     """Stage `flow`: train the RAFT-style model, score it against OpenCV, flow every demo; or flow VIDEO."""
     from pipeline.errors import ConfigError
 
+    if sintel is not None:
+        from pipeline.flow.benchmarks import run_sintel
+
+        run_sintel(sintel, sintel_pass, max_pairs, model, out, device=device)
+        return
     if video is not None:
         from pipeline.flow.video import run_video
 

@@ -5,7 +5,11 @@ spawned worker processes (one OpenGL context each). Outputs under out_dir:
 
     episodes.parquet   one row per kept episode (schema "episodes")
     steps.parquet      one row per step: obs before the action, action, reward, success after it
-    episodes/<episode_id>/{rgb,depth,seg}.npy, camera.json   N = num_steps + 1 frames (0 = reset)
+    episodes/<episode_id>/{rgb,depth,seg,geom}.npy, poses.npy, cameras.npy, camera.json
+                       N = num_steps + 1 frames (0 = reset); geom, poses and cameras feed exact flow
+
+Episodes of demos.val_seeds and demos.test_seeds are held out (episodes.parquet `split`): nothing trains on
+them; they score flow estimators (and later models) on unseen object placements.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ class EpisodeSpec:
     task: str
     camera: str
     seed: int
+    split: str
     resolution: int
     max_steps: int
     steps_after_success: int
@@ -48,8 +53,9 @@ def episode_specs(cfg: DemosConfig) -> list[EpisodeSpec]:
         mw.check_task(task, "demos.tasks")
     for camera in cfg.cameras:
         mw.check_camera(camera, "demos.cameras")
-    return [EpisodeSpec(t, c, s, cfg.resolution, cfg.max_steps, cfg.steps_after_success)
-            for t in cfg.tasks for c in cfg.cameras for s in cfg.train_seeds.seeds()]
+    return [EpisodeSpec(t, c, s, split, cfg.resolution, cfg.max_steps, cfg.steps_after_success)
+            for split, seeds in cfg.split_seeds().items() for t in cfg.tasks for c in cfg.cameras
+            for s in seeds.seeds()]
 
 
 @dataclass
@@ -57,6 +63,9 @@ class Rollout:
     rgb: np.ndarray        # uint8 (N, H, W, 3)
     depth: np.ndarray      # float32 (N, H, W), metres
     seg: np.ndarray        # uint8 (N, H, W), 0 other / 1 object / 2 gripper
+    geom: np.ndarray       # int16 (N, H, W), the geom each pixel shows, -1 for none
+    poses: np.ndarray      # float64 (N, ngeom, 3, 4), [R | t] of every geom
+    cameras: np.ndarray    # float64 (N, 4, 4), cam_to_world of every frame
     actions: np.ndarray    # float32 (N-1, 4)
     obs: np.ndarray        # float32 (N-1, 39), before each action
     rewards: np.ndarray    # float32 (N-1,)
@@ -72,14 +81,16 @@ def rollout(menv: mw.MetaWorldEnv, max_steps: int, steps_after_success: int) -> 
     policy = mw.expert(menv.task)
     obs = menv.reset()
     K, cam_to_world = mw.camera_matrices(menv)
-    frames, acts, obss, rews, succ = [], [], [], [], []
+    frames, poses, cams, acts, obss, rews, succ = [], [], [], [], [], [], []
     render_s, first = 0.0, -1
 
     def snap() -> None:
         nonlocal render_s
         t0 = time.perf_counter()
-        frames.append(mw.render(menv))
+        frames.append(mw.render_with_geoms(menv))
         render_s += time.perf_counter() - t0
+        poses.append(mw.geom_poses(menv.data))
+        cams.append(mw.camera_matrices(menv)[1])
 
     snap()
     for t in range(max_steps):
@@ -96,15 +107,18 @@ def rollout(menv: mw.MetaWorldEnv, max_steps: int, steps_after_success: int) -> 
             first = t
         if first >= 0 and t >= first + steps_after_success:
             break
-    rgb, depth, seg = (np.stack(x) for x in zip(*frames, strict=True))
-    return Rollout(rgb, depth, seg, np.stack(acts), np.stack(obss), np.asarray(rews, np.float32),
-                   np.asarray(succ, bool), first, K, cam_to_world, render_s)
+    rgb, depth, seg, geom = (np.stack(x) for x in zip(*frames, strict=True))
+    return Rollout(rgb, depth, seg, geom, np.stack(poses), np.stack(cams), np.stack(acts), np.stack(obss),
+                   np.asarray(rews, np.float32), np.asarray(succ, bool), first, K, cam_to_world, render_s)
 
 
 def write_episode(folder: Path, ro: Rollout, camera: str) -> None:
     save_npy(folder / "rgb.npy", ro.rgb)
     save_npy(folder / "depth.npy", ro.depth)
     save_npy(folder / "seg.npy", ro.seg)
+    save_npy(folder / "geom.npy", ro.geom)
+    save_npy(folder / "poses.npy", ro.poses)
+    save_npy(folder / "cameras.npy", ro.cameras)
     write_json(folder / "camera.json", {"camera": camera, "resolution": int(ro.rgb.shape[1]),
                                         "K": ro.K.tolist(), "cam_to_world": ro.cam_to_world.tolist(),
                                         "flipped": True})
@@ -119,7 +133,7 @@ def run_episode(spec: EpisodeSpec, episodes_dir: str, keep_failed: bool) -> dict
     kept = success or keep_failed
     if kept:
         write_episode(Path(episodes_dir) / eid, ro, spec.camera)
-    episode = {"episode_id": eid, "task": spec.task, "camera": spec.camera, "seed": spec.seed,
+    episode = {"episode_id": eid, "task": spec.task, "camera": spec.camera, "seed": spec.seed, "split": spec.split,
                "num_steps": n, "success": success, "first_success_step": ro.first_success_step,
                "height": spec.resolution, "width": spec.resolution, "instruction": mw.INSTRUCTIONS[spec.task],
                "object_name": menv.object_name}
@@ -153,6 +167,8 @@ def _report(cfg: DemosConfig, results: list[dict[str, Any]], wall_s: float
         "frames_rendered": rendered, "success_rate": rate,
         "success_overall": float(np.mean([e["success"] for e in eps])),
         "resolution": cfg.resolution, "cameras": list(cfg.cameras),
+        "episodes_kept_by_split": {split: sum(r["episode"]["split"] == split for r in kept)
+                                   for split in cfg.split_seeds()},
     }
     timings = {"render_fps": rendered / render_s if render_s > 0 else 0.0,  # RGB + depth + seg a frame, a process
                "wall_s": round(wall_s, 2), "workers": cfg.workers}
@@ -164,10 +180,12 @@ def _report(cfg: DemosConfig, results: list[dict[str, Any]], wall_s: float
     failed = [e["episode_id"] for e in eps if not e["success"]]
     headers = ["task", "instruction", "episodes", "successes", "success rate", "mean steps to success"]
     md = (f"# demos: MetaWorld expert rollouts\n\n"
-          f"{len(eps)} episodes ({len(cfg.tasks)} tasks × cameras {', '.join(cfg.cameras)} × train seeds "
-          f"{cfg.train_seeds.start}..{cfg.train_seeds.stop - 1}), {cfg.resolution}² px, {len(kept)} kept, "
-          f"{metrics['frames']} frames. Expert success {metrics['success_overall']:.3f} overall. Render speed "
-          "and wall time: timings/demos.json.\n\n"
+          f"{len(eps)} episodes ({len(cfg.tasks)} tasks × cameras {', '.join(cfg.cameras)} × seeds: "
+          + ", ".join(f"{split} {r.start}..{r.stop - 1}" for split, r in cfg.split_seeds().items())
+          + f"), {cfg.resolution}² px, {len(kept)} kept ("
+          + ", ".join(f"{n} {split}" for split, n in metrics["episodes_kept_by_split"].items())
+          + f"; val and test are held out from all training), {metrics['frames']} frames. Expert success "
+          f"{metrics['success_overall']:.3f} overall. Render speed and wall time: timings/demos.json.\n\n"
           + markdown_table(headers, rows)
           + f"\nFailed episodes: {', '.join(failed) if failed else 'none'}.\n")
     return metrics, md, timings
@@ -193,8 +211,9 @@ def run_demos(cfg: DemosConfig, out_dir: Path, reports_dir: Path) -> dict:
                 bar.update()
                 bar.set_postfix(success=f"{sum(x['episode']['success'] for x in results)}/{len(results)}")
         kept = [r for r in results if r["kept"]]
-        if not kept:  # nothing for the flow and LangToMo stages to learn from: fail instead of an empty folder
-            raise LangvideoError(f"demos: the expert failed all {len(results)} episodes ({', '.join(cfg.tasks)} × "
+        # nothing for the flow and LangToMo stages to learn from: fail instead of an empty folder
+        if not any(r["episode"]["split"] == "train" for r in kept):
+            raise LangvideoError(f"demos: the expert failed every training episode ({', '.join(cfg.tasks)} × "
                              f"{', '.join(cfg.cameras)} × seeds {cfg.train_seeds.start}..{cfg.train_seeds.stop - 1})"
                              "; raise demos.max_steps, add train_seeds, or set demos.keep_failed: true")
         write_table(partial / "episodes.parquet", [r["episode"] for r in kept], "episodes")

@@ -21,7 +21,11 @@ class DemosConfig(Section):
     cameras: list[str] = Field(default_factory=lambda: ["corner"], min_length=1,
                                description="MetaWorld camera names, each once")
     train_seeds: SeedRange = SeedRange(start=0, stop=2)
-    eval_seeds: SeedRange = SeedRange(start=1000, stop=1025)
+    val_seeds: SeedRange = Field(SeedRange(start=100, stop=101), description="held-out episodes for model "
+                                 "selection (flow estimator ranking); nothing trains on them")
+    test_seeds: SeedRange = Field(SeedRange(start=200, stop=201), description="held-out episodes scored once")
+    eval_seeds: SeedRange = Field(SeedRange(start=1000, stop=1025), description="closed-loop evaluation "
+                                  "starts (eval_metaworld); no demos are recorded for them")
     resolution: int = Field(64, ge=32, le=512, description="rendered height and width")
     max_steps: int = Field(500, ge=10, le=500, description="episode truncation")
     steps_after_success: int = Field(10, ge=0, description="steps recorded after the first success")
@@ -36,11 +40,20 @@ class DemosConfig(Section):
             raise ValueError(f"lists {', '.join(repeated)} more than once; name each one once")
         return names
 
+    def split_seeds(self) -> dict[str, SeedRange]:
+        """The recorded splits in table order: train, val, test."""
+        return {"train": self.train_seeds, "val": self.val_seeds, "test": self.test_seeds}
+
     @model_validator(mode="after")
     def _disjoint_seeds(self) -> DemosConfig:
-        a, b = self.train_seeds, self.eval_seeds
-        if a.start < b.stop and b.start < a.stop:
-            raise ValueError(f"train_seeds {a.start}..{a.stop} and eval_seeds {b.start}..{b.stop} overlap")
+        ranges = {**{f"{k}_seeds": v for k, v in self.split_seeds().items()}, "eval_seeds": self.eval_seeds}
+        names = list(ranges)
+        for i, x in enumerate(names):
+            for y in names[i + 1:]:
+                a, b = ranges[x], ranges[y]
+                if a.start < b.stop and b.start < a.stop:
+                    raise ValueError(f"{x} {a.start}..{a.stop} and {y} {b.start}..{b.stop} overlap; "
+                                     "every seed range must be disjoint from the others")
         return self
 
 

@@ -19,6 +19,7 @@ import numpy as np  # noqa: E402
 from metaworld.env_dict import ALL_V3_ENVIRONMENTS  # noqa: E402
 from metaworld.policies import ENV_POLICY_MAP  # noqa: E402
 
+from pipeline.data.camera import pixel_to_world, world_to_pixel  # noqa: E402, F401  (re-exported)
 from pipeline.errors import ConfigError  # noqa: E402
 
 TASKS: tuple[str, ...] = tuple(ALL_V3_ENVIRONMENTS)  # the 50 MetaWorld v3 environment names
@@ -216,14 +217,11 @@ def close_renderer() -> None:
     _current["renderer"] = _current["model"] = None
 
 
-def render(menv: MetaWorldEnv, flip: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(rgb uint8 HxWx3, depth float32 HxW metres along the optical axis, seg uint8 HxW) now.
-
-    flip=True turns the frame upside down (np.flipud) into AVDC's orientation (docs/design.md §3).
-    Pixels that see no geometry read the far clipping distance (about 117 m in these scenes).
-    """
-    r = renderer_for(menv)
-    r.update_scene(menv.data, camera=menv.camera, scene_option=_scene_option())
+def render_frame(r: mujoco.Renderer, data: mujoco.MjData, camera: str, flip: bool = True
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rgb uint8 HxWx3, depth float32 HxW metres along the optical axis, geom id int16 HxW, -1 where no
+    geom) of `camera` now, with renderer `r` (see make_renderer). flip=True: np.flipud, AVDC's orientation."""
+    r.update_scene(data, camera=camera, scene_option=_scene_option())
     rgb = r.render()
     r.enable_depth_rendering()
     depth = r.render().astype(np.float32)
@@ -231,16 +229,44 @@ def render(menv: MetaWorldEnv, flip: bool = True) -> tuple[np.ndarray, np.ndarra
     r.enable_segmentation_rendering()
     ids = r.render()  # (H, W, 2) = [object id, object type]; -1 where no object
     r.disable_segmentation_rendering()
-    is_geom = ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
-    seg = np.where(is_geom, menv.seg_lut[np.clip(ids[..., 0], 0, None)], SEG_OTHER).astype(np.uint8)
+    geom = np.where(ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), ids[..., 0], -1).astype(np.int16)
     if flip:
-        rgb, depth, seg = np.flipud(rgb), np.flipud(depth), np.flipud(seg)
-    return np.ascontiguousarray(rgb), np.ascontiguousarray(depth), np.ascontiguousarray(seg)
+        rgb, depth, geom = np.flipud(rgb), np.flipud(depth), np.flipud(geom)
+    return np.ascontiguousarray(rgb), np.ascontiguousarray(depth), np.ascontiguousarray(geom)
+
+
+def render_with_geoms(menv: MetaWorldEnv, flip: bool = True
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(rgb, depth, seg uint8 0 other / 1 object / 2 gripper, geom id int16 with -1 for none) now."""
+    rgb, depth, geom = render_frame(renderer_for(menv), menv.data, menv.camera, flip)
+    seg = np.where(geom >= 0, menv.seg_lut[np.clip(geom, 0, None)], SEG_OTHER).astype(np.uint8)
+    return rgb, depth, seg, geom
+
+
+def render(menv: MetaWorldEnv, flip: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rgb uint8 HxWx3, depth float32 HxW metres along the optical axis, seg uint8 HxW) now.
+
+    flip=True turns the frame upside down (np.flipud) into AVDC's orientation (docs/design.md §3).
+    Pixels that see no geometry read the far clipping distance (about 117 m in these scenes).
+    """
+    return render_with_geoms(menv, flip)[:3]
+
+
+def geom_poses(data: mujoco.MjData) -> np.ndarray:
+    """(ngeom, 3, 4) float64 [R | t] of every geom in world coordinates now (for exact flow, §6 Flow)."""
+    return np.concatenate([data.geom_xmat.reshape(-1, 3, 3), data.geom_xpos[:, :, None]], axis=2)
 
 
 def camera_matrices(menv: MetaWorldEnv, camera: str | None = None,
                     resolution: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(K 3x3, cam_to_world 4x4) of the flipped image at the current state.
+    """(K 3x3, cam_to_world 4x4) of the flipped image of `camera` (default: the env's) at the current state."""
+    camera = check_camera(camera or menv.camera)
+    return camera_frame(menv.model, menv.data, camera, resolution or menv.resolution)
+
+
+def camera_frame(model: mujoco.MjModel, data: mujoco.MjData, camera: str, res: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(K 3x3, cam_to_world 4x4) of the flipped res×res image of `camera` at the current state.
 
     Pixel (u, v) = column, row of the flipped frame, pixel centres at integers; a camera point
     p = (x, y, z) with z > 0 the depth projects to (u, v) = (K @ p)[:2] / z. The columns of
@@ -248,10 +274,8 @@ def camera_matrices(menv: MetaWorldEnv, camera: str | None = None,
     z = -MuJoCo camera z (forward): flipud mirrors the image, so this frame is left-handed (det -1);
     its inverse is still [R.T, -R.T t].
     """
-    camera = check_camera(camera or menv.camera)
-    res = resolution or menv.resolution
-    cam = menv.data.camera(camera)
-    fovy = float(menv.model.camera(camera).fovy[0])
+    cam = data.camera(camera)
+    fovy = float(model.camera(camera).fovy[0])
     f = 0.5 * res / np.tan(np.deg2rad(fovy) / 2)  # square pixels, fovy spans the image height
     c = (res - 1) / 2
     K = np.array([[f, 0, c], [0, f, c], [0, 0, 1]], np.float64)
@@ -259,19 +283,3 @@ def camera_matrices(menv: MetaWorldEnv, camera: str | None = None,
     cam_to_world = np.eye(4)
     cam_to_world[:3, :3], cam_to_world[:3, 3] = R, cam.xpos
     return K, cam_to_world
-
-
-def world_to_pixel(points: np.ndarray, K: np.ndarray,
-                   cam_to_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World points (N, 3) -> flipped-frame pixels (N, 2) as (u, v) and their depths (N,)."""
-    R, t = cam_to_world[:3, :3], cam_to_world[:3, 3]
-    p = (np.asarray(points, np.float64) - t) @ R  # = R.T @ (X - t) for each row
-    uv = (p @ K.T)[:, :2] / p[:, 2:3]
-    return uv, p[:, 2]
-
-
-def pixel_to_world(uv: np.ndarray, depth: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray) -> np.ndarray:
-    """Flipped-frame pixels (N, 2) with depths (N,) -> world points (N, 3): the inverse of world_to_pixel."""
-    uv1 = np.concatenate([np.asarray(uv, np.float64), np.ones((len(uv), 1))], axis=1)
-    p = (uv1 @ np.linalg.inv(K).T) * np.asarray(depth, np.float64)[:, None]
-    return p @ cam_to_world[:3, :3].T + cam_to_world[:3, 3]

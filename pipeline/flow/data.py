@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import math
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +10,7 @@ import torch
 
 from pipeline.errors import ArtifactError
 from pipeline.flow.augment import augment_pair
+from pipeline.flow.pairs import FlowPairs
 from pipeline.io import load_npy, read_table
 
 SUBDIRS = ("frames", "flow_gt", "occlusion", "masks")
@@ -61,9 +60,9 @@ class WorldPairs:
         return (self.frames[v][t], self.frames[v][t + 1], self.flows[v][t],
                 self.occlusion[v][t] == 0, self.masks[v][t] > 0)
 
-    def gather(self, idx: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Pairs `idx` stacked: frames1, frames2 (N, H, W, 3), flow (N, H, W, 2), valid, objects (N, H, W)."""
-        return tuple(np.stack(col) for col in zip(*(self.pair(int(i)) for i in idx), strict=True))
+    def pairs(self, idx: np.ndarray) -> FlowPairs:
+        """Pairs `idx` stacked as a benchmark split (the object masks are not needed to score)."""
+        return FlowPairs.stack([self.pair(int(i))[:4] for i in idx])
 
     def fingerprint(self) -> str:
         """Identity of the data: the videos table and the name, size and modification time of every array."""
@@ -97,21 +96,3 @@ class WorldPairs:
         valid_t, objects_t = torch.from_numpy(valid).float(), torch.from_numpy(objects).float()
         donor = self.donor(g) if paste_shift else None
         return augment_pair(img1, img2, flow_t, valid_t, objects_t, g, crop, max_shift, donor, paste_shift)
-
-    def batch_fn(self, batch_size: int, crop: int, max_shift: int = 0, pan_steps: int = 0,
-                 paste_shift: int = 0) -> Callable[[int, torch.Generator], dict[str, torch.Tensor]]:
-        """The training batch of a step: B random pairs (drawn with g, so a pure function of the step).
-
-        Pans of x_{t+1} shrink from max_shift px at step 0 to none at pan_steps (a curriculum from large,
-        easy-to-match motion to the small motion of the world); later steps train on the pairs as they are.
-        Every step pastes a moving object when paste_shift > 0.
-        """
-
-        def batch(step: int, g: torch.Generator) -> dict[str, torch.Tensor]:
-            idx = torch.randint(0, len(self), (batch_size,), generator=g).tolist()
-            shift = math.ceil(max_shift * (1 - step / pan_steps)) if step < pan_steps else 0
-            cols = list(zip(*(self.sample(i, g, crop, shift, paste_shift) for i in idx), strict=True))
-            names = ("image1", "image2", "flow", "valid", "objects")
-            return dict(zip(names, map(torch.stack, cols), strict=True))
-
-        return batch

@@ -10,6 +10,7 @@ from tqdm import tqdm
 
 from pipeline.errors import ArtifactError
 from pipeline.flow.estimators import Estimator
+from pipeline.flow.exact import EpisodeGeometry
 from pipeline.io import atomic_dir, load_npy, read_table, save_npy, write_table
 
 INDEX_NAME = "flow_index.parquet"
@@ -33,6 +34,17 @@ def episode_flow(rgb: np.ndarray, k: int, estimate: Estimator) -> np.ndarray:
     return out
 
 
+def exact_episode_flow(geometry: EpisodeGeometry, k: int) -> np.ndarray:
+    """The layout of episode_flow with the simulator's exact flow (occluded points keep where they went)."""
+    n, h, w = geometry.depth.shape
+    out = np.zeros((max(n - k, 0), 2, h, w, 2), np.float16)
+    for i in range(len(out)):
+        out[i, 0] = geometry.flow(i, i + k)[0]
+        if i >= k:
+            out[i, 1] = geometry.flow(i, i - k)[0]
+    return out
+
+
 def read_episodes(demos_dir: Path) -> list[dict[str, Any]]:
     """The demo episodes to flow; none at all is an error (the demos stage keeps only successful ones)."""
     path = Path(demos_dir) / "episodes.parquet"
@@ -44,8 +56,9 @@ def read_episodes(demos_dir: Path) -> list[dict[str, Any]]:
 
 
 def run_demo_flows(episodes: list[dict[str, Any]], demos_dir: Path, out_dir: Path, k: int,
-                   estimate: Estimator) -> dict[str, Any]:
-    """Write out_dir/<episode_id>.npy for every episode and the index table out_dir/flow_index.parquet.
+                   estimate: Estimator | None) -> dict[str, Any]:
+    """Write out_dir/<episode_id>.npy for every episode and the index table out_dir/flow_index.parquet;
+    estimate=None writes the exact flow (flow.demos.estimator: exact).
 
     The folder is built beside out_dir and swapped in when complete: no partial outputs, no stale files.
     """
@@ -58,7 +71,10 @@ def run_demo_flows(episodes: list[dict[str, Any]], demos_dir: Path, out_dir: Pat
             if rgb.shape[1:3] != (ep["height"], ep["width"]):
                 raise ArtifactError(f"{path}: frames {rgb.shape[1:3]} but episodes.parquet says "
                                     f"{(ep['height'], ep['width'])}; rerun the demos stage")
-            flow = episode_flow(rgb, k, estimate)
+            if estimate is None:
+                flow = exact_episode_flow(EpisodeGeometry.load(demos_dir / "episodes" / eid), k)
+            else:
+                flow = episode_flow(rgb, k, estimate)
             save_npy(partial / f"{eid}.npy", flow)
             index += [{"episode_id": eid, "frame": i, "offset": k, "file": f"{eid}.npy", "row": i,
                        "has_backward": i >= k} for i in range(len(flow))]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from pipeline.config import Deterministic, Device, Section, Seed, StageParams
 from pipeline.train.params import TrainConfig
@@ -28,9 +28,39 @@ class FlowDemosConfig(Section):
     """Flow of every demo episode for LangToMo (§6.5.2)."""
 
     offset: int = Field(8, ge=1, description="frame offset k between x_i and x_{i+k}")
-    estimator: Literal["raft", "dis_ultrafast", "dis_fast", "dis_medium", "farneback"] = "raft"
+    estimator: Literal["auto", "exact", "raft", "dis_ultrafast", "dis_fast", "dis_medium", "farneback"] = Field(
+        "auto", description="auto: the method this run ranks best on exact MetaWorld flow of held-out val "
+        "episodes at this offset; exact: the simulator's exact flow (LangToMo's exact targets); or a method")
     bf16: bool = Field(False, description="run the raft estimator under bf16 autocast (reports/flow.json "
                        "scores both precisions as raft and raft_bf16)")
+
+
+class ChairsConfig(Section):
+    """FlyingChairs-style pairs (docs/design.md §6 Flow): a textured background and foreground layers, each
+    under its own random affine motion, with exact flow and occlusion. Motion sizes are in pixels at 64² and
+    scale with the frame size."""
+
+    layers: tuple[int, int] = Field((1, 3), description="foreground layers per pair: inclusive range")
+    layer_size: tuple[float, float] = Field((0.2, 0.6), description="layer extent as a fraction of the side")
+    max_translation: float = Field(12.0, ge=0, description="foreground translation per axis, ± px at 64²")
+    max_rotation: float = Field(10.0, ge=0, description="foreground rotation, ± degrees")
+    max_scale: float = Field(0.1, ge=0, lt=1, description="foreground scale change, factor 1 ± this")
+    background_motion: float = Field(0.3, ge=0, le=1, description="background affine motion as this fraction "
+                                     "of the foreground ranges")
+
+
+class MixConfig(Section):
+    """Relative weights of the training sources, drawn per sample (need not sum to 1)."""
+
+    shapes: float = Field(0.4, ge=0, description="shapes-world pairs (with pans and pasted objects)")
+    chairs: float = Field(0.4, ge=0, description="FlyingChairs-style textured affine pairs")
+    metaworld: float = Field(0.2, ge=0, description="exact flow of the training demos, offsets 1..demos.offset")
+
+    @model_validator(mode="after")
+    def _some(self) -> MixConfig:
+        if self.shapes + self.chairs + self.metaworld <= 0:
+            raise ValueError("every weight is 0; give at least one training source a positive weight")
+        return self
 
 
 class FlowConfig(Section):
@@ -44,7 +74,12 @@ class FlowConfig(Section):
                                 "that pan (shrinking from max_shift to 0); later steps use the pairs as is")
     paste_shift: int = Field(0, ge=0, description="paste a training object into every sample, moved by up to "
                              "this many whole pixels (exact flow, FlyingChairs-style); 0 disables")
-    eval_pairs: int = Field(0, ge=0, description="held-out frame pairs to score; 0 means all")
+    runs: int = Field(1, ge=1, description="training runs, seeds seed, seed + 1, …: all are scored, the best "
+                      "on the val benchmarks is kept as models/flow")
+    mix: MixConfig = MixConfig()
+    chairs: ChairsConfig = ChairsConfig()
+    eval_pairs: int = Field(48, ge=0, description="pairs per benchmark and split (val, test); 0: all of "
+                            "shapes and metaworld, 64 chairs")
     demos: FlowDemosConfig = FlowDemosConfig()
 
 

@@ -1,4 +1,5 @@
-"""Stage `flow`: train the RAFT-style model, score it against OpenCV, and write the flow of every demo."""
+"""Stage `flow`: train the RAFT-style model on the training mix, score every method on the held-out benchmarks
+(val: model selection and the ranking; test: scored once), and write the flow of every demo."""
 
 from __future__ import annotations
 
@@ -6,19 +7,22 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from pipeline.errors import ConfigError
 from pipeline.flow.baselines import CLASSICAL
+from pipeline.flow.benchmarks import SPLITS, build_benchmarks, rank, relative_score, score_all
 from pipeline.flow.configuration_flow import RAFTConfig
 from pipeline.flow.data import WorldPairs
 from pipeline.flow.demo_flow import read_episodes, run_demo_flows
-from pipeline.flow.estimators import make_estimator
-from pipeline.flow.evaluate import eval_indices, score_methods, write_comparisons
+from pipeline.flow.estimators import RANKING_NAME, make_estimator, zero_flow
+from pipeline.flow.figures import write_comparisons
 from pipeline.flow.loss import mean_epe, sequence_loss
 from pipeline.flow.modeling_flow import RAFTFlow
 from pipeline.flow.params import FlowConfig
-from pipeline.io import atomic_dir, check_replaceable
+from pipeline.flow.sources import DemoPairs, TrainingMix
+from pipeline.io import atomic_dir, check_replaceable, write_json
 from pipeline.report import markdown_table, write_report
 from pipeline.train import TrainResult, fit
 from pipeline.train.device import resolve_device, set_deterministic
@@ -44,42 +48,80 @@ def _check_crop(cfg: FlowConfig, model_cfg: RAFTConfig, size: tuple[int, int]) -
                           f"the world frame size {min(size)}")
 
 
-def _fingerprint(cfg: FlowConfig, train: WorldPairs) -> dict[str, Any]:
+def _fingerprint(cfg: FlowConfig, mix: TrainingMix) -> dict[str, Any]:
     """What else defines the training run besides cfg.train and the seed, so a changed one never resumes."""
-    keys = {"model", "gamma", "crop", "max_shift", "pan_fraction", "paste_shift"}
+    keys = {"model", "gamma", "crop", "max_shift", "pan_fraction", "paste_shift", "mix", "chairs"}
     flow = cfg.model_dump(mode="json", include=keys)
-    return {"flow": flow, "data": train.fingerprint()}
+    return {"flow": flow, "offset": cfg.demos.offset, "data": mix.fingerprint()}
 
 
-def train_raft(cfg: FlowConfig, seed: int, train: WorldPairs, ckpt_dir: Path, live_dir: Path | None,
+def train_raft(cfg: FlowConfig, seed: int, mix: TrainingMix, ckpt_dir: Path, live_dir: Path | None,
                device: str | torch.device = "auto") -> tuple[RAFTFlow, TrainResult]:
-    """Train a fresh model with the shared loop (pans during the first pan_fraction of the steps)."""
+    """Train a fresh model with the shared loop (shapes-world pans during the first pan_fraction of the steps)."""
     torch.manual_seed(seed)  # the initial weights
     model = RAFTFlow(RAFTConfig.from_params(cfg.model))
-    pan_steps = round(cfg.pan_fraction * cfg.train.steps)
-    batch_fn = train.batch_fn(cfg.train.batch_size, cfg.crop, cfg.max_shift, pan_steps, cfg.paste_shift)
+    batch_fn = mix.batch_fn(cfg.train.batch_size, round(cfg.pan_fraction * cfg.train.steps))
     result = fit(model, batch_fn, flow_loss_fn(cfg.gamma), cfg.train, seed=seed, ckpt_dir=ckpt_dir,
-                 live_dir=live_dir, desc="flow train", fingerprint=_fingerprint(cfg, train), device=device)
+                 live_dir=live_dir, desc="flow train", fingerprint=_fingerprint(cfg, mix), device=device)
     return (result.ema or result.model).eval(), result
 
 
-def _markdown(methods: dict[str, dict[str, Any]], resolution: tuple[int, int], pairs: int,
-              summary: dict[str, Any]) -> str:
-    rows = [[name, m["epe"], m["epe_objects"], m["epe_background"], 100 * m["outliers"], "—"]
-            for name, m in methods.items()]
-    table = markdown_table(["method", "EPE (px)", "EPE objects", "EPE background", "outliers (%)", "thesis"], rows)
-    h, w = resolution
-    return (f"# Flow\n\nHeld-out shapes-world test split: {pairs} frame pairs at {h}×{w}, EPE over "
-            "non-occluded pixels; outlier = EPE > 3 px and > 5 % of |flow|. The thesis reports no flow-estimator "
-            "figures (it uses RAFT as given), so its column is empty. Frames/s of every method, measured in the "
-            f"same run (RAFT in batches of {RAFT_EVAL_BATCH} pairs, the classical methods one pair at a time), "
-            "and the training time are in timings/flow.json: they change from run to run, this file does not."
-            f"\n\n{table}\nRAFT-style model: {summary['train_steps']} training steps; lower EPE than every "
-            "classical baseline: "
-            f"{'yes' if summary['raft_beats_baselines'] else 'no'}. "
-            f"Demo flows: {summary['demos']['episodes']} episodes, {summary['demos']['rows']} frames, offset "
-            f"k = {summary['demos']['offset']}, estimator {summary['demos']['estimator']}.\n\n"
-            "Figures: plots/flow/compare_*.png (top: flow colours on one scale; bottom: EPE maps, 0–3 px).\n")
+def _num(x: float | None, scale: float = 1.0) -> float | None:
+    return None if x is None else scale * x
+
+
+def _markdown(m: dict[str, Any], offset: int) -> str:
+    test, ranking = m["benchmarks"]["test"], m["ranking"]
+    parts = [
+        "# Flow\n\nEvery method on the same held-out pairs in one run. Benchmarks: `shapes` (the shapes world's "
+        "own split), `chairs` (FlyingChairs-style textured affine pairs of generator seeds no training sample "
+        "uses), `metaworld_k1` and `metaworld_k{k}` (the simulator's exact flow of held-out demo episodes, "
+        "offsets 1 and the demos' k). EPE in px over non-occluded pixels; moving: |ground truth| > 0.5 px; "
+        "outliers: EPE > 1 px and > 5 % of |flow|; `zero` predicts no motion, the floor to clear. The val split "
+        "chooses the kept training run and ranks the methods; the test split below is scored once. The thesis "
+        "reports no flow-estimator figures (it uses RAFT as given), so its column is empty. Frames/s and "
+        "training times: timings/flow.json.\n".replace("{k}", str(offset))]
+    for bench, methods in test.items():
+        rows = [[name, r["epe"], r["epe_moving"], r["epe_static"], _num(r["outliers"], 100), "—"]
+                for name, r in methods.items()]
+        share = next(iter(methods.values()))["moving_share"]
+        parts.append(f"## Test: {bench} ({m['pairs']['test'][bench]} pairs, {_num(share, 100):.3g} % of valid "
+                     "pixels moving)\n\n" + markdown_table(
+                         ["method", "EPE (px)", "EPE moving", "EPE static", "outliers (%)", "thesis"], rows))
+    rows = [[name, score, ranking["demos_scores"][name]] for name, score in ranking["scores"].items()]
+    parts.append("## Ranking on the val split\n\nRelative score: mean over benchmarks of (EPE / EPE of zero + "
+                 "moving EPE / moving EPE of zero) / 2; below 1 beats predicting no motion.\n\n"
+                 + markdown_table(["method", "all benchmarks", f"metaworld_k{offset}"], rows)
+                 + f"\n`langvideo flow --estimator auto`: **{ranking['auto']}**. Demo flows for LangToMo "
+                 f"(best on exact MetaWorld flow at k = {offset}): **{ranking['demos']}**.\n")
+    runs = m["raft_runs"]
+    rows = [[r["seed"], r["steps"], r["val_score"], *(r["test_epe_moving"][b] for b in test),
+             "kept" if r["kept"] else ""] for r in runs]
+    spread = "; ".join(f"{b} {s['mean']:.4g} (min {s['min']:.4g}, max {s['max']:.4g})"
+                       for b, s in m["raft_spread"].items())
+    parts.append(f"## RAFT-style training runs\n\n{len(runs)} run(s), kept by val score. Moving-pixel test EPE "
+                 f"over the runs: {spread}.\n\n"
+                 + markdown_table(["seed", "steps", "val score", *(f"test {b} EPE moving" for b in test), ""], rows))
+    beats = m["raft_beats"]
+    won = [k for k, v in beats.items() if v]
+    lost = [k for k, v in beats.items() if not v]
+    parts.append(f"RAFT-style model (kept run) lower test EPE than zero and every classical method on: "
+                 f"{', '.join(won) or 'none'}; not on: {', '.join(lost) or 'none'}. Demo flows: "
+                 f"{m['demos']['episodes']} episodes, {m['demos']['rows']} frames, offset k = {offset}, "
+                 f"{m['demos']['estimator']}.\n\nFigures: plots/flow/compare_<benchmark>_*.png (top: flow colours "
+                 "on one scale; bottom: EPE maps, 0–3 px).\n")
+    return "\n".join(parts)
+
+
+def _raft_beats(test: dict[str, dict[str, dict]]) -> dict[str, bool]:
+    """Per benchmark and metric (EPE over all / moving pixels): RAFT below zero and every classical method."""
+    out = {}
+    for bench, methods in test.items():
+        for key in ("epe", "epe_moving"):
+            others = [r[key] for name, r in methods.items() if name in ("zero", *CLASSICAL) and r[key] is not None]
+            mine = methods["raft"][key]
+            out[f"{bench} {key}"] = mine is not None and all(mine < o for o in others)
+    return out
 
 
 def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model_dir: Path, out_dir: Path,
@@ -90,36 +132,82 @@ def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model
     # validate every input and output before the long work starts
     for folder in (out_dir, model_dir):
         check_replaceable(folder, "flow")
-    train, test = WorldPairs(world_dir, "train"), WorldPairs(world_dir, "test")
+    train = WorldPairs(world_dir, "train")
     _check_crop(cfg, RAFTConfig.from_params(cfg.model), train.size)
     episodes = read_episodes(demos_dir)
+    smallest = min(min(e["height"], e["width"]) for e in episodes)
+    if cfg.mix.metaworld > 0 and cfg.crop > smallest:
+        raise ConfigError(f"params.yaml: flow.crop = {cfg.crop} exceeds the demos' {smallest} px frames, which "
+                          "flow.mix.metaworld trains on; lower flow.crop or raise demos.resolution")
+    benches = {split: build_benchmarks(cfg, world_dir, demos_dir, episodes, split) for split in SPLITS}
+    demos = DemoPairs(demos_dir, episodes, cfg.demos.offset) if cfg.mix.metaworld > 0 else None
+    mix = TrainingMix(cfg, train, demos)
     device = resolve_device(device)  # once: training, evaluation and the demo flows all run here
     set_deterministic(deterministic)
 
-    model, result = train_raft(cfg, seed, train, ckpt_dir, reports_dir / "train" / "flow", device)
+    fixed = {"zero": zero_flow, **{name: make_estimator(name) for name in CLASSICAL}}
+    results, flows, fps = {}, {}, {}
+    for split in SPLITS:
+        results[split], flows[split], fps = score_all(fixed, benches[split], f"flow {split} baselines")
+    runs = []
+    for r in range(cfg.runs):  # every run scored on val (selection) and test (the spread over seeds)
+        model, result = train_raft(cfg, seed + r, mix, ckpt_dir / f"run{r}",
+                                   reports_dir / "train" / "flow" if r == 0 else None, device)
+        raft = {"raft": make_estimator("raft", model, RAFT_EVAL_BATCH, device=device)}
+        scored = {split: score_all(raft, benches[split], f"flow {split} run {r}") for split in SPLITS}
+        val = {bench: {**results["val"][bench], **scored["val"][0][bench]} for bench in benches["val"]}
+        runs.append({"model": model, "result": result, "scores": {k: v[0] for k, v in scored.items()},
+                     "flows": {k: v[1] for k, v in scored.items()}, "fps": scored["test"][2],
+                     "val_score": relative_score(val, "raft", list(val))})
+    kept = min(range(len(runs)), key=lambda i: runs[i]["val_score"])
+    model = runs[kept]["model"]
+    estimators = {"raft": make_estimator("raft", model, RAFT_EVAL_BATCH, device=device),
+                  "raft_bf16": make_estimator("raft", model, RAFT_EVAL_BATCH, bf16=True, device=device)}
+    for split in SPLITS:  # the kept run's own scores, and the same weights under bf16 autocast
+        res, fl, raft_fps = score_all({"raft_bf16": estimators["raft_bf16"]}, benches[split], f"flow {split} bf16")
+        kept_res, kept_flows = runs[kept]["scores"][split], runs[kept]["flows"][split]
+        for bench in res:
+            results[split][bench] = {"raft": kept_res[bench]["raft"], **res[bench], **results[split][bench]}
+            flows[split][bench] = {"raft": kept_flows[bench]["raft"], **fl[bench], **flows[split][bench]}
+        fps = {**runs[kept]["fps"], **raft_fps, **fps}
+
+    candidates = ["raft", *CLASSICAL]  # what `auto` may pick: every estimator of a video, not the zero floor
+    benchmarks, demo_bench = list(benches["val"]), f"metaworld_k{cfg.demos.offset}"
+    scores = dict(rank(results["val"], [*candidates, "raft_bf16", "zero"], benchmarks))
+    demo_scores = dict(rank(results["val"], [*candidates, "raft_bf16", "zero"], [demo_bench]))
+    ranking = {"auto": rank(results["val"], candidates, benchmarks)[0][0],
+               "demos": rank(results["val"], candidates, [demo_bench])[0][0],
+               "scores": scores, "demos_scores": demo_scores, "split": "val"}
     with atomic_dir(model_dir, "flow") as partial:
         model.save_pretrained(partial)
+        write_json(partial / RANKING_NAME, ranking)
+    for bench, held_out in benches["test"].items():
+        shown = {k: v for k, v in flows["test"][bench].items() if k not in ("raft_bf16", "zero")}
+        write_comparisons(reports_dir / "plots" / "flow", bench, held_out, shown)
 
-    estimators = {"raft": make_estimator("raft", model, RAFT_EVAL_BATCH, device=device),
-                  "raft_bf16": make_estimator("raft", model, RAFT_EVAL_BATCH, bf16=True, device=device),
-                  **{name: make_estimator(name) for name in CLASSICAL}}
-    idx = eval_indices(test, cfg.eval_pairs)
-    held_out = test.gather(idx)
-    methods, flows = score_methods(estimators, held_out)
-    timings = {"fps": {name: m.pop("fps") for name, m in methods.items()}, "train_seconds": result.seconds,
-               "train_resumed_from": result.resumed_from}
-    shown = {k: v for k, v in flows.items() if k != "raft_bf16"}  # bf16 looks the same: one RAFT column
-    write_comparisons(reports_dir / "plots" / "flow", held_out, shown)
-
-    demo_method = "raft_bf16" if cfg.demos.estimator == "raft" and cfg.demos.bf16 else cfg.demos.estimator
-    demos = run_demo_flows(episodes, demos_dir, out_dir, cfg.demos.offset, estimators[demo_method])
-    summary = {"train_steps": result.steps,
-               "final_loss": result.losses[-1] if result.losses else None,
-               "demos": {**demos, "estimator": demo_method}}
-    best = min(CLASSICAL, key=lambda n: methods[n]["epe"])
-    summary["raft_beats_baselines"] = methods["raft"]["epe"] < methods[best]["epe"]
-    metrics = {"methods": methods, "resolution": list(test.size), "eval_pairs": len(idx), **summary}
-    write_report(reports_dir, "flow", metrics, _markdown(methods, test.size, len(idx), summary), timings)
-    print(f"flow: RAFT EPE {methods['raft']['epe']:.3f} px vs best baseline {best} "
-          f"{methods[best]['epe']:.3f} px on {len(idx)} pairs; {demos['rows']} demo frames -> {out_dir}")
+    choice = cfg.demos.estimator
+    method = ranking["demos"] if choice == "auto" else choice
+    demo_estimator = None if method == "exact" else (
+        estimators["raft_bf16" if cfg.demos.bf16 else "raft"] if method == "raft" else make_estimator(method))
+    train_episodes = [e for e in episodes if e["split"] == "train"]  # held-out episodes exist to be scored
+    demo_flows = run_demo_flows(train_episodes, demos_dir, out_dir, cfg.demos.offset, demo_estimator)
+    shown_method = "raft_bf16" if method == "raft" and cfg.demos.bf16 else method
+    test_benches = list(benches["test"])
+    raft_runs = [{"seed": seed + i, "steps": r["result"].steps, "val_score": r["val_score"], "kept": i == kept,
+                  "test_epe": {b: r["scores"]["test"][b]["raft"]["epe"] for b in test_benches},
+                  "test_epe_moving": {b: r["scores"]["test"][b]["raft"]["epe_moving"] for b in test_benches}}
+                 for i, r in enumerate(runs)]
+    spread = {b: {"mean": float(np.mean(v)), "min": min(v), "max": max(v)}
+              for b in test_benches for v in [[r["test_epe_moving"][b] or 0.0 for r in raft_runs]]}
+    metrics = {"benchmarks": results, "pairs": {s: {b: len(p) for b, p in benches[s].items()} for s in SPLITS},
+               "resolution": list(train.size), "ranking": ranking, "raft_runs": raft_runs, "raft_spread": spread,
+               "raft_beats": _raft_beats(results["test"]),
+               "demos": {**demo_flows, "estimator": shown_method, "chosen_by": choice}}
+    timings = {"fps": fps, "train_seconds": [r["result"].seconds for r in runs],
+               "train_resumed_from": [r["result"].resumed_from for r in runs]}
+    write_report(reports_dir, "flow", metrics, _markdown(metrics, cfg.demos.offset), timings)
+    won = sum(metrics["raft_beats"].values())
+    print(f"flow: kept run seed {seed + kept}; auto = {ranking['auto']}, demos = {ranking['demos']} (val); RAFT best "
+          f"on {won}/{len(metrics['raft_beats'])} test benchmark metrics; {demo_flows['rows']} demo frames "
+          f"({shown_method}) -> {out_dir}")
     return metrics

@@ -10,7 +10,7 @@ import numpy as np
 from tqdm import tqdm
 
 from pipeline.errors import ArtifactError, ConfigError
-from pipeline.flow.estimators import make_estimator
+from pipeline.flow.estimators import make_estimator, resolve_auto
 from pipeline.flow.viz import color_wheel, draw_arrows, flow_to_rgb, write_png
 from pipeline.io import atomic_dir, atomic_path, check_replaceable, save_npy, write_json
 
@@ -65,21 +65,23 @@ def write_mp4(path: Path, frames: list[np.ndarray], fps: float) -> None:
         tmp_mp4.replace(tmp)
 
 
-def run_video(video: Path, out_dir: Path, estimator: str = "raft",
+def run_video(video: Path, out_dir: Path, estimator: str = "auto",
               model_dir: Path | None = Path("models/flow"), offset: int = 1, max_side: int = 256,
               max_frames: int = 0, device: str = "auto") -> dict[str, Any]:
     """Flow x_t -> x_{t+offset} of every frame: flow.npy (T−offset, H, W, 2) float16, PNGs and MP4s.
 
     Writes out_dir/flow.npy, color/NNNN.png, arrows/NNNN.png, flow_color.mp4, flow_arrows.mp4, wheel.png
     and summary.json, as one folder swapped in whole (no PNGs of an earlier, longer video survive). Flow is in
-    pixels of the (possibly shrunk) frames.
+    pixels of the (possibly shrunk) frames. estimator "auto": the method model_dir/ranking.json ranks best on
+    the flow stage's held-out val benchmarks.
     """
     video, out_dir = Path(video), Path(out_dir)
     if offset < 1:
         raise ConfigError(f"--offset {offset}: must be at least 1")
     check_replaceable(out_dir, STAGE)
     frames, fps = read_video(video, max_side, max_frames)
-    estimate = make_estimator(estimator, model_dir if estimator == "raft" else None, device=device)
+    chosen = resolve_auto(model_dir, "auto") if estimator == "auto" else estimator
+    estimate = make_estimator(chosen, model_dir if chosen == "raft" else None, device=device)
     if offset >= len(frames):
         raise ConfigError(f"--offset {offset}: {video} has only {len(frames)} frames")
     n = len(frames) - offset
@@ -103,8 +105,9 @@ def run_video(video: Path, out_dir: Path, estimator: str = "raft",
         write_png(partial / "wheel.png", color_wheel(128))
         save_npy(partial / "flow.npy", flows.astype(np.float16))
         summary = {"video": str(video), "frames": len(frames), "pairs": n, "offset": offset,
-                   "estimator": estimator, "size": list(frames.shape[1:3]), "color_scale_px": scale,
+                   "estimator": chosen, "requested": estimator, "size": list(frames.shape[1:3]), "color_scale_px": scale,
                    "mean_magnitude_px": float(magnitude.mean())}
         write_json(partial / "summary.json", summary)
-    print(f"flow: {n} pairs of {video.name} ({frames.shape[2]}×{frames.shape[1]}, {estimator}) -> {out_dir}")
+    how = f"{chosen}, ranked best by {model_dir / 'ranking.json'}" if estimator == "auto" else chosen
+    print(f"flow: {n} pairs of {video.name} ({frames.shape[2]}×{frames.shape[1]}, estimator {how}) -> {out_dir}")
     return summary
