@@ -34,7 +34,7 @@ flow:
   # raft_small widths, 3 correlation levels so 64 px frames fit; convex upsampling for object edges
   model: {preset: small, corr_levels: 3, corr_radius: 3, num_updates: 12, convex_upsample: true, upscale: 1}
   train:
-    steps: 300
+    steps: 250
     batch_size: 8
     lr: 0.0004
     weight_decay: 0.0001
@@ -57,4 +57,4 @@ flow:
   eval_pairs: 48      # pairs per benchmark and split (shapes, chairs, metaworld_k1, metaworld_k8 × val, test)
   # auto: the method ranked best on exact MetaWorld flow of the val episodes at k = offset (reports/flow.md);
   # exact: the simulator's exact flow
-  demos: {offset: 8, estimator: auto, bf16: false}
+  demos: {offset: 8, estimator: auto, bf16: true}  # bf16: the raft estimator under bf16 autocast (1.2× faster)

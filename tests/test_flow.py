@@ -35,6 +35,7 @@ from pipeline.train import fit
 from pipeline.train.params import TrainConfig
 
 torch.set_num_threads(1)
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def texture(size: int, seed: int = 0, sigma: float = 1.5) -> np.ndarray:
@@ -245,8 +246,8 @@ def test_episode_flow_layout_forward_and_relative_backward() -> None:
 
 # ------------------------------------------------------------------------------------------- user videos
 
-def _write_video(path: Path, frames: list[np.ndarray]) -> None:
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 10, frames[0].shape[1::-1])
+def _write_video(path: Path, frames: list[np.ndarray], fourcc: str = "mp4v") -> None:
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), 10, frames[0].shape[1::-1])
     for f in frames:
         writer.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
     writer.release()
@@ -501,3 +502,33 @@ def test_demos_without_episodes_are_refused_before_training(tmp_path: Path) -> N
     write_table(tmp_path / "demos" / "episodes.parquet", [], "episodes")
     with pytest.raises(ArtifactError, match="episodes.parquet: no episodes"):
         read_episodes(tmp_path / "demos")
+
+
+# ------------------------------------------------------------------------------------------- the default a user gets
+
+def test_fixture_auto_estimator_recovers_a_textured_translation_and_rotation(tmp_path: Path) -> None:
+    """`langvideo flow VIDEO` with the fixture's own ranking (the committed reports/flow.json) on 128² videos."""
+    ranking = json.loads((ROOT / "reports" / "flow.json").read_text())["ranking"]
+    model_dir = tmp_path / "model"  # the ranking the fixture run saved beside its weights
+    model_dir.mkdir()
+    (model_dir / "ranking.json").write_text(json.dumps(ranking))
+    if ranking["auto"] == "raft":  # then the weights are needed too: those of `make repro`
+        model_dir = ROOT / "models" / "flow"
+    big = texture(200, seed=11, sigma=2.0)
+    shifted = [translate(big, 2 * t, t)[36:164, 36:164] for t in range(4)]
+    centre = (99.5, 99.5)
+    turned = [cv2.warpAffine(big, cv2.getRotationMatrix2D(centre, -1.5 * t, 1.0), (200, 200),
+                             flags=cv2.INTER_LINEAR)[36:164, 36:164] for t in range(4)]
+    for name, frames in (("shift", shifted), ("turn", turned)):
+        _write_video(tmp_path / f"{name}.avi", frames, fourcc="MJPG")
+        summary = run_video(tmp_path / f"{name}.avi", tmp_path / name, model_dir=model_dir)
+        assert summary["estimator"] == ranking["auto"]
+    flow = np.load(tmp_path / "shift" / "flow.npy").astype(np.float32)[:, 16:-16, 16:-16]
+    assert np.abs(flow.reshape(-1, 2).mean(0) - [2, 1]).max() < 0.2
+    flow = np.load(tmp_path / "turn" / "flow.npy").astype(np.float32)
+    v, u = np.mgrid[0:128, 0:128].astype(np.float64)
+    t = np.deg2rad(1.5)  # a clockwise turn on screen (image y points down): (x, y) -> R (x, y)
+    x, y = u - 63.5, v - 63.5
+    expected = np.stack([x * np.cos(t) - y * np.sin(t) - x, x * np.sin(t) + y * np.cos(t) - y], -1)
+    epe = np.linalg.norm(flow - expected, axis=-1)[:, 16:-16, 16:-16]
+    assert epe.mean() < 0.3, epe.mean()

@@ -105,7 +105,8 @@ def run_video(video: Path, out_dir: Path, estimator: str = "auto",
         write_png(partial / "wheel.png", color_wheel(128))
         save_npy(partial / "flow.npy", flows.astype(np.float16))
         summary = {"video": str(video), "frames": len(frames), "pairs": n, "offset": offset,
-                   "estimator": chosen, "requested": estimator, "size": list(frames.shape[1:3]), "color_scale_px": scale,
+                   "estimator": chosen, "requested": estimator,
+                   "size": list(frames.shape[1:3]), "color_scale_px": scale,
                    "mean_magnitude_px": float(magnitude.mean())}
         write_json(partial / "summary.json", summary)
     how = f"{chosen}, ranked best by {model_dir / 'ranking.json'}" if estimator == "auto" else chosen
