@@ -110,7 +110,7 @@ def test_bytecode_does_not_change_any_stage(repo: Path) -> None:
 
 
 def _epe_column(rows: list[dict[str, str]]) -> str:
-    (column,) = [c for c in rows[0] if c.endswith("methods.raft.epe")]
+    (column,) = [c for c in rows[0] if c.endswith("benchmarks.test.shapes.raft.epe")]
     return column
 
 
@@ -128,7 +128,7 @@ def test_experiments_carry_their_metrics_and_plots(repo: Path, tmp_path: Path) -
     for row in (*baseline, *experiment):
         assert float(row[epe]) >= 0, (row["rev"], row[epe])  # a number, not "!" or empty
     diff = _run([sys.executable, "-m", "dvc", "metrics", "diff", "HEAD", "more-videos"], repo).stdout
-    assert "methods.raft.epe" in diff and "videos" in diff, diff
+    assert "benchmarks.test.shapes.raft.epe" in diff and "videos" in diff, diff
     out = tmp_path / "plots"
     plots = _run([sys.executable, "-m", "dvc", "plots", "diff", "HEAD", "more-videos", "--json", "-o", str(out)],
                  repo).stdout
