@@ -7,4 +7,4 @@ flow:
   # two training runs (seeds 0 and 1) for the spread; bf16 autocast measured as accurate as fp32 here (EPE
   # equal to 4 digits) and 1.4× (training) to 2× (inference) faster
   runs: 2
-  train: {steps: 1500, bf16: true, checkpoint_every: 250}
+  train: {steps: 1000, bf16: true, checkpoint_every: 250}
