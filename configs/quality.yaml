@@ -4,7 +4,10 @@ demos:
   train_seeds: {start: 0, stop: 5}
 
 flow:
-  # two training runs (seeds 0 and 1) for the spread; bf16 autocast measured as accurate as fp32 here (EPE
-  # equal to 4 digits) and 1.4× (training) to 2× (inference) faster
+  # RAFT on frames enlarged 2× (a 16×16 grid instead of 8×8 at 64²): measured on chairs-only training, 200
+  # steps reach val EPE 1.44 px at 2× against 3.13 at 1× (zero flow: 3.30); bf16 autocast measured as accurate
+  # as fp32 here (EPE equal to 4 digits) and 1.4× (training) to 2× (inference) faster. Two runs (seeds 0, 1)
+  # give the spread; the better on val is kept.
+  model: {upscale: 2}
   runs: 2
   train: {steps: 1000, bf16: true, checkpoint_every: 250}
