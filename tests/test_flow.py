@@ -21,7 +21,7 @@ from pipeline.errors import ArtifactError
 from pipeline.flow.augment import flip_transpose, paste_object, photometric, shift_second
 from pipeline.flow.baselines import DIS_PRESETS, ClassicalFlow
 from pipeline.flow.configuration_flow import RAFTConfig
-from pipeline.flow.demo_flow import episode_flow, exact_episode_flow, read_episodes
+from pipeline.flow.demo_flow import episode_flow, exact_episode_flow, read_episodes, run_demo_flows
 from pipeline.flow.exact import EpisodeGeometry
 from pipeline.flow.loss import sequence_loss
 from pipeline.flow.metrics import FlowScore
@@ -381,6 +381,20 @@ def test_exact_demo_flow_warps_the_next_frame_onto_the_current_one(stage: dict) 
         warp_err.append(np.abs(warped - rgb[i]).mean(-1)[moved].mean())
         still_err.append(np.abs(rgb[i + k] - rgb[i]).mean(-1)[moved].mean())
     assert len(warp_err) >= 3 and np.mean(warp_err) < 0.6 * np.mean(still_err)
+
+
+def test_exact_switch_writes_the_simulator_flow_in_the_demo_flow_layout(stage: dict, tmp_path: Path) -> None:
+    """flow.demos.estimator: exact (estimate=None) gives LangToMo the exact targets in the same files."""
+    root, k = stage["root"], stage["cfg"].demos.offset
+    episodes = [e for e in read_episodes(root / "demos") if e["split"] == "train"]
+    summary = run_demo_flows(episodes, root / "demos", tmp_path / "exact", k, None)
+    assert summary == {"episodes": 1, "rows": episodes[0]["num_steps"] + 1 - k, "offset": k}
+    eid = episodes[0]["episode_id"]
+    exact = load_npy(tmp_path / "exact" / f"{eid}.npy")
+    geometry = EpisodeGeometry.load(root / "demos" / "episodes" / eid)
+    assert exact.shape == load_npy(root / "flow" / f"{eid}.npy").shape
+    np.testing.assert_array_equal(exact[5, 0], geometry.flow(5, 5 + k)[0].astype(np.float16))
+    np.testing.assert_array_equal(exact[5, 1], geometry.flow(5, 5 - k)[0].astype(np.float16))
 
 
 def test_stage_trained_model_sees_no_motion_between_identical_frames(stage: dict) -> None:
