@@ -16,14 +16,17 @@ import numpy as np
 from tqdm import tqdm
 
 from pipeline.errors import ArtifactError
+from pipeline.flow.baselines import CLASSICAL
 from pipeline.flow.chairs import chairs_pairs
 from pipeline.flow.data import WorldPairs
-from pipeline.flow.estimators import Estimator
+from pipeline.flow.estimators import Estimator, make_estimator, zero_flow
 from pipeline.flow.exact import EpisodeGeometry
 from pipeline.flow.metrics import FlowScore
 from pipeline.flow.pairs import FlowPairs
 from pipeline.flow.params import FlowConfig
-from pipeline.io import load_npy
+from pipeline.flow.sintel import read_sintel
+from pipeline.io import load_npy, write_json
+from pipeline.report import markdown_table
 
 SPLITS = ("val", "test")
 
@@ -114,12 +117,6 @@ def run_sintel(root: Path, pass_name: str = "clean", max_pairs: int = 0, model_d
                out_dir: Path | None = None, device: str = "auto") -> dict[str, dict]:
     """Score zero, every classical method and (when model_dir holds one) the RAFT-style model on an
     MPI-Sintel-style folder; print the table and, with out_dir, write out_dir/sintel.json."""
-    from pipeline.flow.baselines import CLASSICAL
-    from pipeline.flow.estimators import make_estimator, zero_flow
-    from pipeline.flow.sintel import read_sintel
-    from pipeline.io import write_json
-    from pipeline.report import markdown_table
-
     pairs = read_sintel(root, pass_name, "training", max_pairs)
     estimators = {"zero": zero_flow, **{n: make_estimator(n) for n in CLASSICAL}}
     if model_dir is not None and (Path(model_dir) / "config.json").is_file():

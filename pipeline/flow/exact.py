@@ -64,9 +64,9 @@ def exact_flow(depth1: np.ndarray, geom1: np.ndarray, poses1: np.ndarray, cam1: 
     points = pixel_to_world(uv, depth1.ravel(), K, cam1)
     moved = move_points(points, geom1.ravel(), poses1, poses2)
     uv2, z2 = world_to_pixel(moved, K, cam2)
+    still = world_to_pixel(points, K, cam2)[0]  # where the points would be, had nothing moved
     # (object motion seen by camera 2) + (camera motion): each term exactly 0 when nothing moved
-    ego = world_to_pixel(points, K, cam2)[0] - world_to_pixel(points, K, cam1)[0]
-    flow = (uv2 - world_to_pixel(points, K, cam2)[0] + ego).reshape(h, w, 2).astype(np.float32)
+    flow = ((uv2 - still) + (still - world_to_pixel(points, K, cam1)[0])).reshape(h, w, 2).astype(np.float32)
     return flow, visible(uv2, z2, depth2).reshape(h, w)
 
 

@@ -175,8 +175,7 @@ def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model
     benchmarks, demo_bench = list(benches["val"]), f"metaworld_k{cfg.demos.offset}"
     scores = dict(rank(results["val"], [*candidates, "raft_bf16", "zero"], benchmarks))
     demo_scores = dict(rank(results["val"], [*candidates, "raft_bf16", "zero"], [demo_bench]))
-    ranking = {"auto": rank(results["val"], candidates, benchmarks)[0][0],
-               "demos": rank(results["val"], candidates, [demo_bench])[0][0],
+    ranking = {"auto": min(candidates, key=scores.__getitem__), "demos": min(candidates, key=demo_scores.__getitem__),
                "scores": scores, "demos_scores": demo_scores, "split": "val"}
     with atomic_dir(model_dir, "flow") as partial:
         model.save_pretrained(partial)
