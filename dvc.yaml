@@ -7,6 +7,9 @@ metrics:
   - reports/timings/world.json
   - reports/timings/demos.json
   - reports/timings/flow.json
+  - reports/timings/concepts.json
+  - reports/timings/itp.json
+  - reports/timings/lss.json
 
 stages:
   world:
@@ -98,4 +101,117 @@ stages:
           cache: false
       - reports/train/flow/plots/metrics:
           x: step
+          cache: false
+
+  concepts:
+    cmd: python -m pipeline concepts
+    deps:
+      - pipeline/__init__.py
+      - pipeline/__main__.py
+      - pipeline/commands/__init__.py
+      - pipeline/commands/concepts.py
+      - pipeline/config.py
+      - pipeline/errors.py
+      - pipeline/concepts
+      - pipeline/data/__init__.py
+      - pipeline/data/world.py
+      - pipeline/data/world_params.py
+      - pipeline/data/world_qa.py
+      - pipeline/io
+      - pipeline/report
+      - pipeline/text
+      - data/world
+      - data/fixtures/concept_vocab.json
+      - data/fixtures/concept_answers.json
+    params:
+      - seed
+      - concepts
+    outs:
+      - data/concepts
+      - reports/concepts.md:
+          cache: false
+    metrics:
+      - reports/concepts.json:
+          cache: false
+
+  itp:
+    cmd: python -m pipeline itp
+    deps:
+      - pipeline/__init__.py
+      - pipeline/__main__.py
+      - pipeline/commands/__init__.py
+      - pipeline/commands/itp.py
+      - pipeline/config.py
+      - pipeline/errors.py
+      - pipeline/data/__init__.py
+      - pipeline/data/world.py
+      - pipeline/data/world_params.py
+      - pipeline/data/world_qa.py
+      - pipeline/io
+      - pipeline/itp
+      - pipeline/report
+      - pipeline/text
+      - pipeline/train
+      - data/world
+    params:
+      - seed
+      - device
+      - deterministic
+      - itp
+    outs:
+      - models/itp
+      - reports/itp.md:
+          cache: false
+    metrics:
+      - reports/itp.json:
+          cache: false
+      - reports/train/itp/metrics.json:
+          cache: false
+    plots:
+      - reports/train/itp/plots/metrics:
+          x: step
+          cache: false
+
+  lss:
+    cmd: python -m pipeline lss
+    deps:
+      - pipeline/__init__.py
+      - pipeline/__main__.py
+      - pipeline/commands/__init__.py
+      - pipeline/commands/lss.py
+      - pipeline/config.py
+      - pipeline/errors.py
+      - pipeline/concepts/__init__.py
+      - pipeline/concepts/labels.py
+      - pipeline/data/__init__.py
+      - pipeline/data/world.py
+      - pipeline/data/world_params.py
+      - pipeline/data/world_qa.py
+      - pipeline/io
+      - pipeline/itp/__init__.py
+      - pipeline/itp/data.py
+      - pipeline/itp/modeling_itp.py
+      - pipeline/lss
+      - pipeline/report
+      - pipeline/text
+      - pipeline/train
+      - data/world
+      - data/concepts
+      - models/itp
+    params:
+      - seed
+      - device
+      - deterministic
+      - concepts.prompt
+      - lss
+    outs:
+      - models/lss
+      - reports/lss.md:
+          cache: false
+      - reports/plots/lss:  # collapse.png: the teacher's mean concept distribution with and without UDP
+          cache: false
+      - reports/train/lss:  # one dvclive folder of losses per trained row
+          cache: false
+    metrics:
+      - reports/lss.json:
           cache: false

@@ -58,3 +58,46 @@ flow:
   # auto: the method ranked best on exact MetaWorld flow of the val episodes at k = offset (reports/flow.md);
   # exact: the simulator's exact flow
   demos: {offset: 8, estimator: auto, bf16: true}  # bf16: the raft estimator under bf16 autocast (1.2× faster)
+
+concepts:
+  vocab: data/fixtures/concept_vocab.json   # dataset (A) and unseen labels, extra words and sentences
+  prompt: "a video of {label}."
+  encoder: {spec: minilm}                   # the packaged all-MiniLM-L6-v2 (no CLIP text tower exists here)
+  # no LLM weights exist on this machine: the fixture's LLM answers are hand-written (data/fixtures), read by the
+  # static backend through the response cache; http (vLLM, llama.cpp, Ollama) and local backends are the others
+  llm: {backend: static, answers: data/fixtures/concept_answers.json, cache: .cache/llm/responses.parquet}
+  variant_b: {domain: motions of simple shapes in a video, groups: 4, per_group: 6, keep: 12}
+  variant_c: {captioner: static_scene, pool: 0, videos: 12, pca_dims: 16, keep: 8}
+
+itp:
+  tower: {kind: vit, image_size: 64, patch_size: 8, width: 128, layers: 4, heads: 4, mlp_ratio: 4.0}
+  text: {spec: minilm}                      # locked (LiT): the same encoder as concepts.encoder
+  train:
+    steps: 250
+    batch_size: 64
+    lr: 0.001
+    weight_decay: 0.05
+    schedule: cosine
+    warmup_steps: 30
+    checkpoint_every: 100
+    log_every: 10
+    bf16: false
+  video_caption_share: 0.5
+  crop_scale: [0.6, 1.0]
+
+lss:
+  views: {frames: 4, size: 64, min_span: 0.5, crop_scale: [0.4, 1.0], flip: 0.0, jitter: 0.8, grayscale: 0.2}
+  objective: {lambda_teacher: 0.1, lambda_student: 1.0, tau: 0.5, momentum: 0.9998}
+  train:
+    steps: 40
+    batch_size: 8
+    lr: 0.0001
+    weight_decay: 0.05
+    schedule: cosine
+    warmup_steps: 5
+    checkpoint_every: 50
+    log_every: 10
+  transductive_steps: 20
+  rows: [cd_c, cd_c_d, lss, no_udp, no_ws, variant_b, variant_c, svt, unseen_lss, unseen_no_udp, unseen_no_ws,
+         plus_words, plus_sentences, transductive]
+  eval: {frames: 4, crops: 3, crop_fraction: 0.875, probe_steps: 300, probe_lr: 0.001}

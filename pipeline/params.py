@@ -5,10 +5,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pipeline.concepts.params import ConceptsConfig
 from pipeline.config import Deterministic, Device, Seed, StageParams, load_params
 from pipeline.data.demos_params import DemosConfig
 from pipeline.data.world_params import WorldConfig
 from pipeline.flow.params import FlowConfig
+from pipeline.itp.params import ITPConfig
+from pipeline.lss.params import LSSConfig
 
 
 class Params(StageParams):
@@ -18,6 +21,9 @@ class Params(StageParams):
     world: WorldConfig = WorldConfig()
     demos: DemosConfig = DemosConfig()
     flow: FlowConfig = FlowConfig()
+    concepts: ConceptsConfig = ConceptsConfig()
+    itp: ITPConfig = ITPConfig()
+    lss: LSSConfig = LSSConfig()
 
 
 def load_all_params(path: str | Path = "params.yaml", overrides: str | Path | None = None) -> Params:

@@ -68,6 +68,14 @@ FLOW_INDEX = pa.schema([
     ("has_backward", pa.bool_()),    # False at i < k, where the backward flow is zeros
 ])
 
+CONCEPTS = pa.schema([
+    ("space", pa.string()),          # a | b | c | unseen (category + description) | words | sentences (one side)
+    ("index", pa.int32()),           # row of the space's basis matrices in bases.safetensors
+    ("label", pa.string()),          # action label (words: the word; sentences: the sentence)
+    ("category_text", pa.string()),  # the prompted caption embedded as the category vector ("" if none)
+    ("descriptions", pa.list_(pa.string())),  # answer lines averaged into the description vector
+])
+
 SCHEMAS: dict[str, pa.Schema] = {
     "videos": VIDEOS,
     "objects": OBJECTS,
@@ -75,4 +83,5 @@ SCHEMAS: dict[str, pa.Schema] = {
     "episodes": EPISODES,
     "steps": STEPS,
     "flow_index": FLOW_INDEX,
+    "concepts": CONCEPTS,
 }

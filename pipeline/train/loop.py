@@ -42,6 +42,7 @@ from pipeline.train.seeding import (
 
 BatchFn = Callable[[int, torch.Generator], Any]
 LossFn = Callable[[nn.Module, Any], dict[str, torch.Tensor]]
+AfterStep = Callable[[nn.Module, dict[str, torch.Tensor]], None]
 
 
 @dataclass
@@ -121,7 +122,7 @@ class _SigtermFlag:
 
 def _train_step(net: nn.Module, model: nn.Module, ema: nn.Module | None, batch: Any, loss_fn: LossFn,
                 optimizer: torch.optim.Optimizer, scheduler: torch.optim.lr_scheduler.LRScheduler,
-                cfg: TrainConfig, device: torch.device) -> dict[str, float]:
+                cfg: TrainConfig, device: torch.device, after_step: AfterStep | None = None) -> dict[str, float]:
     """Forward (optionally under bf16 autocast), backward, clip, AdamW step, schedule step, EMA update."""
     with autocast(device, cfg.bf16):
         out = loss_fn(net, batch)
@@ -136,13 +137,16 @@ def _train_step(net: nn.Module, model: nn.Module, ema: nn.Module | None, batch: 
     scheduler.step()
     if ema is not None:
         ema_update(ema, model, cfg.ema_decay)
+    if after_step is not None:  # e.g. a momentum teacher inside the model (LSS, SVT), before any checkpoint
+        after_step(model, out)
     metrics = {k: float(v.detach()) if isinstance(v, torch.Tensor) else float(v) for k, v in out.items()}
     return {**metrics, "lr": lr, "grad_norm": grad_norm}
 
 
 def fit(model: nn.Module, batch_fn: BatchFn, loss_fn: LossFn, cfg: TrainConfig, *, seed: int,
         ckpt_dir: Path, live_dir: Path | None = None, desc: str = "train",
-        fingerprint: Any = None, device: str | torch.device = "auto") -> TrainResult:
+        fingerprint: Any = None, device: str | torch.device = "auto",
+        after_step: AfterStep | None = None) -> TrainResult:
     """Train `model` for cfg.steps AdamW steps on `device` and return it, resuming from ckpt_dir when it holds
     a checkpoint of the same run (same code, params, data and shapes: checkpoint.run_hash).
 
@@ -155,14 +159,16 @@ def fit(model: nn.Module, batch_fn: BatchFn, loss_fn: LossFn, cfg: TrainConfig, 
     takes cuda:LOCAL_RANK, with nccl; gloo on CPU).
     cfg.batch_size is for batch_fn to read (fit never builds batches itself); cfg.num_workers > 0 runs
     batch_fn in forked DataLoader workers, with the same batches as in-process.
-    SIGTERM: the current step finishes, a checkpoint is written, SystemExit(143) is raised.
+    after_step(model, loss_fn's dict), when given, runs after every optimiser step (the unwrapped model), so
+    state it updates is in the next checkpoint. SIGTERM: the current step finishes, a checkpoint is written,
+    SystemExit(143) is raised.
     """
     device = resolve_device(device)
     env = init_distributed(device)
     model.to(device)
     try:
         return _fit(model, batch_fn, loss_fn, cfg, seed, Path(ckpt_dir), live_dir, desc, fingerprint, env,
-                    device)
+                    device, after_step)
     finally:
         if env.owns_group:
             dist.destroy_process_group()
@@ -170,7 +176,7 @@ def fit(model: nn.Module, batch_fn: BatchFn, loss_fn: LossFn, cfg: TrainConfig, 
 
 def _fit(model: nn.Module, batch_fn: BatchFn, loss_fn: LossFn, cfg: TrainConfig, seed: int, ckpt_dir: Path,
          live_dir: Path | None, desc: str, fingerprint: Any, env: DistEnv,
-         device: torch.device) -> TrainResult:
+         device: torch.device, after_step: AfterStep | None) -> TrainResult:
     t0 = time.perf_counter()
     run_id = run_hash(cfg, seed, model, env.world_size, fingerprint)
     net: nn.Module = model
@@ -203,7 +209,8 @@ def _fit(model: nn.Module, batch_fn: BatchFn, loss_fn: LossFn, cfg: TrainConfig,
         with _SigtermFlag() as sigterm:
             for step, batch in _batches(batch_fn, seed, env.rank, start, cfg, device):
                 batch = to_device(batch, device)
-                metrics = _train_step(net, model, ema, batch, loss_fn, optimizer, scheduler, cfg, device)
+                metrics = _train_step(net, model, ema, batch, loss_fn, optimizer, scheduler, cfg, device,
+                                      after_step)
                 loss, stop, bad = metrics["loss"], sigterm.requested, not math.isfinite(metrics["loss"])
                 if env.enabled:  # one collective: rank 0's loss; was any rank signalled, did any diverge
                     loss, n_stop, n_bad = all_reduce_sum(

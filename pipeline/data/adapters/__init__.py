@@ -1,0 +1,23 @@
+"""Readers for real dataset layouts on disk: UCF-101 and HMDB-51 action videos with their official splits."""
+
+from pipeline.data.adapters.action_videos import (
+    DATASETS,
+    ActionVideo,
+    class_names,
+    label_text,
+    read_dataset,
+    read_hmdb51,
+    read_ucf101,
+    sample_frames,
+)
+
+__all__ = [
+    "DATASETS",
+    "ActionVideo",
+    "class_names",
+    "label_text",
+    "read_dataset",
+    "read_hmdb51",
+    "read_ucf101",
+    "sample_frames",
+]

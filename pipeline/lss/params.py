@@ -1,0 +1,81 @@
+"""Params of stage `lss`: views, objective, training and evaluation of Language-based Self-Supervision (§3.2–§3.4)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from pipeline.config import Deterministic, Device, Section, Seed, StageParams
+from pipeline.train.params import TrainConfig
+
+# every trained row of the report (Tables 3.4–3.6): name -> (concept space, objective switches); see stage.ROWS
+RowName = Literal["cd_c", "cd_c_d", "lss", "no_udp", "no_ws", "variant_b", "variant_c", "svt", "unseen_lss",
+                  "unseen_no_udp", "unseen_no_ws", "plus_words", "plus_sentences", "transductive"]
+ALL_ROWS: tuple[str, ...] = RowName.__args__  # type: ignore[attr-defined]
+
+
+class ViewsConfig(Section):
+    """§3.4: two random intervals of a video, `frames` frames uniformly inside each, CVRL-style augmentation."""
+
+    frames: int = Field(4, ge=1, description="T frames per view (paper 8)")
+    size: int = Field(64, ge=16, description="view side in pixels (paper 224)")
+    min_span: float = Field(0.5, gt=0, le=1, description="an interval covers at least this share of the video")
+    crop_scale: tuple[float, float] = Field((0.4, 1.0), description="random-resized-crop area range (CVRL)")
+    # CVRL flips with p 0.5; in the shapes world a flip turns "moves to the left" into "moves to the right", so
+    # the fixture keeps views unflipped (paper: 0.5)
+    flip: float = Field(0.0, ge=0, le=1, description="horizontal flip probability")
+    jitter: float = Field(0.8, ge=0, le=1, description="colour jitter probability (CVRL)")
+    grayscale: float = Field(0.2, ge=0, le=1, description="grayscale probability (CVRL)")
+
+
+class ObjectiveConfig(Section):
+    """Eqs 3.4–3.11 and the EMA teacher."""
+
+    lambda_teacher: float = Field(0.1, gt=0, description="λ1, teacher softmax temperature (eq 3.4)")
+    lambda_student: float = Field(1.0, gt=0, description="λ2, student softmax temperature (eq 3.4)")
+    tau: float = Field(0.5, gt=0, le=1, description="τ of the uniform prior's moving average (eq 3.8)")
+    # §3.3: "updated from student weights after each training iteration with a decay ratio of 2e-4", read as
+    # momentum 1 − 2e-4 per step
+    momentum: float = Field(0.9998, ge=0, lt=1, description="EMA teacher momentum per step")
+
+
+class EvalConfig(Section):
+    """Zero-shot, linear probe and retrieval (§3.3, §3.5.2)."""
+
+    frames: int = Field(4, ge=1, description="uniformly spaced frames per video (paper 8)")
+    crops: Literal[1, 3] = Field(3, description="spatial crops averaged (paper 3)")
+    crop_fraction: float = Field(0.875, gt=0, le=1, description="crop side / frame side (3 crops)")
+    probe_steps: int = Field(300, ge=1, description="full-batch AdamW steps of the linear probe")
+    probe_lr: float = Field(1e-3, gt=0, description="linear probe learning rate, cosine (§3.3)")
+
+
+class LSSConfig(Section):
+    """Language-based Self-Supervision on the shapes world's training videos, no labels."""
+
+    views: ViewsConfig = ViewsConfig()
+    objective: ObjectiveConfig = ObjectiveConfig()
+    # the thesis fine-tunes CLIP at lr 1e-5 for 15 epochs; the fixture's tiny tower and few steps need more
+    train: TrainConfig = TrainConfig(steps=60, batch_size=8, lr=1e-4, weight_decay=0.05, schedule="cosine",
+                                     warmup_steps=5, checkpoint_every=50, log_every=10)
+    transductive_steps: int = Field(30, ge=1, description="further SSL steps on the unlabelled evaluation videos")
+    rows: list[RowName] = Field(list(ALL_ROWS), description="trained rows to run (the baselines clip and "
+                                "clip_dagger always run); rows left out are reported as not run")
+    eval: EvalConfig = EvalConfig()
+
+
+class ConceptsPrompt(Section):
+    """The one key of section `concepts` that lss reads: the prompt of its zero-shot classifier."""
+
+    model_config = Section.model_config | {"extra": "ignore"}
+    prompt: str = Field("a video of {label}.", description="category caption of a label (concepts.prompt)")
+
+
+class LSSParams(StageParams):
+    """What stage `lss` reads from params.yaml."""
+
+    seed: Seed = 0
+    device: Device = "auto"
+    deterministic: Deterministic = True
+    concepts: ConceptsPrompt = ConceptsPrompt()
+    lss: LSSConfig = LSSConfig()

@@ -1,0 +1,90 @@
+"""reports/lss.md: our fixture numbers beside the thesis's, laid out like Tables 3.2–3.7."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pipeline.lss.params import LSSConfig
+from pipeline.report import markdown_table
+
+
+def _pct(x: float | None) -> str:
+    return "not run" if x is None else f"{100 * x:.1f}"
+
+
+def _ent(x: float | None) -> str:
+    return "not run" if x is None else f"{x:.4f}"
+
+
+def _thesis(x: float | None) -> str:
+    return "—" if x is None else f"{x:.1f}"
+
+
+def lss_markdown(m: dict[str, Any], cfg: LSSConfig) -> str:
+    zs, zsu, lp, tr, col = m["zero_shot"], m["zero_shot_unseen"], m["linear_probe"], m["transductive"], m["collapse"]
+    n = m["videos"]
+    objectives = [  # Table 3.4: (row, CD^C, CD^D, CA, ours key, thesis LP, thesis ZS on HMDB-51)
+        ("CLIP (centre frame)", "✗", "✗", "✗", "clip", 63.9, 46.5),
+        ("CLIP† (frame mean)", "✗", "✗", "✗", "clip_dagger", 67.3, 47.2),
+        ("SVT§ (DINO loss, same init)", "✗", "✗", "✗", "svt", 62.2, None),
+        ("Ours", "✓", "✗", "✗", "cd_c", 68.5, 48.8),
+        ("Ours", "✓", "✓", "✗", "cd_c_d", 69.0, 49.2),
+        ("Ours (LSS)", "✓", "✓", "✓", "lss", 69.2, 49.5),
+    ]
+    t34 = [(r, c, d, a, _pct(lp.get(k)), _pct(zs.get(k)) if k != "svt" else "— (no language alignment)",
+            _thesis(tlp), _thesis(tzs)) for r, c, d, a, k, tlp, tzs in objectives]
+    variants = [("CLIP (1 frame)", "clip", 46.5, 69.8), ("CLIP (frame mean)", "clip_dagger", 47.2, 70.3),
+                ("LSS-A (dataset labels)", "variant_a", 49.5, 72.0),
+                ("LSS-B (LLM label lists)", "variant_b", 50.2, 73.8),
+                ("LSS-C (captions of PCA-picked videos)", "variant_c", 51.4, 74.2)]
+    t32 = [(r, _pct(zs.get(k)), _pct(lp.get("lss" if k == "variant_a" else k)), _thesis(h), _thesis(u))
+           for r, k, h, u in variants]
+    spaces = [("CLIP", "clip_dagger", 47.2, 70.3), ("Ours, unseen labels only (K400 w/o U,H)", "lss", 48.4, 71.1),
+              ("Ours, + words (category space)", "plus_words", 48.6, 71.8),
+              ("Ours, + sentences (description space)", "plus_sentences", 49.6, 71.4)]
+    t35 = [(r, _pct(zsu.get(k)), _thesis(h), _thesis(u)) for r, k, h, u in spaces]
+    t35.insert(2, ("Ours, seen labels (A)", _pct(zs.get("lss")), "49.5", "72.0"))
+    t36 = [("LSS", _pct(zsu.get("lss")), _pct(zs.get("lss")), _ent(col.get("unseen_lss_entropy")), "48.4", "71.1"),
+           ("LSS w/o UDP", _pct(zsu.get("no_udp")), _pct(zs.get("no_udp")), _ent(col.get("unseen_no_udp_entropy")),
+            "33.4", "54.3"),
+           ("LSS w/o w_s", _pct(zsu.get("no_ws")), _pct(zs.get("no_ws")), "—", "47.2", "70.3")]
+    ret = m["retrieval"]
+    cd = ret.get("clip_dagger") or {}
+    t37 = [("CLIP† (frame mean)", _pct(cd.get("r1")), _pct(cd.get("r5")), _pct(cd.get("r10")), "30.6", "54.4", "64.3"),
+           ("LSS", _pct(ret.get("r1")), _pct(ret.get("r5")), _pct(ret.get("r10")), "33.8", "58.2", "70.3")]
+    t33 = [("CLIP† (not transductive)", _pct(tr.get("clip_dagger")), "47.2"),
+           ("LSS, further SSL on the unlabelled evaluation videos", _pct(tr.get("lss")), "55.0")]
+    not_run = f"\nRows not run (`lss.rows`): {', '.join(m['not_run'])}.\n" if m["not_run"] else ""
+    return "\n".join([
+        "# LSS: Language-based Self-Supervision\n",
+        f"Self-supervised on {n['train']} unlabelled shapes-world training videos ({cfg.train.steps} steps of batch "
+        f"{cfg.train.batch_size}, two views of {cfg.views.frames} frames at {cfg.views.size}²), the image tower of "
+        f"stage `itp` as initialisation; scored on {n['held_out']} held-out videos (val + test): zero-shot "
+        f"classification of the world's 11 action labels by a text classifier of the prompted labels, a "
+        "linear probe on frozen features trained on the training videos' labels, and text-to-video retrieval with "
+        f"their captions. Features average {cfg.eval.crops} crops × {cfg.eval.frames} frames. Ours: top-1 (%) on "
+        "the fixture; thesis: top-1 (%) on HMDB-51 / UCF-101 (ViT-B/16, Kinetics-400). The fixture's numbers "
+        "come from minutes of training on a few dozen videos: read them as a smoke test of the whole method, "
+        "not as evidence for or against the thesis's claims (the quality tier, results/quality/lss.md, is that).\n",
+        "## Table 3.4 analog: SSL objectives (linear probe LP, zero-shot ZS)\n",
+        markdown_table(["method", "CD^C", "CD^D", "CA", "ours LP", "ours ZS", "thesis LP (HMDB)", "thesis ZS (HMDB)"],
+                       t34),
+        "## Table 3.2 analog: concept-space variants, zero-shot\n",
+        markdown_table(["method", "ours ZS", "ours LP", "thesis ZS HMDB", "thesis ZS UCF"], t32),
+        "## Table 3.5 analog: concept spaces without the evaluation labels (unseen), zero-shot\n",
+        markdown_table(["method", "ours ZS", "thesis HMDB", "thesis UCF"], t35),
+        "## Table 3.6 analog: uniform prior and significance weight\n",
+        "Zero-shot in the unseen setting (as the thesis's Table 3.6) and the seen one; entropy: the teacher's mean "
+        "score distribution over the training videos at the end of training, divided by log n (1: uniform; "
+        "collapse drives it toward 0). Figure: `reports/plots/lss/collapse.png` (seen setting).\n",
+        markdown_table(["method", "ours ZS unseen", "ours ZS seen", "entropy/log n (unseen)", "thesis HMDB",
+                        "thesis UCF"], t36),
+        f"Seen setting: entropy/log n with UDP {_ent(col.get('lss_entropy'))}, without "
+        f"{_ent(col.get('no_udp_entropy'))}.\n",
+        "## Table 3.3 analog: transductive zero-shot\n",
+        markdown_table(["method", "ours ZS", "thesis HMDB"], t33),
+        "## Table 3.7 analog: text-to-video retrieval on held-out captions\n",
+        markdown_table(["method", "ours R@1", "ours R@5", "ours R@10", "thesis R@1 (MSR-VTT)", "thesis R@5",
+                        "thesis R@10"], t37),
+        not_run,
+    ])

@@ -1,0 +1,274 @@
+"""Stage `lss`: train Language-based Self-Supervision and its ablations on the shapes world's training videos with
+no labels, and score them against the image-tower baselines (Tables 3.2–3.6, 3.7's retrieval)."""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors.torch import save_file
+
+from pipeline.concepts.labels import world_action_labels
+from pipeline.data.world_qa import MOTIONS
+from pipeline.errors import ArtifactError
+from pipeline.io import atomic_dir, check_replaceable, load_safetensors
+from pipeline.itp.data import WorldVideos
+from pipeline.itp.modeling_itp import ImageTower
+from pipeline.lss.evaluate import linear_probe, retrieval_recall, video_features, zero_shot_accuracy
+from pipeline.lss.figures import write_collapse_plot
+from pipeline.lss.losses import (
+    concept_alignment_loss,
+    concept_distillation_loss,
+    dino_loss,
+    normalized_entropy,
+)
+from pipeline.lss.modeling_lss import LSSModel, SVTModel, VideoEncoder
+from pipeline.lss.params import ALL_ROWS, LSSConfig
+from pipeline.lss.report import lss_markdown
+from pipeline.lss.views import view_batch_fn
+from pipeline.report import write_report
+from pipeline.text import load_encoder
+from pipeline.train import fit
+from pipeline.train.device import resolve_device, set_deterministic
+
+
+@dataclass(frozen=True)
+class Row:
+    """One trained row: its concept space and which terms of eq 3.11 it keeps."""
+
+    space: str = "a"
+    cd_c: bool = True               # L_CD^C (+ L_UP^C)
+    cd_d: bool = True               # L_CD^D (+ L_UP^D)
+    ca: bool = True                 # L_CA (eq 3.10)
+    udp: bool = True                # the uniform prior (eq 3.9)
+    ws: bool = True                 # the significance weight (eq 3.5)
+    extra_category: str | None = None     # Table 3.5: words added to the category space (CD, UP only)
+    extra_description: str | None = None  # Table 3.5: sentences added to the description space
+
+
+ROWS: dict[str, Row] = {
+    "cd_c": Row(cd_d=False, ca=False), "cd_c_d": Row(ca=False), "lss": Row(), "no_udp": Row(udp=False),
+    "no_ws": Row(ws=False), "variant_b": Row(space="b"), "variant_c": Row(space="c"),
+    "unseen_lss": Row(space="unseen"), "unseen_no_udp": Row(space="unseen", udp=False),
+    "unseen_no_ws": Row(space="unseen", ws=False), "plus_words": Row(space="unseen", extra_category="words"),
+    "plus_sentences": Row(space="unseen", extra_description="sentences"),
+}
+
+
+def lss_loss_fn(row: Row, cfg: LSSConfig, n_base: int):
+    """loss_fn of the shared loop: eq 3.11 with the row's terms; CA on the base labels only (Table 3.5)."""
+    o = cfg.objective
+    kw = {"lambda_teacher": o.lambda_teacher, "lambda_student": o.lambda_student, "weighted": row.ws}
+
+    def loss_fn(model: LSSModel, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        s = model(batch["view1"], batch["view2"])
+        core = model.module if hasattr(model, "module") else model
+        terms: dict[str, torch.Tensor] = {}
+        if row.cd_c:
+            terms["cd_c"] = concept_distillation_loss(s["teacher_c"], s["student_c"], **kw)
+            if row.udp:
+                terms["up_c"] = core.prior_category(s["student_c"], o.lambda_student)
+        if row.cd_d:
+            terms["cd_d"] = concept_distillation_loss(s["teacher_d"], s["student_d"], **kw)
+            if row.udp:
+                terms["up_d"] = core.prior_description(s["student_d"], o.lambda_student)
+        if row.ca:
+            terms["ca"] = concept_alignment_loss(s["teacher_c"][:, :n_base], s["student_c"][:, :n_base],
+                                                 s["teacher_d"][:, :n_base], s["student_d"][:, :n_base], **kw)
+        return {"loss": sum(terms.values()), **{k: v.detach() for k, v in terms.items()}}
+
+    return loss_fn
+
+
+def svt_loss_fn(model: SVTModel, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    out = model(batch["view1"], batch["view2"])
+    core = model.module if hasattr(model, "module") else model
+    loss = dino_loss(out["teacher"], out["student"], core.center)
+    core.update_center(out["teacher"])
+    return {"loss": loss}
+
+
+def _space(bases: dict[str, torch.Tensor], row: Row) -> tuple[torch.Tensor, torch.Tensor, int]:
+    cat, desc = bases[f"{row.space}.category"], bases[f"{row.space}.description"]
+    n = len(cat)
+    if row.extra_category:
+        cat = torch.cat([cat, bases[f"{row.extra_category}.category"]])
+    if row.extra_description:
+        desc = torch.cat([desc, bases[f"{row.extra_description}.description"]])
+    return cat, desc, n
+
+
+def train_row(name: str, model: torch.nn.Module, loss_fn, frames: np.ndarray, cfg: LSSConfig, seed: int,
+              ckpt_dir: Path, live_dir: Path | None, device: str, steps: int | None = None) -> dict[str, Any]:
+    """Train a teacher–student model with the shared loop; the teacher follows by momentum after every step."""
+    train = cfg.train if steps is None else cfg.train.model_copy(update={"steps": steps})
+    result = fit(model, view_batch_fn(frames, cfg.views, train.batch_size), loss_fn, train, seed=seed,
+                 ckpt_dir=ckpt_dir / name, live_dir=live_dir, desc=f"lss {name}",
+                 fingerprint={"row": name, "lss": cfg.model_dump(mode="json", exclude={"rows", "eval"}),
+                              "videos": len(frames)},
+                 device=device, after_step=lambda m, _: m.momentum_update(cfg.objective.momentum))
+    return {"first_loss": result.losses[0], "last_loss": result.losses[-1], "seconds": result.seconds}
+
+
+def _fresh_encoder(tower_dir: Path, frames: int, device: torch.device) -> VideoEncoder:
+    return VideoEncoder(ImageTower.from_pretrained(tower_dir), frames).to(device)
+
+
+def _check_bases(bases: dict[str, torch.Tensor], concepts_dir: Path, dim: int) -> None:
+    for key in ("a.category", "a.description", "unseen.category", "words.category", "sentences.description"):
+        if key not in bases:
+            raise ArtifactError(f"{concepts_dir}/bases.safetensors: no {key!r}; rerun stage concepts")
+    if bases["a.category"].shape[1] != dim:
+        raise ArtifactError(f"{concepts_dir}/bases.safetensors: concept vectors are {bases['a.category'].shape[1]}-d "
+                            f"but the image tower's text space is {dim}-d; give concepts.encoder and itp.text the "
+                            "same encoder and rerun both stages")
+
+
+def save_video_encoder(folder: Path, encoder: VideoEncoder) -> None:
+    """config.json (the tower's config + frames) and model.safetensors of the trained student."""
+    folder.mkdir(parents=True, exist_ok=True)
+    config = {"tower": encoder.tower.config, "frames": int(encoder.time_embedding.shape[0])}
+    (folder / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+    save_file({k: v.detach().contiguous().cpu() for k, v in encoder.state_dict().items()},
+              str(folder / "model.safetensors"))
+
+
+def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_dir: Path, tower_dir: Path,
+            model_dir: Path, reports_dir: Path, ckpt_dir: Path, *, device: str = "auto",
+            deterministic: bool = True) -> dict:
+    """Stage `lss`: every row of cfg.rows trained and scored; the `lss` row's student saved to model_dir."""
+    start = time.perf_counter()
+    set_deterministic(deterministic)
+    check_replaceable(model_dir, "lss")
+    dev = resolve_device(device)
+    tower = ImageTower.from_pretrained(tower_dir)
+    text = load_encoder(tower.config["text"])
+    bases = load_safetensors(Path(concepts_dir) / "bases.safetensors")
+    _check_bases(bases, Path(concepts_dir), int(text.dim))
+    train, held = WorldVideos.load(world_dir, ("train",)), WorldVideos.load(world_dir, ("val", "test"))
+    labels = world_action_labels()
+    classes = torch.from_numpy(text.encode([prompt.format(label=lab) for lab in labels]))
+    y_train = torch.tensor([MOTIONS.index(m) for m in train.motions])
+    y_held = torch.tensor([MOTIONS.index(m) for m in held.motions])
+    captions = torch.from_numpy(text.encode(held.captions))
+    ev = cfg.eval
+    live = reports_dir / "train" / "lss"
+
+    def score(encoder: torch.nn.Module, centre_frame: bool = False) -> dict[str, Any]:
+        f_train = video_features(encoder, train.frames, ev, centre_frame)
+        f_held = video_features(encoder, held.frames, ev, centre_frame)
+        return {"zero_shot": zero_shot_accuracy(f_held, classes, y_held),
+                "linear_probe": linear_probe(f_train, y_train, f_held, y_held, len(labels), ev, seed),
+                "retrieval": retrieval_recall(captions, f_held)}
+
+    def teacher_mean(model: LSSModel) -> torch.Tensor:
+        f = video_features(model.teacher, train.frames, ev)
+        return torch.softmax(model.category(f.to(dev)) / cfg.objective.lambda_teacher, dim=-1).mean(0).cpu()
+
+    results: dict[str, dict[str, Any]] = {}
+    base_encoder = _fresh_encoder(tower_dir, cfg.views.frames, dev)
+    results["clip"] = score(_FrameTower(tower).to(dev), centre_frame=True)
+    results["clip_dagger"] = score(base_encoder)
+    training: dict[str, dict[str, Any]] = {}
+    distributions: dict[str, torch.Tensor] = {}
+    lss_model: LSSModel | None = None
+    lss_student: VideoEncoder | None = None
+    for name in [r for r in ALL_ROWS if r in cfg.rows and r in ROWS]:
+        row = ROWS[name]
+        cat, desc, n_base = _space(bases, row)
+        torch.manual_seed(seed)
+        model = LSSModel(_fresh_encoder(tower_dir, cfg.views.frames, dev), cat, desc, cfg.objective.tau)
+        training[name] = train_row(name, model, lss_loss_fn(row, cfg, n_base), train.frames, cfg, seed, ckpt_dir,
+                                   live / name, device)
+        model = model.to(dev)
+        # the student is what we evaluate: at momentum 1 − 2e-4 the teacher stays close to its initialisation
+        results[name] = score(model.student)
+        distributions[name] = teacher_mean(model)
+        results[name]["teacher_entropy"] = normalized_entropy(distributions[name])
+        if name == "lss":
+            lss_model, lss_student = model, copy.deepcopy(model.student).cpu()
+    if "svt" in cfg.rows:
+        torch.manual_seed(seed)
+        svt = SVTModel(_fresh_encoder(tower_dir, cfg.views.frames, dev), int(text.dim))
+        training["svt"] = train_row("svt", svt, svt_loss_fn, train.frames, cfg, seed, ckpt_dir, live / "svt", device)
+        results["svt"] = score(svt.to(dev).student["encoder"])
+        results["svt"]["zero_shot"] = None  # SVT's head breaks the language alignment: linear probe only (§3.3.3)
+        results["svt"]["retrieval"] = None
+    if "transductive" in cfg.rows and lss_model is not None:
+        # Table 3.3: further SSL on the unlabelled evaluation videos themselves, then zero-shot on them
+        training["transductive"] = train_row("transductive", lss_model, lss_loss_fn(ROWS["lss"], cfg,
+                                             len(bases["a.category"])), held.frames, cfg, seed + 1, ckpt_dir,
+                                             live / "transductive", device, steps=cfg.transductive_steps)
+        results["transductive"] = score(lss_model.to(dev).student)
+
+    with atomic_dir(model_dir, "lss") as tmp:
+        if lss_student is not None:
+            save_video_encoder(tmp, lss_student)
+    plots = reports_dir / "plots" / "lss"
+    if {"lss", "no_udp"} <= distributions.keys():
+        write_collapse_plot(plots / "collapse.png", distributions["lss"], distributions["no_udp"])
+    metrics = _metrics(results, training, cfg, len(train), len(held))
+    seconds = time.perf_counter() - start
+    write_report(reports_dir, "lss", metrics, lss_markdown(metrics, cfg),
+                 timings={"seconds": round(seconds, 2),
+                          "train_seconds": {k: round(v["seconds"], 1) for k, v in training.items()}})
+    zs = metrics["zero_shot"]
+    print(f"lss: zero-shot lss {_fmt(zs.get('lss'))} vs clip† {_fmt(zs['clip_dagger'])}; "
+          f"{len(training)} rows trained in {seconds:.1f} s -> {model_dir}")
+    return metrics
+
+
+class _FrameTower(torch.nn.Module):
+    """The image tower on a clip of one frame (B, 1, 3, H, W): the CLIP row (centre frame)."""
+
+    def __init__(self, tower: ImageTower) -> None:
+        super().__init__()
+        self.tower = tower
+
+    def forward(self, clip: torch.Tensor) -> torch.Tensor:
+        images = clip.flatten(0, 1)
+        if images.shape[-1] != self.tower.image_size:
+            images = torch.nn.functional.interpolate(images, size=self.tower.image_size, mode="bilinear",
+                                                     antialias=True)
+        return self.tower(images).reshape(clip.shape[0], clip.shape[1], -1).mean(1)
+
+
+def _fmt(x: float | None) -> str:
+    return "not run" if x is None else f"{x:.3f}"
+
+
+SEEN = ("clip", "clip_dagger", "cd_c", "cd_c_d", "lss", "no_udp", "no_ws")
+UNSEEN = {"clip": "clip", "clip_dagger": "clip_dagger", "lss": "unseen_lss", "no_udp": "unseen_no_udp",
+          "no_ws": "unseen_no_ws", "plus_words": "plus_words", "plus_sentences": "plus_sentences"}
+
+
+def _metrics(results: dict[str, dict[str, Any]], training: dict[str, dict[str, Any]], cfg: LSSConfig,
+             n_train: int, n_held: int) -> dict[str, Any]:
+    def get(row: str, key: str) -> Any:
+        return results[row][key] if row in results else None
+
+    zero_shot = {k: get(k, "zero_shot") for k in SEEN}
+    zero_shot |= {"variant_a": get("lss", "zero_shot"), "variant_b": get("variant_b", "zero_shot"),
+                  "variant_c": get("variant_c", "zero_shot")}
+    probe_rows = ("clip", "clip_dagger", "svt", "cd_c", "cd_c_d", "lss", "no_udp", "no_ws", "variant_b",
+                  "variant_c", "unseen_lss")
+    retrieval = get("lss", "retrieval") or {"r1": None, "r5": None, "r10": None}
+    return {
+        "videos": {"train": n_train, "held_out": n_held},
+        "zero_shot": zero_shot,
+        "zero_shot_unseen": {k: get(row, "zero_shot") for k, row in UNSEEN.items()},
+        "linear_probe": {k: get(k, "linear_probe") for k in probe_rows},
+        "retrieval": {**retrieval, "clip": get("clip", "retrieval"), "clip_dagger": get("clip_dagger", "retrieval")},
+        "transductive": {"clip_dagger": get("clip_dagger", "zero_shot"), "lss": get("transductive", "zero_shot")},
+        "collapse": {"lss_entropy": get("lss", "teacher_entropy"), "no_udp_entropy": get("no_udp", "teacher_entropy"),
+                     "unseen_lss_entropy": get("unseen_lss", "teacher_entropy"),
+                     "unseen_no_udp_entropy": get("unseen_no_udp", "teacher_entropy")},
+        "not_run": [r for r in ALL_ROWS if r not in cfg.rows],
+        "training": {k: {"first_loss": v["first_loss"], "last_loss": v["last_loss"]} for k, v in training.items()},
+    }
