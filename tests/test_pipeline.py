@@ -27,6 +27,11 @@ CI_SIZES = {  # overrides of params.yaml: sizes only; every other setting (augme
               "resolution": 64, "workers": 2},
     "flow": {"train": {"steps": 6, "batch_size": 2, "checkpoint_every": 3, "log_every": 2},
              "model": {"num_updates": 4}, "eval_pairs": 8, "demos": {"offset": 4}},
+    "concepts": {"variant_b": {"keep": 4}, "variant_c": {"videos": 2, "keep": 2}},
+    "itp": {"tower": {"image_size": 32, "width": 32, "layers": 2, "heads": 2},
+            "train": {"steps": 4, "batch_size": 8, "checkpoint_every": 2, "log_every": 2}},
+    "lss": {"views": {"frames": 2, "size": 32}, "transductive_steps": 2, "eval": {"frames": 2, "probe_steps": 5},
+            "train": {"steps": 2, "batch_size": 2, "checkpoint_every": 2, "log_every": 1}},
 }
 SKIP = {".venv", ".git", "data", "models", "reports", "results", "dvclive", ".pytest_cache", ".ruff_cache"}
 ROOT = Path(__file__).resolve().parents[1]
@@ -65,6 +70,7 @@ def repo(tmp_path_factory: pytest.TempPathFactory) -> Path:
     for folder in ("data", "models", "reports"):
         (dst / folder).mkdir()
         (dst / folder / ".gitkeep").touch()
+    shutil.copytree(src / "data" / "fixtures", dst / "data" / "fixtures")  # committed inputs (hand-written answers)
     (dst / "params.yaml").write_text(yaml.safe_dump(ci_params(), sort_keys=False))
     _git(dst, "init", "-q")
     _git(dst, "add", "-A")
@@ -77,7 +83,7 @@ def repo(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.slow
 def test_repro_builds_every_stage_in_order(repo: Path) -> None:
-    for stage in ("world", "demos", "flow"):
+    for stage in ("world", "demos", "flow", "concepts", "itp", "lss"):
         assert json.loads((repo / "reports" / f"{stage}.json").read_text())
         assert (repo / "reports" / f"{stage}.md").read_text().strip()
     status = _run([sys.executable, "-m", "dvc", "repro"], repo)

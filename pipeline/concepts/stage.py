@@ -156,8 +156,8 @@ def run_concepts(cfg: ConceptsConfig, seed: int, world_dir: Path, out_dir: Path,
     """Stage `concepts`: write concepts.parquet and bases.safetensors into out_dir, and the report."""
     start = time.perf_counter()
     encoder = load_encoder(cfg.encoder.spec)
-    backend = make_backend(cfg.llm)
-    llm = CachedLLM(backend, ResponseCache(Path(cfg.llm.cache)), cfg.llm.sampling())
+    backend = make_backend(cfg.llm, section="concepts.llm")
+    llm = CachedLLM(backend, ResponseCache(Path(cfg.llm.cache)), cfg.llm.sampling(), section="concepts.llm")
     spaces, info = build_spaces(cfg, seed, Path(world_dir), encoder, llm)
     with atomic_dir(out_dir, "concepts") as tmp:
         write_table(tmp / TABLE, _rows(spaces), "concepts")

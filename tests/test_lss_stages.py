@@ -1,0 +1,172 @@
+"""Stages concepts, itp and lss end to end on a tiny shapes world, the concept-space tools, and the paper-scale
+open_clip loader on a random checkpoint the test writes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.concepts.labels import answer_lines, static_scene_caption, world_action_labels
+from pipeline.concepts.params import ConceptsConfig
+from pipeline.concepts.spaces import pca_representatives, spectral_dedup
+from pipeline.concepts.stage import read_vocab, run_concepts
+from pipeline.data.world import run_world
+from pipeline.data.world_params import WorldConfig
+from pipeline.errors import ArtifactError, LangvideoError
+from pipeline.io import load_safetensors, read_table
+from pipeline.itp.modeling_itp import ImageTower
+from pipeline.itp.params import ITPConfig
+from pipeline.itp.stage import run_itp
+from pipeline.lss.params import ALL_ROWS, LSSConfig
+from pipeline.lss.stage import run_lss
+from pipeline.text import load_encoder
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _concepts_cfg(tmp: Path, **llm) -> ConceptsConfig:
+    return ConceptsConfig.model_validate({
+        "vocab": str(ROOT / "data/fixtures/concept_vocab.json"),
+        "llm": {"answers": str(ROOT / "data/fixtures/concept_answers.json"), "cache": str(tmp / "cache.parquet"),
+                **llm},
+        "variant_b": {"keep": 5}, "variant_c": {"videos": 4, "keep": 3}})
+
+
+@pytest.fixture(scope="module")
+def stages(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    tmp = tmp_path_factory.mktemp("lss")
+    reports = tmp / "reports"
+    run_world(WorldConfig(num_videos=16, num_frames=6, size=32, max_objects=2), 0, tmp / "world", reports)
+    run_concepts(_concepts_cfg(tmp), 0, tmp / "world", tmp / "concepts", reports)
+    itp = ITPConfig.model_validate({"tower": {"image_size": 32, "width": 32, "layers": 2, "heads": 2},
+                                    "train": {"steps": 4, "batch_size": 8, "checkpoint_every": 2, "log_every": 1}})
+    run_itp(itp, 0, tmp / "world", tmp / "itp", reports, tmp / "ckpt" / "itp", device="cpu")
+    lss = LSSConfig.model_validate({"views": {"frames": 2, "size": 32}, "transductive_steps": 2,
+                                    "train": {"steps": 2, "batch_size": 2, "log_every": 1},
+                                    "eval": {"frames": 2, "probe_steps": 5}})
+    run_lss(lss, "a video of {label}.", 0, tmp / "world", tmp / "concepts", tmp / "itp", tmp / "lss", reports,
+            tmp / "ckpt" / "lss", device="cpu")
+    return {"tmp": tmp, "reports": reports}
+
+
+def test_concepts_stage_writes_every_space(stages):
+    tmp = stages["tmp"]
+    rows = read_table(tmp / "concepts" / "concepts.parquet", "concepts").to_pylist()
+    bases = load_safetensors(tmp / "concepts" / "bases.safetensors")
+    a = [r for r in rows if r["space"] == "a"]
+    assert [r["label"] for r in a] == world_action_labels()
+    assert a[0]["category_text"] == "a video of a shape that moves to the left."
+    assert len(a[0]["descriptions"]) >= 8  # the lines of both §3.5.1 answers
+    for key, n in (("a.category", 11), ("a.description", 11), ("b.category", 5), ("c.description", 3),
+                   ("unseen.category", 16), ("words.category", 30), ("sentences.description", 20)):
+        assert bases[key].shape == (n, 384), key
+        assert torch.allclose(bases[key].norm(dim=1), torch.ones(n), atol=1e-5)
+    md = (stages["reports"] / "concepts.md").read_text()
+    assert "hand-written, not generated" in md
+    assert json.loads((stages["reports"] / "concepts.json").read_text())["llm"]["hand_written"] is True
+
+
+def test_itp_stage_saves_a_tower_that_loads_back(stages):
+    tower = ImageTower.from_pretrained(stages["tmp"] / "itp")
+    assert tower.config["embed_dim"] == 384 and tower.config["text"] == "minilm"
+    metrics = json.loads((stages["reports"] / "itp.json").read_text())
+    assert 0 <= metrics["zero_shot"]["shape"]["accuracy"] <= 1 and metrics["train"]["steps"] == 4
+
+
+def test_lss_report_has_every_row_of_the_contract(stages):
+    m = json.loads((stages["reports"] / "lss.json").read_text())
+    assert set(m["zero_shot"]) >= {"clip", "clip_dagger", "cd_c", "cd_c_d", "lss", "no_udp", "no_ws", "variant_a",
+                                   "variant_b", "variant_c"}
+    assert set(m["linear_probe"]) >= {"clip_dagger", "svt", "lss"}
+    assert set(m["retrieval"]) >= {"r1", "r5", "r10"} and set(m["collapse"]) >= {"lss_entropy", "no_udp_entropy"}
+    assert set(m["zero_shot_unseen"]) >= {"lss", "no_udp", "no_ws", "plus_words", "plus_sentences"}
+    values = [*m["zero_shot"].values(), *m["zero_shot_unseen"].values(), *m["linear_probe"].values(),
+              m["retrieval"]["r1"], *m["transductive"].values(), *m["collapse"].values()]
+    assert all(isinstance(v, float) and 0 <= v <= 1 for v in values), values
+    assert m["zero_shot"]["variant_a"] == m["zero_shot"]["lss"] and m["not_run"] == []
+    assert set(m["training"]) == set(ALL_ROWS)
+    assert (stages["reports"] / "plots" / "lss" / "collapse.png").stat().st_size > 1000
+    md = (stages["reports"] / "lss.md").read_text()
+    assert "thesis ZS (HMDB)" in md and "49.5" in md
+    assert (stages["tmp"] / "lss" / "model.safetensors").is_file()
+
+
+def test_spectral_dedup_keeps_one_label_per_group_of_near_duplicates():
+    enc = load_encoder()
+    labels = ["a shape sliding to the left", "a shape gliding leftward", "a shape moving to the left",
+              "a shape getting bigger", "a shape growing larger", "a shape spinning", "a shape rotating in place"]
+    kept = spectral_dedup(labels, enc.encode(labels), 3, seed=0)
+    assert len(kept) == 3
+    groups = [labels[:3], labels[3:5], labels[5:]]
+    assert all(sum(k in g for k in kept) == 1 for g in groups), kept
+    assert spectral_dedup(["a", "a", "b"], enc.encode(["a", "a", "b"]), 5, 0) == ["a", "b"]
+
+
+def test_pca_representatives_pick_one_video_per_cluster():
+    rng = np.random.default_rng(0)
+    centres = rng.normal(size=(3, 20)) * 10
+    feats = np.concatenate([c + rng.normal(size=(5, 20)) for c in centres])
+    picks = pca_representatives(feats, 3, 4, seed=0)
+    assert sorted(p // 5 for p in picks) == [0, 1, 2]
+
+
+def test_static_scene_caption_and_answer_lines():
+    assert static_scene_caption("an orange triangle moves to the left") == "an orange triangle"
+    assert static_scene_caption("a yellow circle and a red cross swap places") == "a yellow circle"
+    with pytest.raises(ValueError):
+        static_scene_caption("a red circle")
+    assert answer_lines("1. A red disc.\n\n- A flat shape\n2) Round") == ["A red disc.", "A flat shape", "Round"]
+
+
+def test_bad_vocab_files_are_rejected_naming_the_file(tmp_path):
+    path = tmp_path / "vocab.json"
+    path.write_text("{not json")
+    with pytest.raises(ArtifactError, match="vocab.json: not valid JSON"):
+        read_vocab(path)
+    good = json.loads((ROOT / "data/fixtures/concept_vocab.json").read_text())
+    path.write_text(json.dumps({**good, "dataset_labels": ["x", "x"]}))
+    with pytest.raises(ArtifactError, match="repeats a label"):
+        read_vocab(path)
+
+
+def test_a_cache_miss_with_no_backend_fails_naming_the_prompt(stages, tmp_path):
+    cfg = _concepts_cfg(tmp_path, backend="none")
+    miss = "no cached answer for prompt 'Categorize all common motions.*set concepts.llm.backend"
+    with pytest.raises(LangvideoError, match=miss):
+        run_concepts(cfg, 0, stages["tmp"] / "world", tmp_path / "out", tmp_path / "reports")
+    assert not (tmp_path / "out").exists()
+
+
+def test_open_clip_tower_loads_from_a_local_checkpoint(tmp_path):
+    import open_clip
+
+    cfg = {"embed_dim": 16,
+           "vision_cfg": {"image_size": 32, "layers": 1, "width": 32, "patch_size": 8, "head_width": 16},
+           "text_cfg": {"context_length": 16, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1}}
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "configs" / "tiny-clip-test.json").write_text(json.dumps(cfg))
+    open_clip.add_model_config(tmp_path / "configs")
+    torch.manual_seed(0)
+    model = open_clip.create_model("tiny-clip-test")
+    torch.save(model.state_dict(), tmp_path / "tiny.pt")
+    from pipeline.text.encoder import open_clip_spec
+
+    spec = open_clip_spec("tiny-clip-test", tmp_path / "tiny.pt")
+    tower = ImageTower.from_open_clip("tiny-clip-test", tmp_path / "tiny.pt", spec).eval()
+    images = torch.rand(2, 3, 32, 32)
+    with torch.no_grad():
+        want = model.encode_image((images - tower.mean) / tower.std)
+        assert torch.allclose(tower(images), want, atol=1e-5)
+    tower.save_pretrained(tmp_path / "itp")
+    again = ImageTower.from_pretrained(tmp_path / "itp").eval()
+    with torch.no_grad():
+        assert torch.allclose(again(images), want, atol=1e-5)
+    text = load_encoder(spec)
+    emb = text.encode(["a photo of a dog", "a red circle"])
+    assert emb.shape == (2, 16) and np.allclose(np.linalg.norm(emb, axis=1), 1, atol=1e-5)
+    with pytest.raises(LangvideoError, match="not a file"):
+        ImageTower.from_open_clip("tiny-clip-test", tmp_path / "missing.pt", spec)
