@@ -24,3 +24,25 @@ flow:
   max_shift: 8    # pans shrink from one 1/8 grid cell to 0
   paste_shift: 8
   demos: {estimator: raft}
+
+concepts:
+  # variant A: the 530 labels of Kinetics-400 + UCF-101 + HMDB-51 (overlaps removed), unseen: Kinetics-400 without
+  # the UCF/HMDB classes, extra words / sentences from WordNet (Table 3.5); a file the user writes
+  vocab: data/paper/concept_vocab.json
+  encoder: {spec: "open_clip:ViT-B-16:weights/clip/ViT-B-16.pt"}   # CLIP's own text tower
+  llm: {backend: http, url: "http://127.0.0.1:8000", model: served-llm, cache: .cache/llm/responses.parquet}
+  variant_b: {domain: human actions / activities, groups: 20, per_group: 100, keep: 1000}
+  variant_c: {pool: 50000, videos: 2000, keep: 500}
+
+itp:
+  tower: {kind: open_clip, open_clip_model: ViT-B-16, checkpoint: weights/clip/ViT-B-16.pt}
+  text: {spec: "open_clip:ViT-B-16:weights/clip/ViT-B-16.pt"}
+
+lss:
+  views: {frames: 8, size: 224, flip: 0.5}
+  # §3.3: 15 epochs of Kinetics-400 (240k videos) at batch 32 = 112,500 steps, AdamW lr 1e-5, cosine (Table 3.1's
+  # caption says 20 epochs: 150,000 steps)
+  train: {steps: 112500, batch_size: 8, lr: 0.00001, weight_decay: 0.05, warmup_steps: 0, checkpoint_every: 2000,
+          log_every: 100, bf16: true, num_workers: 4}   # batch 8 per GPU × 4 GPUs = 32
+  transductive_steps: 30000
+  eval: {frames: 8, crops: 3, probe_steps: 2000}

@@ -11,3 +11,16 @@ flow:
   model: {upscale: 2}
   runs: 2
   train: {steps: 1000, bf16: true, checkpoint_every: 250}
+
+# LSS group (`make quality STAGES="world concepts itp lss"`): a larger shapes world (world is cheap: seconds),
+# a longer-trained image tower and every LSS row trained 10× longer. Not yet run: results/quality/lss.* will
+# hold its reports once it is.
+world:
+  num_videos: 480
+
+itp:
+  train: {steps: 3000, bf16: true, checkpoint_every: 500}
+
+lss:
+  train: {steps: 600, batch_size: 16, checkpoint_every: 200}
+  transductive_steps: 200

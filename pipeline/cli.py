@@ -32,11 +32,15 @@ for _name in sorted((m.name for m in pkgutil.iter_modules(pipeline.commands.__pa
 
 @app.command("tier-args")
 @clean_errors
-def tier_args(tier: Annotated[Path, typer.Argument(help="tier file, e.g. configs/quality.yaml")]) -> None:
+def tier_args(
+    tier: Annotated[Path, typer.Argument(help="tier file, e.g. configs/quality.yaml")],
+    stages: Annotated[str, typer.Option(help="only these stages' sections, e.g. 'concepts itp lss' (default: all)")]
+    = "",
+) -> None:
     """Print the `-S ++key=value` arguments that apply a tier file to `dvc exp run` (pipe them through xargs)."""
     from pipeline.tiers import tier_args as args
 
-    typer.echo(args(tier))
+    typer.echo(args(tier, stages=stages.split() or None))
 
 
 @app.command("keep-results")
@@ -44,11 +48,12 @@ def tier_args(tier: Annotated[Path, typer.Argument(help="tier file, e.g. configs
 def keep_results(
     tier: Annotated[str, typer.Argument(help="tier name, e.g. quality")],
     reports: ReportsOpt = Path("reports"),
+    stages: Annotated[str, typer.Option(help="the stages that ran at this tier (default: all)")] = "",
 ) -> None:
     """Copy reports/*.json and *.md to results/<tier>/ with the command and commit that made them."""
     from pipeline.tiers import keep_results as keep
 
-    keep(tier, reports, Path("results") / tier)
+    keep(tier, reports, Path("results") / tier, stages=stages.split() or None)
 
 
 def main() -> None:

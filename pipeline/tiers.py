@@ -20,17 +20,33 @@ def _git(*args: str) -> str:
     return subprocess.run(["git", *args], capture_output=True, text=True, check=False).stdout.strip()
 
 
-def tier_args(tier: Path, params: Path = Path("params.yaml")) -> str:
-    """The `-S ++key=value` words that apply a tier file to `dvc exp run`, shell-quoted (for xargs)."""
+def _stage_names(dvc_yaml: Path = Path("dvc.yaml")) -> list[str]:
+    import yaml
+
+    if not dvc_yaml.is_file():
+        raise LangvideoError(f"{dvc_yaml}: not found; run this from the repository root")
+    return list(yaml.safe_load(dvc_yaml.read_text())["stages"])
+
+
+def tier_args(tier: Path, params: Path = Path("params.yaml"), stages: list[str] | None = None) -> str:
+    """The `-S ++key=value` words that apply a tier file to `dvc exp run`, shell-quoted (for xargs); with
+    `stages`, only the sections of those stages (a stage's section bears its name), so a quality run of one
+    stage group uses the fixture outputs of the stages above it (docs/design.md §2)."""
     from pipeline.params import load_all_params
 
     load_all_params(params, tier)  # validate the merged params before DVC sees them
+    items = flatten(read_yaml(tier))
+    if stages is not None:
+        unknown = sorted(set(stages) - set(_stage_names()))
+        if unknown:
+            raise LangvideoError(f"STAGES: unknown stage(s) {unknown}; dvc.yaml has {_stage_names()}")
+        items = {k: v for k, v in items.items() if k.split(".")[0] in stages}
     # values are written as JSON, which DVC parses as YAML; `++` (Hydra: add or override) also sets the keys
     # that params.yaml leaves at their defaults
-    return " ".join(f"-S {shlex.quote(f'++{k}={json.dumps(v)}')}" for k, v in flatten(read_yaml(tier)).items())
+    return " ".join(f"-S {shlex.quote(f'++{k}={json.dumps(v)}')}" for k, v in items.items())
 
 
-def keep_results(tier: str, reports_dir: Path, dest: Path) -> list[Path]:
+def keep_results(tier: str, reports_dir: Path, dest: Path, stages: list[str] | None = None) -> list[Path]:
     files = sorted(p for p in reports_dir.glob("*") if p.suffix in {".json", ".md"})
     if not files:
         raise LangvideoError(f"{reports_dir}: no reports to keep; run the pipeline first (make {tier})")
@@ -45,7 +61,10 @@ def keep_results(tier: str, reports_dir: Path, dest: Path) -> list[Path]:
         # `dvc exp run -S` itself rewrites params.yaml, dvc.lock and the reports: only other edits make it dirty
         "dirty": bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".",
                            ":(exclude)params.yaml", ":(exclude)dvc.lock", ":(exclude)reports")),
-        "command": f"make {tier}",
+        "command": f"make {tier}" + (f' STAGES="{" ".join(stages)}"' if stages else ""),
+        # which tier each stage's outputs were made at: a STAGES run reuses the fixture outputs above it
+        "stage_tiers": {s: tier if stages is None or s in stages else "fixture"
+                        for s in (_stage_names() if Path("dvc.yaml").is_file() else stages or [])},
         "overrides": f"configs/{tier}.yaml",
         "argv": sys.argv,
         "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),

@@ -104,3 +104,16 @@ def test_cli_help_lists_every_stage() -> None:
         assert stage in proc.stdout
         sub = subprocess.run([sys.executable, "-m", "pipeline", stage, "--help"], capture_output=True, text=True)
         assert sub.returncode == 0 and "--params" in sub.stdout
+
+
+def test_tier_args_of_one_stage_group_touch_only_its_sections(root: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from pipeline.errors import LangvideoError
+    from pipeline.tiers import tier_args
+
+    monkeypatch.chdir(root)
+    words = tier_args(root / "configs" / "quality.yaml", root / "params.yaml", stages=["concepts", "itp", "lss"])
+    keys = {w.split("=")[0].strip("'+").removeprefix("++") for w in words.split() if w != "-S"}
+    assert keys and all(k.split(".")[0] in {"itp", "lss"} for k in keys), keys  # quality sets no concepts key
+    assert not any(k.startswith(("flow.", "world.", "demos.")) for k in keys)
+    with pytest.raises(LangvideoError, match="unknown stage"):
+        tier_args(root / "configs" / "quality.yaml", root / "params.yaml", stages=["lsss"])

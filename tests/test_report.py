@@ -65,3 +65,11 @@ def test_keep_results_without_reports_fails_and_writes_nothing(repo: Path) -> No
 def test_markdown_table_by_hand() -> None:  # floats to 4 significant digits, None as a dash
     assert markdown_table(["a", "b"], [[1, 0.12345], ["x", None]]) == (
         "| a | b |\n|---|---|\n| 1 | 0.1235 |\n| x | — |\n")
+
+
+def test_keep_results_of_one_stage_group_says_which_tier_each_stage_ran_at(repo: Path) -> None:
+    (repo / "dvc.yaml").write_text("stages:\n  world: {cmd: x}\n  concepts: {cmd: x}\n  lss: {cmd: x}\n")
+    keep_results("quality", repo / "reports", repo / "results" / "quality", stages=["concepts", "lss"])
+    prov = json.loads((repo / "results" / "quality" / "provenance.json").read_text())
+    assert prov["stage_tiers"] == {"world": "fixture", "concepts": "quality", "lss": "quality"}
+    assert prov["command"] == 'make quality STAGES="concepts lss"'
