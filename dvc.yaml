@@ -184,6 +184,7 @@ stages:
       - pipeline/concepts/__init__.py
       - pipeline/concepts/labels.py
       - pipeline/data/__init__.py
+      - pipeline/data/adapters
       - pipeline/data/world.py
       - pipeline/data/world_params.py
       - pipeline/data/world_qa.py

@@ -12,15 +12,18 @@ flow:
   runs: 2
   train: {steps: 1000, bf16: true, checkpoint_every: 250}
 
-# LSS group (`make quality STAGES="world concepts itp lss"`): a larger shapes world (world is cheap: seconds),
-# a longer-trained image tower and every LSS row trained 10× longer. Not yet run: results/quality/lss.* will
-# hold its reports once it is.
+# LSS group (`make quality STAGES="world concepts itp lss"`): a 10× larger shapes world (world takes seconds; the
+# other stages keep their fixture outputs), the image tower trained 12× longer, every LSS row 10× longer at twice
+# the batch. The thesis's teacher follows the student over 112,500 steps × (1 − 0.9998) ≈ 22 EMA time constants;
+# at 400 steps momentum 0.9998 would leave it at its initialisation (0.08 of one constant), so the quality tier
+# keeps the ratio in reach with 0.99 (4 constants). The fixture keeps the thesis's 0.9998.
 world:
   num_videos: 480
 
 itp:
-  train: {steps: 3000, bf16: true, checkpoint_every: 500}
+  train: {steps: 3000, checkpoint_every: 500}
 
 lss:
-  train: {steps: 600, batch_size: 16, checkpoint_every: 200}
-  transductive_steps: 200
+  objective: {momentum: 0.99}
+  train: {steps: 400, batch_size: 16, warmup_steps: 20, checkpoint_every: 100}
+  transductive_steps: 150

@@ -46,25 +46,48 @@ def tier_args(tier: Path, params: Path = Path("params.yaml"), stages: list[str] 
     return " ".join(f"-S {shlex.quote(f'++{k}={json.dumps(v)}')}" for k, v in items.items())
 
 
+def _ours(path: Path, stages: list[str] | None) -> bool:
+    """Whether a report file or folder belongs to the stages that ran (all when stages is None)."""
+    return stages is None or path.stem in stages
+
+
 def keep_results(tier: str, reports_dir: Path, dest: Path, stages: list[str] | None = None) -> list[Path]:
-    files = sorted(p for p in reports_dir.glob("*") if p.suffix in {".json", ".md"})
+    """Copy the reports (of `stages` only, when given) to dest with provenance.json. A STAGES run keeps the other
+    stages' kept results, and provenance.json records, per stage, the tier and commit of its last kept run."""
+    files = sorted(p for p in reports_dir.glob("*") if p.suffix in {".json", ".md"} and _ours(p, stages))
     if not files:
         raise LangvideoError(f"{reports_dir}: no reports to keep; run the pipeline first (make {tier})")
     dest.mkdir(parents=True, exist_ok=True)
     kept = [Path(shutil.copy2(p, dest / p.name)) for p in files]
     for sub in ("plots", "timings", "train"):  # figures, wall times and speeds, training curves
-        if (reports_dir / sub).is_dir():
-            shutil.copytree(reports_dir / sub, dest / sub, dirs_exist_ok=True)
+        for item in sorted((reports_dir / sub).glob("*")) if (reports_dir / sub).is_dir() else []:
+            if not _ours(item, stages):
+                continue
+            if item.is_dir():
+                shutil.copytree(item, dest / sub / item.name, dirs_exist_ok=True)
+            else:
+                (dest / sub).mkdir(parents=True, exist_ok=True)
+                shutil.copy2(item, dest / sub / item.name)
+    commit = _git("rev-parse", "HEAD")
+    previous = json.loads((dest / "provenance.json").read_text()) if (dest / "provenance.json").is_file() else {}
+    names = _stage_names() if Path("dvc.yaml").is_file() else stages or []
+    ran = names if stages is None else stages
+    before = previous.get("stages") or {  # an older provenance.json: one run made every kept report
+        s: {"commit": previous["commit"], "command": previous.get("command", "")}
+        for s in names if previous and (dest / f"{s}.json").is_file()}
     write_json(dest / "provenance.json", {
         "tier": tier,
-        "commit": _git("rev-parse", "HEAD"),
+        "commit": commit,
         # `dvc exp run -S` itself rewrites params.yaml, dvc.lock and the reports: only other edits make it dirty
         "dirty": bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".",
                            ":(exclude)params.yaml", ":(exclude)dvc.lock", ":(exclude)reports")),
         "command": f"make {tier}" + (f' STAGES="{" ".join(stages)}"' if stages else ""),
-        # which tier each stage's outputs were made at: a STAGES run reuses the fixture outputs above it
-        "stage_tiers": {s: tier if stages is None or s in stages else "fixture"
-                        for s in (_stage_names() if Path("dvc.yaml").is_file() else stages or [])},
+        # which tier each stage's outputs were made at in this run: a STAGES run reuses the fixture outputs of
+        # the stages above it
+        "stage_tiers": {s: tier if s in ran else "fixture" for s in names},
+        # the run each kept report of results/<tier>/ comes from
+        "stages": {**before, **{s: {"commit": commit, "command": f"make {tier}" +
+                                    (f' STAGES="{" ".join(stages)}"' if stages else "")} for s in ran}},
         "overrides": f"configs/{tier}.yaml",
         "argv": sys.argv,
         "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from test_adapters import ucf  # noqa: F401  (a fixture: a tiny UCF-101 tree in the official layout)
 
 from pipeline.concepts.labels import answer_lines, static_scene_caption, world_action_labels
 from pipeline.concepts.params import ConceptsConfig
@@ -85,7 +86,8 @@ def test_lss_report_has_every_row_of_the_contract(stages):
     assert set(m["retrieval"]) >= {"r1", "r5", "r10"} and set(m["collapse"]) >= {"lss_entropy", "no_udp_entropy"}
     assert set(m["zero_shot_unseen"]) >= {"lss", "no_udp", "no_ws", "plus_words", "plus_sentences"}
     values = [*m["zero_shot"].values(), *m["zero_shot_unseen"].values(), *m["linear_probe"].values(),
-              m["retrieval"]["r1"], *m["transductive"].values(), *m["collapse"].values()]
+              m["retrieval"]["r1"], *m["transductive"].values(), *m["zero_shot_objects"].values(),
+              *(v for k, v in m["collapse"].items() if k != "student"), *m["collapse"]["student"].values()]
     assert all(isinstance(v, float) and 0 <= v <= 1 for v in values), values
     assert m["zero_shot"]["variant_a"] == m["zero_shot"]["lss"] and m["not_run"] == []
     assert set(m["training"]) == set(ALL_ROWS)
@@ -170,3 +172,20 @@ def test_open_clip_tower_loads_from_a_local_checkpoint(tmp_path):
     assert emb.shape == (2, 16) and np.allclose(np.linalg.norm(emb, axis=1), 1, atol=1e-5)
     with pytest.raises(LangvideoError, match="not a file"):
         ImageTower.from_open_clip("tiny-clip-test", tmp_path / "missing.pt", spec)
+
+
+def test_lss_scores_ucf101_in_its_official_layout_over_three_splits(stages, ucf, tmp_path):  # noqa: F811
+    videos, splits = ucf
+    tmp = stages["tmp"]
+    lss = LSSConfig.model_validate({
+        "views": {"frames": 2, "size": 32}, "rows": ["lss"], "train": {"steps": 2, "batch_size": 2},
+        "eval": {"frames": 2, "probe_steps": 5, "downstream": {"dataset": "ucf101", "video_root": str(videos),
+                                                              "splits_dir": str(splits)}}})
+    m = run_lss(lss, "a video of {label}.", 0, tmp / "world", tmp / "concepts", tmp / "itp", tmp_path / "lss",
+                tmp_path / "reports", tmp_path / "ckpt", device="cpu")
+    assert m["downstream"]["dataset"] == "ucf101" and m["downstream"]["classes"] == 3
+    assert m["downstream"]["splits"] == ["split 1", "split 2", "split 3"]
+    per = m["downstream"]["per_split"]["lss"]["zero_shot"]
+    assert len(per) == 3 and m["zero_shot"]["lss"] == pytest.approx(float(np.mean(per)))
+    assert "ucf101's 3 classes, averaged over its split 1, split 2, split 3" in (tmp_path / "reports" / "lss.md"
+                                                                                   ).read_text()

@@ -68,8 +68,15 @@ def test_markdown_table_by_hand() -> None:  # floats to 4 significant digits, No
 
 
 def test_keep_results_of_one_stage_group_says_which_tier_each_stage_ran_at(repo: Path) -> None:
-    (repo / "dvc.yaml").write_text("stages:\n  world: {cmd: x}\n  concepts: {cmd: x}\n  lss: {cmd: x}\n")
-    keep_results("quality", repo / "reports", repo / "results" / "quality", stages=["concepts", "lss"])
-    prov = json.loads((repo / "results" / "quality" / "provenance.json").read_text())
-    assert prov["stage_tiers"] == {"world": "fixture", "concepts": "quality", "lss": "quality"}
+    (repo / "dvc.yaml").write_text("stages:\n  flow: {cmd: x}\n  concepts: {cmd: x}\n  lss: {cmd: x}\n")
+    dest = repo / "results" / "quality"
+    keep_results("quality", repo / "reports", dest)  # a full run first: flow's reports
+    (repo / "reports" / "lss.json").write_text('{"zero_shot": 0.5}')
+    (repo / "reports" / "flow.json").write_text('{"epe": 9.9}')  # a fixture-tier flow report in the workspace
+    keep_results("quality", repo / "reports", dest, stages=["concepts", "lss"])
+    prov = json.loads((dest / "provenance.json").read_text())
+    assert prov["stage_tiers"] == {"flow": "fixture", "concepts": "quality", "lss": "quality"}
     assert prov["command"] == 'make quality STAGES="concepts lss"'
+    assert prov["stages"]["flow"]["command"] == "make quality" and prov["stages"]["lss"]["command"].endswith('lss"')
+    assert json.loads((dest / "flow.json").read_text()) == {"epe": 0.1}  # the full run's flow report stays
+    assert json.loads((dest / "lss.json").read_text()) == {"zero_shot": 0.5}

@@ -15,13 +15,14 @@ from pipeline.errors import ArtifactError
 from pipeline.io import load_npy, read_table
 
 
-def _a(name: str) -> str:
+def with_article(name: str) -> str:
+    """ "red circle" -> "a red circle", "orange star" -> "an orange star"."""
     return f"an {name}" if name[0] in "aeiou" else f"a {name}"
 
 
 def scene_caption(objects: Sequence[dict[str, Any]]) -> str:
     """The objects visible in a frame, e.g. "a red circle and a blue star" ("an empty scene" when none)."""
-    names = [_a(f"{o['color']} {o['category']}") for o in objects]
+    names = [with_article(f"{o['color']} {o['category']}") for o in objects]
     if not names:
         return "an empty scene"
     return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]

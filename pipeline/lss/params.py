@@ -40,9 +40,21 @@ class ObjectiveConfig(Section):
     momentum: float = Field(0.9998, ge=0, lt=1, description="EMA teacher momentum per step")
 
 
+class DownstreamConfig(Section):
+    """What the zero-shot and linear-probe rows classify: the shapes world's held-out videos, or an action
+    dataset in its official layout (paper: UCF-101 and HMDB-51, averaged over the 3 splits)."""
+
+    dataset: Literal["world", "ucf101", "hmdb51"] = Field("world", description="world, ucf101 or hmdb51")
+    video_root: str = Field("", description="ucf101 / hmdb51: the folder of class folders of videos")
+    splits_dir: str = Field("", description="ucf101: ucfTrainTestlist/; hmdb51: testTrainMulti_7030_splits/")
+    splits: list[Literal[1, 2, 3]] = Field([1, 2, 3], description="official splits scored and averaged")
+    max_videos: int = Field(0, ge=0, description="at most this many videos per split side, evenly spaced; 0: all")
+
+
 class EvalConfig(Section):
     """Zero-shot, linear probe and retrieval (§3.3, §3.5.2)."""
 
+    downstream: DownstreamConfig = DownstreamConfig()
     frames: int = Field(4, ge=1, description="uniformly spaced frames per video (paper 8)")
     crops: Literal[1, 3] = Field(3, description="spatial crops averaged (paper 3)")
     crop_fraction: float = Field(0.875, gt=0, le=1, description="crop side / frame side (3 crops)")

@@ -12,6 +12,12 @@ def _pct(x: float | None) -> str:
     return "not run" if x is None else f"{100 * x:.1f}"
 
 
+def _downstream(d: dict[str, Any]) -> str:
+    if d["dataset"] == "world":
+        return f"the shapes world's {d['classes']} action labels (its motion programs) on its held-out videos"
+    return f"{d['dataset']}'s {d['classes']} classes, averaged over its {', '.join(d['splits'])}"
+
+
 def _ent(x: float | None) -> str:
     return "not run" if x is None else f"{x:.4f}"
 
@@ -59,10 +65,10 @@ def lss_markdown(m: dict[str, Any], cfg: LSSConfig) -> str:
         "# LSS: Language-based Self-Supervision\n",
         f"Self-supervised on {n['train']} unlabelled shapes-world training videos ({cfg.train.steps} steps of batch "
         f"{cfg.train.batch_size}, two views of {cfg.views.frames} frames at {cfg.views.size}²), the image tower of "
-        f"stage `itp` as initialisation; scored on {n['held_out']} held-out videos (val + test): zero-shot "
-        f"classification of the world's 11 action labels by a text classifier of the prompted labels, a "
-        "linear probe on frozen features trained on the training videos' labels, and text-to-video retrieval with "
-        f"their captions. Features average {cfg.eval.crops} crops × {cfg.eval.frames} frames. Ours: top-1 (%) on "
+        f"stage `itp` as initialisation. Zero-shot classification of {_downstream(m['downstream'])} by a text "
+        "classifier of the prompted labels, and a linear probe on frozen features trained on the labels of its "
+        f"training videos; text-to-video retrieval with the captions of the world's {n['held_out']} held-out "
+        "videos (val + test). Features average {cfg.eval.crops} crops × {cfg.eval.frames} frames. Ours: top-1 (%) on "
         "the fixture; thesis: top-1 (%) on HMDB-51 / UCF-101 (ViT-B/16, Kinetics-400). The fixture's numbers "
         "come from minutes of training on a few dozen videos: read them as a smoke test of the whole method, "
         "not as evidence for or against the thesis's claims (the quality tier, results/quality/lss.md, is that).\n",
@@ -80,7 +86,13 @@ def lss_markdown(m: dict[str, Any], cfg: LSSConfig) -> str:
         markdown_table(["method", "ours ZS unseen", "ours ZS seen", "entropy/log n (unseen)", "thesis HMDB",
                         "thesis UCF"], t36),
         f"Seen setting: entropy/log n with UDP {_ent(col.get('lss_entropy'))}, without "
-        f"{_ent(col.get('no_udp_entropy'))}.\n",
+        f"{_ent(col.get('no_udp_entropy'))}; of the students (which collapse first; the teacher follows at the "
+        f"EMA's pace, momentum {cfg.objective.momentum} over {cfg.train.steps} steps): with UDP "
+        f"{_ent(col['student'].get('lss'))}, without {_ent(col['student'].get('no_udp'))}.\n",
+        "## Static labels: zero-shot on the actor's colour and shape (36 classes)\n",
+        "Not a thesis table: a label one frame shows (as much of HMDB-51 and UCF-101 is recognisable from one frame), "
+        "beside the motion labels above, which no single frame shows.\n",
+        markdown_table(["method", "ours ZS"], [(k, _pct(v)) for k, v in m["zero_shot_objects"].items()]),
         "## Table 3.3 analog: transductive zero-shot\n",
         markdown_table(["method", "ours ZS", "thesis HMDB"], t33),
         "## Table 3.7 analog: text-to-video retrieval on held-out captions\n",

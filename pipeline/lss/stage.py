@@ -14,12 +14,13 @@ import numpy as np
 import torch
 from safetensors.torch import save_file
 
-from pipeline.concepts.labels import world_action_labels
-from pipeline.data.world_qa import MOTIONS
+from pipeline.concepts.labels import static_scene_caption
+from pipeline.data.world_qa import CATEGORIES, COLORS
 from pipeline.errors import ArtifactError
 from pipeline.io import atomic_dir, check_replaceable, load_safetensors
-from pipeline.itp.data import WorldVideos
+from pipeline.itp.data import WorldVideos, with_article
 from pipeline.itp.modeling_itp import ImageTower
+from pipeline.lss.downstream import Downstream, action_downstream, world_downstream
 from pipeline.lss.evaluate import linear_probe, retrieval_recall, video_features, zero_shot_accuracy
 from pipeline.lss.figures import write_collapse_plot
 from pipeline.lss.losses import (
@@ -152,23 +153,37 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
     bases = load_safetensors(Path(concepts_dir) / "bases.safetensors")
     _check_bases(bases, Path(concepts_dir), int(text.dim))
     train, held = WorldVideos.load(world_dir, ("train",)), WorldVideos.load(world_dir, ("val", "test"))
-    labels = world_action_labels()
-    classes = torch.from_numpy(text.encode([prompt.format(label=lab) for lab in labels]))
-    y_train = torch.tensor([MOTIONS.index(m) for m in train.motions])
-    y_held = torch.tensor([MOTIONS.index(m) for m in held.motions])
-    captions = torch.from_numpy(text.encode(held.captions))
     ev = cfg.eval
+    world_eval = ev.downstream.dataset == "world"
+    down = world_downstream(train, held) if world_eval else \
+        action_downstream(ev.downstream, ev.frames, round(cfg.views.size / ev.crop_fraction))
+    classes = torch.from_numpy(text.encode([prompt.format(label=lab) for lab in down.labels]))
+    captions = torch.from_numpy(text.encode(held.captions))
+    # a static label beside the action labels: the actor's colour and shape, which one frame shows
+    objects = [with_article(f"{c} {k}") for c in COLORS for k in CATEGORIES]
+    object_classes = torch.from_numpy(text.encode([prompt.format(label=o) for o in objects]))
+    y_objects = torch.tensor([objects.index(static_scene_caption(c)) for c in held.captions])
     live = reports_dir / "train" / "lss"
 
     def score(encoder: torch.nn.Module, centre_frame: bool = False) -> dict[str, Any]:
-        f_train = video_features(encoder, train.frames, ev, centre_frame)
-        f_held = video_features(encoder, held.frames, ev, centre_frame)
-        return {"zero_shot": zero_shot_accuracy(f_held, classes, y_held),
-                "linear_probe": linear_probe(f_train, y_train, f_held, y_held, len(labels), ev, seed),
+        """Zero-shot and linear probe on the downstream set (mean over its splits); retrieval and the static
+        labels on the world's held-out videos."""
+        zero_shot, probe = [], []
+        for split in down.splits:
+            f_train = video_features(encoder, split.train_frames, ev, centre_frame)
+            f_test = video_features(encoder, split.test_frames, ev, centre_frame)
+            zero_shot.append(zero_shot_accuracy(f_test, classes, split.test_labels))
+            probe.append(linear_probe(f_train, split.train_labels, f_test, split.test_labels, len(down.labels),
+                                      ev, seed))
+        f_held = f_test if world_eval else video_features(encoder, held.frames, ev, centre_frame)
+        return {"zero_shot": float(np.mean(zero_shot)), "linear_probe": float(np.mean(probe)),
+                "per_split": {"zero_shot": zero_shot, "linear_probe": probe},
+                "zero_shot_objects": zero_shot_accuracy(f_held, object_classes, y_objects),
                 "retrieval": retrieval_recall(captions, f_held)}
 
-    def teacher_mean(model: LSSModel) -> torch.Tensor:
-        f = video_features(model.teacher, train.frames, ev)
+    def mean_distribution(model: LSSModel, encoder: VideoEncoder) -> torch.Tensor:
+        """The mean over the training videos of the sharpened (λ1) category score distribution."""
+        f = video_features(encoder, train.frames, ev)
         return torch.softmax(model.category(f.to(dev)) / cfg.objective.lambda_teacher, dim=-1).mean(0).cpu()
 
     results: dict[str, dict[str, Any]] = {}
@@ -189,8 +204,10 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
         model = model.to(dev)
         # the student is what we evaluate: at momentum 1 − 2e-4 the teacher stays close to its initialisation
         results[name] = score(model.student)
-        distributions[name] = teacher_mean(model)
+        distributions[name] = mean_distribution(model, model.teacher)
         results[name]["teacher_entropy"] = normalized_entropy(distributions[name])
+        # the student collapses first; the teacher follows at the EMA's pace (slow at few steps)
+        results[name]["student_entropy"] = normalized_entropy(mean_distribution(model, model.student))
         if name == "lss":
             lss_model, lss_student = model, copy.deepcopy(model.student).cpu()
     if "svt" in cfg.rows:
@@ -199,12 +216,13 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
         training["svt"] = train_row("svt", svt, svt_loss_fn, train.frames, cfg, seed, ckpt_dir, live / "svt", device)
         results["svt"] = score(svt.to(dev).student["encoder"])
         results["svt"]["zero_shot"] = None  # SVT's head breaks the language alignment: linear probe only (§3.3.3)
-        results["svt"]["retrieval"] = None
+        results["svt"]["retrieval"] = results["svt"]["zero_shot_objects"] = None
+        results["svt"]["per_split"]["zero_shot"] = None
     if "transductive" in cfg.rows and lss_model is not None:
         # Table 3.3: further SSL on the unlabelled evaluation videos themselves, then zero-shot on them
         training["transductive"] = train_row("transductive", lss_model, lss_loss_fn(ROWS["lss"], cfg,
-                                             len(bases["a.category"])), held.frames, cfg, seed + 1, ckpt_dir,
-                                             live / "transductive", device, steps=cfg.transductive_steps)
+                                             len(bases["a.category"])), down.splits[0].test_frames, cfg, seed + 1,
+                                             ckpt_dir, live / "transductive", device, steps=cfg.transductive_steps)
         results["transductive"] = score(lss_model.to(dev).student)
 
     with atomic_dir(model_dir, "lss") as tmp:
@@ -213,7 +231,7 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
     plots = reports_dir / "plots" / "lss"
     if {"lss", "no_udp"} <= distributions.keys():
         write_collapse_plot(plots / "collapse.png", distributions["lss"], distributions["no_udp"])
-    metrics = _metrics(results, training, cfg, len(train), len(held))
+    metrics = _metrics(results, training, cfg, len(train), down)
     seconds = time.perf_counter() - start
     write_report(reports_dir, "lss", metrics, lss_markdown(metrics, cfg),
                  timings={"seconds": round(seconds, 2),
@@ -249,7 +267,7 @@ UNSEEN = {"clip": "clip", "clip_dagger": "clip_dagger", "lss": "unseen_lss", "no
 
 
 def _metrics(results: dict[str, dict[str, Any]], training: dict[str, dict[str, Any]], cfg: LSSConfig,
-             n_train: int, n_held: int) -> dict[str, Any]:
+             n_train: int, down: Downstream) -> dict[str, Any]:
     def get(row: str, key: str) -> Any:
         return results[row][key] if row in results else None
 
@@ -260,15 +278,20 @@ def _metrics(results: dict[str, dict[str, Any]], training: dict[str, dict[str, A
                   "variant_c", "unseen_lss")
     retrieval = get("lss", "retrieval") or {"r1": None, "r5": None, "r10": None}
     return {
-        "videos": {"train": n_train, "held_out": n_held},
+        "videos": {"train": n_train, "held_out": len(down.splits[0].test_frames)},
+        "downstream": {"dataset": down.name, "classes": len(down.labels), "splits": [sp.name for sp in down.splits],
+                       "per_split": {k: v["per_split"] for k, v in results.items()}},
         "zero_shot": zero_shot,
         "zero_shot_unseen": {k: get(row, "zero_shot") for k, row in UNSEEN.items()},
         "linear_probe": {k: get(k, "linear_probe") for k in probe_rows},
         "retrieval": {**retrieval, "clip": get("clip", "retrieval"), "clip_dagger": get("clip_dagger", "retrieval")},
         "transductive": {"clip_dagger": get("clip_dagger", "zero_shot"), "lss": get("transductive", "zero_shot")},
+        "zero_shot_objects": {k: get(k, "zero_shot_objects") for k in (*SEEN, "variant_b", "variant_c")},
         "collapse": {"lss_entropy": get("lss", "teacher_entropy"), "no_udp_entropy": get("no_udp", "teacher_entropy"),
                      "unseen_lss_entropy": get("unseen_lss", "teacher_entropy"),
-                     "unseen_no_udp_entropy": get("unseen_no_udp", "teacher_entropy")},
+                     "unseen_no_udp_entropy": get("unseen_no_udp", "teacher_entropy"),
+                     "student": {k: get(k, "student_entropy") for k in ("lss", "no_udp", "unseen_lss",
+                                                                          "unseen_no_udp")}},
         "not_run": [r for r in ALL_ROWS if r not in cfg.rows],
         "training": {k: {"first_loss": v["first_loss"], "last_loss": v["last_loss"]} for k, v in training.items()},
     }
