@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from safetensors.torch import load_file, save_file
 from torch import nn
 
@@ -48,8 +49,14 @@ class ImageTower(nn.Module):
     def normalize(self, images: torch.Tensor) -> torch.Tensor:
         return (images - self.mean) / self.std
 
+    def prepare(self, images: torch.Tensor) -> torch.Tensor:
+        """Images of any side resized (antialiased) to the tower's input side, then CLIP-normalised."""
+        if images.shape[-2:] != (self.image_size, self.image_size):
+            images = F.interpolate(images, size=self.image_size, mode="bilinear", antialias=True)
+        return self.normalize(images)
+
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        return self.visual(self.normalize(images))
+        return self.visual(self.prepare(images))
 
     @classmethod
     def from_open_clip(cls, model_name: str, checkpoint: str | Path, text: str) -> ImageTower:

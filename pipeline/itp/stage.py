@@ -74,8 +74,6 @@ def encode_images(tower: ImageTower, images: torch.Tensor, batch: int = 256) -> 
     device = next(tower.parameters()).device
     out = []
     for chunk in images.split(batch):
-        if chunk.shape[-1] != tower.image_size:
-            chunk = F.interpolate(chunk, size=tower.image_size, mode="bilinear", antialias=True)
         out.append(F.normalize(tower(chunk.to(device)).float(), dim=-1).cpu())
     return torch.cat(out)
 

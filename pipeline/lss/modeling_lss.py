@@ -51,10 +51,7 @@ class VideoEncoder(nn.Module):
     def forward(self, clip: Tensor) -> Tensor:
         b, t = clip.shape[:2]
         visual = self.tower.visual
-        images = clip.flatten(0, 1)
-        if images.shape[-1] != self.tower.image_size:
-            images = F.interpolate(images, size=self.tower.image_size, mode="bilinear", antialias=True)
-        x = visual._embeds(self.tower.normalize(images))
+        x = visual._embeds(self.tower.prepare(clip.flatten(0, 1)))
         x = x + self.time_embedding[:t].repeat(b, 1, 1)
         for temporal, block in zip(self.temporal, visual.transformer.resblocks, strict=True):
             x = block(temporal(x, t))

@@ -250,11 +250,7 @@ class _FrameTower(torch.nn.Module):
         self.tower = tower
 
     def forward(self, clip: torch.Tensor) -> torch.Tensor:
-        images = clip.flatten(0, 1)
-        if images.shape[-1] != self.tower.image_size:
-            images = torch.nn.functional.interpolate(images, size=self.tower.image_size, mode="bilinear",
-                                                     antialias=True)
-        return self.tower(images).reshape(clip.shape[0], clip.shape[1], -1).mean(1)
+        return self.tower(clip.flatten(0, 1)).reshape(clip.shape[0], clip.shape[1], -1).mean(1)
 
 
 def _fmt(x: float | None) -> str:

@@ -9,11 +9,10 @@ from pipeline.text.llm import (
     LLMBackend,
     LLMError,
     LocalBackend,
-    Sampling,
     StaticBackend,
     make_backend,
 )
-from pipeline.text.params import EncoderConfig, LLMConfig
+from pipeline.text.params import EncoderConfig, LLMConfig, Sampling
 
 __all__ = [
     "MINILM", "CachedLLM", "EncoderConfig", "HTTPBackend", "LLMBackend", "LLMConfig", "LLMError", "LocalBackend",

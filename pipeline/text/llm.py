@@ -11,33 +11,16 @@ import json
 import threading
 import time
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any, Protocol
 
 import requests
 
 from pipeline.errors import ArtifactError, ConfigError, LangvideoError
 from pipeline.text.cache import ResponseCache
-
-if TYPE_CHECKING:
-    from pipeline.text.params import LLMConfig
+from pipeline.text.params import LLMConfig, Sampling
 
 _RETRY_STATUS = 429  # besides every 5xx
-
-
-@dataclass(frozen=True)
-class Sampling:
-    """Decoding params; part of the cache key."""
-
-    temperature: float = 0.0
-    max_tokens: int = 256
-    top_p: float = 1.0
-    seed: int = 0
-
-    def as_dict(self) -> dict[str, Any]:
-        """The params as a plain dict (JSON-ready)."""
-        return asdict(self)
 
 
 class LLMError(LangvideoError):

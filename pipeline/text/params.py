@@ -2,12 +2,26 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
 
 from pydantic import Field
 
 from pipeline.config import Section
-from pipeline.text.llm import Sampling
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """Decoding params; part of the cache key."""
+
+    temperature: float = 0.0
+    max_tokens: int = 256
+    top_p: float = 1.0
+    seed: int = 0
+
+    def as_dict(self) -> dict[str, Any]:
+        """The params as a plain dict (JSON-ready)."""
+        return asdict(self)
 
 
 class LLMConfig(Section):
