@@ -189,3 +189,14 @@ def test_lss_scores_ucf101_in_its_official_layout_over_three_splits(stages, ucf,
     assert len(per) == 3 and m["zero_shot"]["lss"] == pytest.approx(float(np.mean(per)))
     assert "ucf101's 3 classes, averaged over its split 1, split 2, split 3" in (tmp_path / "reports" / "lss.md"
                                                                                    ).read_text()
+
+
+def test_the_image_tower_resizes_frames_of_any_side_to_its_own():
+    from lss_tiny import TOWER
+
+    torch.manual_seed(0)
+    tower = ImageTower(TOWER).eval()  # a 32-px tower
+    big = torch.rand(2, 3, 64, 64)
+    with torch.no_grad():
+        small = torch.nn.functional.interpolate(big, size=32, mode="bilinear", antialias=True)
+        assert torch.allclose(tower(big), tower(small), atol=1e-6)

@@ -68,9 +68,9 @@ class LSSConfig(Section):
     views: ViewsConfig = ViewsConfig()
     objective: ObjectiveConfig = ObjectiveConfig()
     # the thesis fine-tunes CLIP at lr 1e-5 for 15 epochs; the fixture's tiny tower and few steps need more
-    train: TrainConfig = TrainConfig(steps=60, batch_size=8, lr=1e-4, weight_decay=0.05, schedule="cosine",
+    train: TrainConfig = TrainConfig(steps=40, batch_size=8, lr=1e-4, weight_decay=0.05, schedule="cosine",
                                      warmup_steps=5, checkpoint_every=50, log_every=10)
-    transductive_steps: int = Field(30, ge=1, description="further SSL steps on the unlabelled evaluation videos")
+    transductive_steps: int = Field(20, ge=1, description="further SSL steps on the unlabelled evaluation videos")
     rows: list[RowName] = Field(list(ALL_ROWS), description="trained rows to run (the baselines clip and "
                                 "clip_dagger always run); rows left out are reported as not run")
     eval: EvalConfig = EvalConfig()

@@ -26,6 +26,25 @@ def _thesis(x: float | None) -> str:
     return "—" if x is None else f"{x:.1f}"
 
 
+COLLAPSE_MARGIN = 0.05  # "clearly below": an entropy/log n at least this much lower
+
+
+def _claims(zs: dict[str, Any], col: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """Each claim the quality tier tests, with our numbers and a plain yes / no (never tuned to the answer)."""
+    rows = []
+    lss, dagger = zs.get("lss"), zs.get("clip_dagger")
+    if lss is not None and dagger is not None:
+        rows.append(("LSS zero-shot above CLIP† (Tables 3.2, 3.4)", f"{_pct(lss)} vs {_pct(dagger)}",
+                     "yes" if lss > dagger else "no"))
+    for who, with_udp, without in (("teacher", col.get("lss_entropy"), col.get("no_udp_entropy")),
+                                   ("student", col["student"].get("lss"), col["student"].get("no_udp"))):
+        if with_udp is not None and without is not None:
+            rows.append((f"without UDP the {who}'s mean distribution collapses (entropy/log n at least "
+                         f"{COLLAPSE_MARGIN} lower; Table 3.6)", f"{_ent(without)} vs {_ent(with_udp)}",
+                         "yes" if without <= with_udp - COLLAPSE_MARGIN else "no"))
+    return rows or [("(the rows these claims compare were not run)", "—", "—")]
+
+
 def lss_markdown(m: dict[str, Any], cfg: LSSConfig) -> str:
     zs, zsu, lp, tr, col = m["zero_shot"], m["zero_shot_unseen"], m["linear_probe"], m["transductive"], m["collapse"]
     n = m["videos"]
@@ -60,6 +79,7 @@ def lss_markdown(m: dict[str, Any], cfg: LSSConfig) -> str:
            ("LSS", _pct(ret.get("r1")), _pct(ret.get("r5")), _pct(ret.get("r10")), "33.8", "58.2", "70.3")]
     t33 = [("CLIP† (not transductive)", _pct(tr.get("clip_dagger")), "47.2"),
            ("LSS, further SSL on the unlabelled evaluation videos", _pct(tr.get("lss")), "55.0")]
+    claims = _claims(zs, col)
     not_run = f"\nRows not run (`lss.rows`): {', '.join(m['not_run'])}.\n" if m["not_run"] else ""
     return "\n".join([
         "# LSS: Language-based Self-Supervision\n",
@@ -72,6 +92,8 @@ def lss_markdown(m: dict[str, Any], cfg: LSSConfig) -> str:
         "the fixture; thesis: top-1 (%) on HMDB-51 / UCF-101 (ViT-B/16, Kinetics-400). The fixture's numbers "
         "come from minutes of training on a few dozen videos: read them as a smoke test of the whole method, "
         "not as evidence for or against the thesis's claims (the quality tier, results/quality/lss.md, is that).\n",
+        "## The thesis's claims on this run\n",
+        markdown_table(["claim", "ours", "reproduced here"], claims),
         "## Table 3.4 analog: SSL objectives (linear probe LP, zero-shot ZS)\n",
         markdown_table(["method", "CD^C", "CD^D", "CA", "ours LP", "ours ZS", "thesis LP (HMDB)", "thesis ZS (HMDB)"],
                        t34),
