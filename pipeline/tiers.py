@@ -54,6 +54,10 @@ def _ours(path: Path, stages: list[str] | None) -> bool:
 def keep_results(tier: str, reports_dir: Path, dest: Path, stages: list[str] | None = None) -> list[Path]:
     """Copy the reports (of `stages` only, when given) to dest with provenance.json. A STAGES run keeps the other
     stages' kept results, and provenance.json records, per stage, the tier and commit of its last kept run."""
+    # `dvc exp run -S` itself rewrites params.yaml, dvc.lock and the reports: only other edits make it dirty;
+    # checked before copying, so the kept results themselves never count
+    dirty = bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)params.yaml",
+                      ":(exclude)dvc.lock", ":(exclude)reports", f":(exclude){dest}"))
     files = sorted(p for p in reports_dir.glob("*") if p.suffix in {".json", ".md"} and _ours(p, stages))
     if not files:
         raise LangvideoError(f"{reports_dir}: no reports to keep; run the pipeline first (make {tier})")
@@ -78,9 +82,7 @@ def keep_results(tier: str, reports_dir: Path, dest: Path, stages: list[str] | N
     write_json(dest / "provenance.json", {
         "tier": tier,
         "commit": commit,
-        # `dvc exp run -S` itself rewrites params.yaml, dvc.lock and the reports: only other edits make it dirty
-        "dirty": bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".",
-                           ":(exclude)params.yaml", ":(exclude)dvc.lock", ":(exclude)reports")),
+        "dirty": dirty,
         "command": f"make {tier}" + (f' STAGES="{" ".join(stages)}"' if stages else ""),
         # which tier each stage's outputs were made at in this run: a STAGES run reuses the fixture outputs of
         # the stages above it
