@@ -188,7 +188,8 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
 
     results: dict[str, dict[str, Any]] = {}
     base_encoder = _fresh_encoder(tower_dir, cfg.views.frames, dev)
-    results["clip"] = score(_FrameTower(tower).to(dev), centre_frame=True)
+    # CLIP: the centre frame alone; at step 0 the video encoder of one frame is exactly the image tower
+    results["clip"] = score(base_encoder, centre_frame=True)
     results["clip_dagger"] = score(base_encoder)
     training: dict[str, dict[str, Any]] = {}
     distributions: dict[str, torch.Tensor] = {}
@@ -240,17 +241,6 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
     print(f"lss: zero-shot lss {_fmt(zs.get('lss'))} vs clip† {_fmt(zs['clip_dagger'])}; "
           f"{len(training)} rows trained in {seconds:.1f} s -> {model_dir}")
     return metrics
-
-
-class _FrameTower(torch.nn.Module):
-    """The image tower on a clip of one frame (B, 1, 3, H, W): the CLIP row (centre frame)."""
-
-    def __init__(self, tower: ImageTower) -> None:
-        super().__init__()
-        self.tower = tower
-
-    def forward(self, clip: torch.Tensor) -> torch.Tensor:
-        return self.tower(clip.flatten(0, 1)).reshape(clip.shape[0], clip.shape[1], -1).mean(1)
 
 
 def _fmt(x: float | None) -> str:
