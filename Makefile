@@ -4,7 +4,7 @@ SHELL := /bin/bash
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
-APT_PKGS := libegl1 libgl1-mesa-dri libosmesa6
+APT_PKGS := libegl1 libgl1-mesa-dri libosmesa6 wordnet-base
 
 # DVC runs stage commands with `python`: the venv's.
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)

@@ -27,7 +27,9 @@ flow:
 
 concepts:
   # variant A: the 530 labels of Kinetics-400 + UCF-101 + HMDB-51 (overlaps removed), unseen: Kinetics-400 without
-  # the UCF/HMDB classes, extra words / sentences from WordNet (Table 3.5); a file the user writes
+  # the UCF/HMDB classes, 2,000 extra words / 10,000 sentences from WordNet (Table 3.5); written from the datasets'
+  # own label files by `langvideo concept-vocab --kinetics data/paper/kinetics400/annotations/train.csv
+  # --ucf101-splits data/paper/ucfTrainTestlist --hmdb51-splits data/paper/testTrainMulti_7030_splits`
   vocab: data/paper/concept_vocab.json
   encoder: {spec: "open_clip:ViT-B-16:weights/clip/ViT-B-16.pt"}   # CLIP's own text tower
   llm: {backend: http, url: "http://127.0.0.1:8000", model: served-llm, cache: .cache/llm/responses.parquet}
@@ -39,6 +41,9 @@ itp:
   text: {spec: "open_clip:ViT-B-16:weights/clip/ViT-B-16.pt"}
 
 lss:
+  # §3.3: self-distillation on Kinetics-400's training videos, labels never read
+  data: {source: video_folder, root: data/paper/kinetics400/train, decode_frames: 32, decode_size: 256,
+         entropy_videos: 2000}
   views: {frames: 8, size: 224, flip: 0.5}
   # §3.3: 15 epochs of Kinetics-400 (240k videos) at batch 32 = 112,500 steps, AdamW lr 1e-5, cosine (Table 3.1's
   # caption says 20 epochs: 150,000 steps)

@@ -56,6 +56,26 @@ def keep_results(
     keep(tier, reports, Path("results") / tier, stages=stages.split() or None)
 
 
+@app.command("concept-vocab")
+@clean_errors
+def concept_vocab(
+    kinetics: Annotated[Path, typer.Option(help="Kinetics-400 annotation CSV (label column) or label list")],
+    ucf101_splits: Annotated[Path, typer.Option(help="UCF-101 ucfTrainTestlist/ (classInd.txt)")],
+    hmdb51_splits: Annotated[Path, typer.Option(help="HMDB-51 testTrainMulti_7030_splits/")],
+    out: Annotated[Path, typer.Option(help="labels file to write (concepts.vocab)")] = Path(
+        "data/paper/concept_vocab.json"),
+    wordnet: Annotated[Path, typer.Option(help="WordNet 3.0 database folder")] = Path("/usr/share/wordnet"),
+    words: Annotated[int, typer.Option(help="most common nouns, and as many verbs (Table 3.5: 1000)")] = 1000,
+    sentences: Annotated[int, typer.Option(help="WordNet verb example sentences (Table 3.5: 10000)")] = 10000,
+) -> None:
+    """Write the paper-scale labels file of stage `concepts` from the datasets' label lists and WordNet."""
+    from pipeline.concept_vocab import build_vocab, write_vocab
+
+    vocab = build_vocab(kinetics, ucf101_splits, hmdb51_splits, wordnet, words, sentences)
+    write_vocab(vocab, out)
+    typer.echo(f"{out}: " + ", ".join(f"{len(v)} {k}" for k, v in vocab.items()))
+
+
 def main() -> None:
     app(prog_name="langvideo")
 

@@ -174,16 +174,19 @@ def test_open_clip_tower_loads_from_a_local_checkpoint(tmp_path):
         ImageTower.from_open_clip("tiny-clip-test", tmp_path / "missing.pt", spec)
 
 
-def test_lss_scores_ucf101_in_its_official_layout_over_three_splits(stages, ucf, tmp_path):  # noqa: F811
+def test_lss_self_distils_on_a_video_folder_and_scores_ucf101_over_three_splits(stages, ucf, tmp_path):  # noqa: F811
     videos, splits = ucf
     tmp = stages["tmp"]
+    # the paper's setting in miniature: SSL on an unlabelled folder of video files, zero-shot on UCF-101
     lss = LSSConfig.model_validate({
+        "data": {"source": "video_folder", "root": str(videos), "decode_frames": 4, "entropy_videos": 3},
         "views": {"frames": 2, "size": 32}, "rows": ["lss"], "train": {"steps": 2, "batch_size": 2},
         "eval": {"frames": 2, "probe_steps": 5, "downstream": {"dataset": "ucf101", "video_root": str(videos),
                                                               "splits_dir": str(splits)}}})
     m = run_lss(lss, "a video of {label}.", 0, tmp / "world", tmp / "concepts", tmp / "itp", tmp_path / "lss",
                 tmp_path / "reports", tmp_path / "ckpt", device="cpu")
     assert m["downstream"]["dataset"] == "ucf101" and m["downstream"]["classes"] == 3
+    assert m["videos"]["train"] == 6  # every .avi under the folder, labels never read
     assert m["downstream"]["splits"] == ["split 1", "split 2", "split 3"]
     per = m["downstream"]["per_split"]["lss"]["zero_shot"]
     assert len(per) == 3 and m["zero_shot"]["lss"] == pytest.approx(float(np.mean(per)))

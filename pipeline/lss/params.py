@@ -62,9 +62,24 @@ class EvalConfig(Section):
     probe_lr: float = Field(1e-3, gt=0, description="linear probe learning rate, cosine (§3.3)")
 
 
-class LSSConfig(Section):
-    """Language-based Self-Supervision on the shapes world's training videos, no labels."""
+class SSLDataConfig(Section):
+    """The unlabelled videos LSS self-distils on (§3.3: Kinetics-400's training set, labels never read)."""
 
+    source: Literal["world", "video_folder"] = Field("world", description="world: the shapes world's training "
+                                                     "videos; video_folder: every video file under root")
+    root: str = Field("", description="video_folder: the folder of training videos, any depth")
+    decode_frames: int = Field(16, ge=1, description="video_folder: frames decoded uniformly per video, among "
+                               "which each view's interval picks its T")
+    decode_size: int = Field(0, ge=0, description="video_folder: short side of decoded frames; 0 = views.size")
+    max_videos: int = Field(0, ge=0, description="video_folder: at most this many videos, evenly spaced; 0: all")
+    entropy_videos: int = Field(0, ge=0, description="training videos, evenly spaced, over which the collapse "
+                                "entropies are measured; 0: all")
+
+
+class LSSConfig(Section):
+    """Language-based Self-Supervision on unlabelled videos (the fixture: the shapes world's training videos)."""
+
+    data: SSLDataConfig = SSLDataConfig()
     views: ViewsConfig = ViewsConfig()
     objective: ObjectiveConfig = ObjectiveConfig()
     # the thesis fine-tunes CLIP at lr 1e-5 for 15 epochs; the fixture's tiny tower and few steps need more

@@ -15,8 +15,9 @@ import torch
 from safetensors.torch import save_file
 
 from pipeline.concepts.labels import static_scene_caption
+from pipeline.data.adapters import VideoFolder
 from pipeline.data.world_qa import CATEGORIES, COLORS
-from pipeline.errors import ArtifactError
+from pipeline.errors import ArtifactError, ConfigError
 from pipeline.io import atomic_dir, check_replaceable, load_safetensors
 from pipeline.itp.data import WorldVideos, with_article
 from pipeline.itp.modeling_itp import ImageTower
@@ -105,7 +106,7 @@ def _space(bases: dict[str, torch.Tensor], row: Row) -> tuple[torch.Tensor, torc
     return cat, desc, n
 
 
-def train_row(name: str, model: torch.nn.Module, loss_fn, frames: np.ndarray, cfg: LSSConfig, seed: int,
+def train_row(name: str, model: torch.nn.Module, loss_fn, frames: np.ndarray | VideoFolder, cfg: LSSConfig, seed: int,
               ckpt_dir: Path, live_dir: Path | None, device: str, steps: int | None = None) -> dict[str, Any]:
     """Train a teacher–student model with the shared loop; the teacher follows by momentum after every step."""
     train = cfg.train if steps is None else cfg.train.model_copy(update={"steps": steps})
@@ -140,6 +141,24 @@ def save_video_encoder(folder: Path, encoder: VideoEncoder) -> None:
               str(folder / "model.safetensors"))
 
 
+def ssl_videos(cfg: LSSConfig, train: WorldVideos) -> np.ndarray | VideoFolder:
+    """The unlabelled training videos (§3.3): the world's (N, F, H, W, 3), or every video under lss.data.root."""
+    d = cfg.data
+    if d.source == "world":
+        return train.frames
+    if not d.root:
+        raise ConfigError("lss.data.root: empty; with lss.data.source video_folder, name the folder of training "
+                          "videos")
+    return VideoFolder(Path(d.root), d.decode_frames, d.decode_size or cfg.views.size, d.max_videos)
+
+
+def evenly_spaced(videos: np.ndarray | VideoFolder, count: int) -> np.ndarray:
+    """`count` videos evenly spaced (0 or ≥ len: all) as one (N, F, H, W, 3) array."""
+    if count == 0 or count >= len(videos):
+        return videos if isinstance(videos, np.ndarray) else np.stack(list(videos))
+    return np.stack([videos[int(i)] for i in np.round(np.linspace(0, len(videos) - 1, count))])
+
+
 def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_dir: Path, tower_dir: Path,
             model_dir: Path, reports_dir: Path, ckpt_dir: Path, *, device: str = "auto",
             deterministic: bool = True) -> dict:
@@ -153,6 +172,8 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
     bases = load_safetensors(Path(concepts_dir) / "bases.safetensors")
     _check_bases(bases, Path(concepts_dir), int(text.dim))
     train, held = WorldVideos.load(world_dir, ("train",)), WorldVideos.load(world_dir, ("val", "test"))
+    videos = ssl_videos(cfg, train)
+    entropy_videos = evenly_spaced(videos, cfg.data.entropy_videos)
     ev = cfg.eval
     world_eval = ev.downstream.dataset == "world"
     down = world_downstream(train, held) if world_eval else \
@@ -183,7 +204,7 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
 
     def mean_distribution(model: LSSModel, encoder: VideoEncoder) -> torch.Tensor:
         """The mean over the training videos of the sharpened (λ1) category score distribution."""
-        f = video_features(encoder, train.frames, ev)
+        f = video_features(encoder, entropy_videos, ev)
         return torch.softmax(model.category(f.to(dev)) / cfg.objective.lambda_teacher, dim=-1).mean(0).cpu()
 
     results: dict[str, dict[str, Any]] = {}
@@ -200,7 +221,7 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
         cat, desc, n_base = _space(bases, row)
         torch.manual_seed(seed)
         model = LSSModel(_fresh_encoder(tower_dir, cfg.views.frames, dev), cat, desc, cfg.objective.tau)
-        training[name] = train_row(name, model, lss_loss_fn(row, cfg, n_base), train.frames, cfg, seed, ckpt_dir,
+        training[name] = train_row(name, model, lss_loss_fn(row, cfg, n_base), videos, cfg, seed, ckpt_dir,
                                    live / name, device)
         model = model.to(dev)
         # the student is what we evaluate: at momentum 1 − 2e-4 the teacher stays close to its initialisation
@@ -214,7 +235,7 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
     if "svt" in cfg.rows:
         torch.manual_seed(seed)
         svt = SVTModel(_fresh_encoder(tower_dir, cfg.views.frames, dev), int(text.dim))
-        training["svt"] = train_row("svt", svt, svt_loss_fn, train.frames, cfg, seed, ckpt_dir, live / "svt", device)
+        training["svt"] = train_row("svt", svt, svt_loss_fn, videos, cfg, seed, ckpt_dir, live / "svt", device)
         results["svt"] = score(svt.to(dev).student["encoder"])
         results["svt"]["zero_shot"] = None  # SVT's head breaks the language alignment: linear probe only (§3.3.3)
         results["svt"]["retrieval"] = results["svt"]["zero_shot_objects"] = None
@@ -232,7 +253,7 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
     plots = reports_dir / "plots" / "lss"
     if {"lss", "no_udp"} <= distributions.keys():
         write_collapse_plot(plots / "collapse.png", distributions["lss"], distributions["no_udp"])
-    metrics = _metrics(results, training, cfg, len(train), down)
+    metrics = _metrics(results, training, cfg, len(videos), down)
     seconds = time.perf_counter() - start
     write_report(reports_dir, "lss", metrics, lss_markdown(metrics, cfg),
                  timings={"seconds": round(seconds, 2),

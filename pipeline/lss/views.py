@@ -3,7 +3,7 @@ views), each view augmented CVRL-style with its own draw."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
@@ -26,14 +26,16 @@ def make_view(video: np.ndarray, g: torch.Generator, cfg: ViewsConfig) -> torch.
     return augment_view(clip, g, cfg.size, cfg.crop_scale, cfg.flip, cfg.jitter, cfg.grayscale)
 
 
-def view_batch_fn(frames: np.ndarray, cfg: ViewsConfig,
+def view_batch_fn(frames: np.ndarray | Sequence[np.ndarray], cfg: ViewsConfig,
                   batch_size: int) -> Callable[[int, torch.Generator], dict[str, torch.Tensor]]:
-    """batch_fn of the shared loop: `batch_size` random videos of frames (N, F, H, W, 3), two views each."""
+    """batch_fn of the shared loop: `batch_size` random videos of frames ((N, F, H, W, 3), or a sequence of
+    (F, H, W, 3) decoded on access), two views each."""
 
     def batch(step: int, g: torch.Generator) -> dict[str, torch.Tensor]:
         idx = torch.randint(0, len(frames), (batch_size,), generator=g).tolist()
-        v1 = torch.stack([make_view(frames[i], g, cfg) for i in idx])
-        v2 = torch.stack([make_view(frames[i], g, cfg) for i in idx])
+        videos = [frames[i] for i in idx]  # decoded once for both views
+        v1 = torch.stack([make_view(v, g, cfg) for v in videos])
+        v2 = torch.stack([make_view(v, g, cfg) for v in videos])
         return {"view1": v1, "view2": v2}
 
     return batch
