@@ -29,6 +29,9 @@ demos:
   steps_after_success: 10
   workers: 2
   keep_failed: false
+  # action-free videos of other tasks from every camera: LangToMo System 2's pre-training data (§6.3's OpenX)
+  pretrain: {tasks: [drawer-open-v3, drawer-close-v3, window-open-v3, window-close-v3, reach-v3, push-v3],
+             cameras: [corner, corner2, corner3], seeds: {start: 500, stop: 501}}
 
 flow:
   # raft_small widths, 3 correlation levels so 64 px frames fit; convex upsampling for object edges
@@ -57,7 +60,10 @@ flow:
   eval_pairs: 48      # pairs per benchmark and split (shapes, chairs, metaworld_k1, metaworld_k8 × val, test)
   # auto: the method ranked best on exact MetaWorld flow of the val episodes at k = offset (reports/flow.md);
   # exact: the simulator's exact flow
-  demos: {offset: 8, estimator: auto, bf16: true}  # bf16: the raft estimator under bf16 autocast (1.2× faster)
+  # LangToMo's targets: the simulator's exact flow. No estimator of this tier beats zero flow on exact MetaWorld
+  # flow at k = 8 (reports/flow.md), and the thesis's RAFT stands in for an exact flow real videos lack.
+  # bf16: the raft estimator under bf16 autocast (1.2× faster)
+  demos: {offset: 8, estimator: exact, bf16: true}
 
 concepts:
   vocab: data/fixtures/concept_vocab.json   # dataset (A) and unseen labels, extra words and sentences

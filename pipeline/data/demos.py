@@ -9,7 +9,8 @@ spawned worker processes (one OpenGL context each). Outputs under out_dir:
                        N = num_steps + 1 frames (0 = reset); geom, poses and cameras feed exact flow
 
 Episodes of demos.val_seeds and demos.test_seeds are held out (episodes.parquet `split`): nothing trains on
-them; they score flow estimators (and later models) on unseen object placements.
+them; they score flow estimators (and later models) on unseen object placements. Split `pretrain` holds the
+action-free videos of other tasks (demos.pretrain) that LangToMo's System 2 pre-trains on.
 """
 
 from __future__ import annotations
@@ -53,9 +54,15 @@ def episode_specs(cfg: DemosConfig) -> list[EpisodeSpec]:
         mw.check_task(task, "demos.tasks")
     for camera in cfg.cameras:
         mw.check_camera(camera, "demos.cameras")
-    return [EpisodeSpec(t, c, s, split, cfg.resolution, cfg.max_steps, cfg.steps_after_success)
-            for split, seeds in cfg.split_seeds().items() for t in cfg.tasks for c in cfg.cameras
-            for s in seeds.seeds()]
+    for task in cfg.pretrain.tasks:
+        mw.check_task(task, "demos.pretrain.tasks")
+    for camera in cfg.pretrain.cameras:
+        mw.check_camera(camera, "demos.pretrain.cameras")
+    specs = [EpisodeSpec(t, c, s, split, cfg.resolution, cfg.max_steps, cfg.steps_after_success)
+             for split, seeds in cfg.split_seeds().items() for t in cfg.tasks for c in cfg.cameras
+             for s in seeds.seeds()]
+    return specs + [EpisodeSpec(t, c, s, "pretrain", cfg.resolution, cfg.max_steps, cfg.steps_after_success)
+                    for t in cfg.pretrain.tasks for c in cfg.pretrain.cameras for s in cfg.pretrain.seeds.seeds()]
 
 
 @dataclass
@@ -160,7 +167,7 @@ def _report(cfg: DemosConfig, results: list[dict[str, Any]], wall_s: float
     kept = [r for r in results if r["kept"]]
     rendered = sum(r["frames"] for r in results)
     render_s = sum(r["render_s"] for r in results)
-    per_task = {t: [e for e in eps if e["task"] == t] for t in cfg.tasks}
+    per_task = {t: [e for e in eps if e["task"] == t] for t in [*cfg.tasks, *cfg.pretrain.tasks]}
     rate = {t: float(np.mean([e["success"] for e in v])) for t, v in per_task.items()}
     metrics = {
         "episodes_attempted": len(eps), "episodes_kept": len(kept), "frames": sum(r["frames"] for r in kept),
@@ -168,7 +175,7 @@ def _report(cfg: DemosConfig, results: list[dict[str, Any]], wall_s: float
         "success_overall": float(np.mean([e["success"] for e in eps])),
         "resolution": cfg.resolution, "cameras": list(cfg.cameras),
         "episodes_kept_by_split": {split: sum(r["episode"]["split"] == split for r in kept)
-                                   for split in cfg.split_seeds()},
+                                   for split in [*cfg.split_seeds(), "pretrain"]},
     }
     timings = {"render_fps": rendered / render_s if render_s > 0 else 0.0,  # RGB + depth + seg a frame, a process
                "wall_s": round(wall_s, 2), "workers": cfg.workers}
@@ -182,6 +189,9 @@ def _report(cfg: DemosConfig, results: list[dict[str, Any]], wall_s: float
     md = (f"# demos: MetaWorld expert rollouts\n\n"
           f"{len(eps)} episodes ({len(cfg.tasks)} tasks × cameras {', '.join(cfg.cameras)} × seeds: "
           + ", ".join(f"{split} {r.start}..{r.stop - 1}" for split, r in cfg.split_seeds().items())
+          + (f"; pre-training videos (action-free, §6.3): {len(cfg.pretrain.tasks)} other tasks × cameras "
+             f"{', '.join(cfg.pretrain.cameras)} × seeds {cfg.pretrain.seeds.start}..{cfg.pretrain.seeds.stop - 1}"
+             if cfg.pretrain.tasks else "")
           + f"), {cfg.resolution}² px, {len(kept)} kept ("
           + ", ".join(f"{n} {split}" for split, n in metrics["episodes_kept_by_split"].items())
           + f"; val and test are held out from all training), {metrics['frames']} frames. Expert success "

@@ -13,6 +13,17 @@ AVDC_TASKS = [
 ]  # the 11 tasks of the AVDC protocol (§6.4, Table 6.1)
 
 
+class PretrainVideos(Section):
+    """Action-free expert videos of tasks outside the evaluation tasks, from every camera: LangToMo System 2's
+    pre-training data (the fixture analog of OpenX, §6.3); their actions are recorded but never trained on."""
+
+    tasks: list[str] = Field(default_factory=list, description="MetaWorld v3 task names, each once; none: no "
+                             "pre-training videos")
+    cameras: list[str] = Field(default_factory=lambda: ["corner", "corner2", "corner3"], min_length=1,
+                               description="MetaWorld camera names, each once")
+    seeds: SeedRange = SeedRange(start=500, stop=501)
+
+
 class DemosConfig(Section):
     """MetaWorld expert rollouts (docs/design.md §3, §5)."""
 
@@ -31,6 +42,7 @@ class DemosConfig(Section):
     steps_after_success: int = Field(10, ge=0, description="steps recorded after the first success")
     workers: int = Field(2, ge=1, description="rendering worker processes (spawned)")
     keep_failed: bool = Field(False, description="keep episodes the expert failed")
+    pretrain: PretrainVideos = PretrainVideos()
 
     @field_validator("tasks", "cameras")
     @classmethod
@@ -41,8 +53,19 @@ class DemosConfig(Section):
         return names
 
     def split_seeds(self) -> dict[str, SeedRange]:
-        """The recorded splits in table order: train, val, test."""
+        """The recorded splits of demos.tasks in table order: train, val, test."""
         return {"train": self.train_seeds, "val": self.val_seeds, "test": self.test_seeds}
+
+    @model_validator(mode="after")
+    def _pretrain_tasks_apart(self) -> DemosConfig:
+        for names, what in ((self.pretrain.tasks, "tasks"), (self.pretrain.cameras, "cameras")):
+            repeated = sorted({n for n in names if names.count(n) > 1})
+            if repeated:
+                raise ValueError(f"pretrain.{what} lists {', '.join(repeated)} more than once; name each once")
+        shared = sorted(set(self.pretrain.tasks) & set(self.tasks))
+        if shared:  # pre-training on the evaluation tasks would blur the pre-training-only (zero-shot) row
+            raise ValueError(f"pretrain.tasks {', '.join(shared)} are also in tasks; pre-train on other tasks")
+        return self
 
     @model_validator(mode="after")
     def _disjoint_seeds(self) -> DemosConfig:

@@ -189,6 +189,7 @@ def make_renderer(model: mujoco.MjModel, resolution: int) -> mujoco.Renderer:
     """The fast render settings, identical for data collection and evaluation (docs/design.md §3)."""
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, resolution)
     model.vis.global_.offheight = max(model.vis.global_.offheight, resolution)
+    model.vis.quality.offsamples = 0  # no multisampling: 2.3× faster in llvmpipe (20 → 9 ms at 64²)
     renderer = mujoco.Renderer(model, resolution, resolution)
     off = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX)
     for flag in off:
@@ -241,6 +242,14 @@ def render_with_geoms(menv: MetaWorldEnv, flip: bool = True
     rgb, depth, geom = render_frame(renderer_for(menv), menv.data, menv.camera, flip)
     seg = np.where(geom >= 0, menv.seg_lut[np.clip(geom, 0, None)], SEG_OTHER).astype(np.uint8)
     return rgb, depth, seg, geom
+
+
+def render_rgb(menv: MetaWorldEnv, flip: bool = True) -> np.ndarray:
+    """The RGB frame alone (uint8 HxWx3), as render() draws it: what a pixel policy sees each step."""
+    r = renderer_for(menv)
+    r.update_scene(menv.data, camera=menv.camera, scene_option=_scene_option())
+    rgb = r.render()
+    return np.ascontiguousarray(np.flipud(rgb) if flip else rgb)
 
 
 def render(menv: MetaWorldEnv, flip: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

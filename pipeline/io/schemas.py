@@ -40,7 +40,7 @@ EPISODES = pa.schema([
     ("task", pa.string()),
     ("camera", pa.string()),
     ("seed", pa.int64()),
-    ("split", pa.string()),          # train, or held out: val (model selection), test (scored once)
+    ("split", pa.string()),          # train, held out (val: model selection, test: scored once), or pretrain
     ("num_steps", pa.int32()),       # frames recorded = num_steps + 1 (the reset frame)
     ("success", pa.bool_()),
     ("first_success_step", pa.int32()),  # -1 when never successful
