@@ -10,6 +10,8 @@ metrics:
   - reports/timings/concepts.json
   - reports/timings/itp.json
   - reports/timings/lss.json
+  - reports/timings/langtomo.json
+  - reports/timings/metaworld.json
 
 stages:
   world:
@@ -215,4 +217,91 @@ stages:
           cache: false
     metrics:
       - reports/lss.json:
+          cache: false
+  langtomo:
+    cmd: python -m pipeline langtomo
+    deps:
+      - pipeline/__init__.py
+      - pipeline/__main__.py
+      - pipeline/commands/__init__.py
+      - pipeline/commands/langtomo.py
+      - pipeline/config.py
+      - pipeline/errors.py
+      - pipeline/data/__init__.py
+      - pipeline/data/demos_params.py
+      - pipeline/io
+      - pipeline/langtomo/__init__.py
+      - pipeline/langtomo/data.py
+      - pipeline/langtomo/modeling_policy.py
+      - pipeline/langtomo/modeling_system2.py
+      - pipeline/langtomo/params.py
+      - pipeline/langtomo/report.py
+      - pipeline/langtomo/stage.py
+      - pipeline/report
+      - pipeline/text
+      - pipeline/train
+      - data/demos
+      - data/flow
+    params:
+      - seed
+      - device
+      - deterministic
+      - demos
+      - langtomo
+    outs:
+      - models/langtomo
+      - reports/langtomo.md:
+          cache: false
+      - reports/train/langtomo:  # one dvclive folder of losses per trained model and phase
+          cache: false
+    metrics:
+      - reports/langtomo.json:
+          cache: false
+  eval_metaworld:
+    cmd: python -m pipeline eval_metaworld
+    deps:
+      - pipeline/__init__.py
+      - pipeline/__main__.py
+      - pipeline/commands/__init__.py
+      - pipeline/commands/eval_metaworld.py
+      - pipeline/config.py
+      - pipeline/errors.py
+      - pipeline/data/__init__.py
+      - pipeline/data/camera.py
+      - pipeline/data/demos_params.py
+      - pipeline/data/metaworld.py
+      - pipeline/flow/baselines.py
+      - pipeline/flow/configuration_flow.py
+      - pipeline/flow/estimators.py
+      - pipeline/flow/exact.py
+      - pipeline/flow/modeling_flow.py
+      - pipeline/flow/params.py
+      - pipeline/io
+      - pipeline/langtomo/__init__.py
+      - pipeline/langtomo/eval_params.py
+      - pipeline/langtomo/evaluate.py
+      - pipeline/langtomo/handcrafted.py
+      - pipeline/langtomo/metaworld_report.py
+      - pipeline/langtomo/modeling_policy.py
+      - pipeline/langtomo/modeling_system2.py
+      - pipeline/langtomo/params.py
+      - pipeline/langtomo/policies.py
+      - pipeline/langtomo/videos.py
+      - pipeline/report
+      - pipeline/text
+      - pipeline/train
+      - models/langtomo
+      - models/flow
+    params:
+      - demos
+      - flow.demos
+      - langtomo
+      - eval_metaworld
+    outs:
+      - reports/metaworld.md:
+          cache: false
+      - reports/plots/metaworld:  # rollout videos with the forecast flow drawn as arrows
+          cache: false
+    metrics:
+      - reports/metaworld.json:
           cache: false

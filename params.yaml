@@ -107,3 +107,56 @@ lss:
   rows: [cd_c, cd_c_d, lss, no_udp, no_ws, variant_b, variant_c, svt, unseen_lss, unseen_no_udp, unseen_no_ws,
          plus_words, plus_sentences, transductive]
   eval: {frames: 4, crops: 3, crop_fraction: 0.875, probe_steps: 300, probe_lr: 0.001}
+
+langtomo:
+  system2:
+    unet: {resolution: 32, block_out_channels: [32, 64], layers_per_block: 1, attention_head_dim: 8,
+           attention_levels: 1, norm_num_groups: 8}
+    prediction: epsilon       # epsilon (the public code) | sample (the clean motion) | regress (no diffusion)
+    train_timesteps: 1000
+    ddim_steps: 5             # paper 25
+    # UNet pixels mapped to 1 (0: the frame width W, docs/design.md's (flow + W) / (2W)); MetaWorld's mean motion
+    # is sub-pixel, so W would shrink the target to ~0.005 and blow DDIM's residual noise up ×32
+    flow_norm: 4.0
+    prev_corrupt: 0.5
+    prev_noise_max: 1.0
+    min_motion_px: 0.25
+    end_frames: 4
+    crop_scale: [0.8, 1.0]
+    use_image: true
+    use_language: true
+    use_prev_flow: true
+    pretrain: {steps: 60, batch_size: 16, lr: 0.001, weight_decay: 0.0, schedule: cosine, warmup_steps: 10,
+               checkpoint_every: 50, log_every: 10}
+    finetune: {steps: 60, batch_size: 16, lr: 0.0005, weight_decay: 0.0, schedule: cosine, warmup_steps: 10,
+               checkpoint_every: 50, log_every: 10}
+    use_pretrain: true
+    pretrain_only: false
+    eval_pairs: 48
+  system1:                    # LTM-S's learned System 1 on [x_i, x_{i+j}, ŷ]
+    vit: {patch_size: 8, width: 96, layers: 4, heads: 3}
+    train: {steps: 200, batch_size: 32, lr: 0.001, weight_decay: 0.01, schedule: cosine, warmup_steps: 20,
+            checkpoint_every: 100, log_every: 10}
+    demos_per_task: 0         # 0: every training demo
+    cameras: [corner]
+  sys1_steps: 10              # System 1 control steps per System 2 call (§6.3)
+  bc:                         # BC-Scratch: the current frame and the instruction
+    vit: {patch_size: 8, width: 96, layers: 4, heads: 3}
+    train: {steps: 200, batch_size: 32, lr: 0.001, weight_decay: 0.01, schedule: cosine, warmup_steps: 20,
+            checkpoint_every: 100, log_every: 10}
+    demos_per_task: 0
+    cameras: [corner]
+  demo_counts: []            # e.g. [1, 3, 10]: also fit both policies on N labelled demos per task
+  sweep_cameras: [corner]
+  text: minilm
+
+eval_metaworld:
+  policies: [expert, random, bc_scratch, ltm_s, ltm_h]
+  tasks: []                   # empty: demos.tasks (the 11 of AVDC's protocol)
+  cameras: [corner]
+  seeds: 3                    # the first 3 of demos.eval_seeds per task and camera
+  max_steps: 500
+  workers: 2
+  handcrafted: {track: object}
+  videos: 1
+  bf16: false

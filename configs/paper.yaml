@@ -14,6 +14,18 @@ demos:
   eval_seeds: {start: 0, stop: 25}      # AVDC evaluation seeds 0–24 per camera
   resolution: 128
   workers: 8
+  # System 2's pre-training videos: the other 39 MetaWorld tasks from AVDC's three cameras (the analog of the
+  # OpenX subset, §6.3), 5 seeds each; actions are never trained on
+  pretrain:
+    tasks: [bin-picking-v3, box-close-v3, button-press-topdown-wall-v3, button-press-wall-v3, coffee-button-v3,
+            coffee-pull-v3, coffee-push-v3, dial-turn-v3, disassemble-v3, door-lock-v3, door-unlock-v3,
+            drawer-close-v3, drawer-open-v3, hand-insert-v3, handle-press-side-v3, handle-pull-side-v3,
+            handle-pull-v3, lever-pull-v3, peg-insert-side-v3, peg-unplug-side-v3, pick-out-of-hole-v3,
+            pick-place-v3, pick-place-wall-v3, plate-slide-back-side-v3, plate-slide-back-v3, plate-slide-side-v3,
+            plate-slide-v3, push-back-v3, push-v3, push-wall-v3, reach-v3, reach-wall-v3, soccer-v3, stick-pull-v3,
+            stick-push-v3, sweep-into-v3, sweep-v3, window-close-v3, window-open-v3]
+    cameras: [corner, corner2, corner3]
+    seeds: {start: 500, stop: 505}
 
 flow:
   # raft_large widths with 4 correlation levels (torchvision's raft_large; needs ≥128 px) at 128²
@@ -51,3 +63,34 @@ lss:
           log_every: 100, bf16: true, num_workers: 4}   # batch 8 per GPU × 4 GPUs = 32
   transductive_steps: 30000
   eval: {frames: 8, crops: 3, probe_steps: 2000}
+
+langtomo:
+  system2:
+    # 128² pixel-level UNet with cross-attention at every level; DDIM 25 (§6.3); pre-training 300k iterations at
+    # lr 1e-4, fine-tuning 100k at 1e-5, cosine with 500 warm-up steps, batch 32 per device (8 A100 / 4 A5000)
+    unet: {resolution: 128, block_out_channels: [128, 256, 256, 512], layers_per_block: 2, attention_head_dim: 8,
+           attention_levels: 4, norm_num_groups: 32}
+    ddim_steps: 25
+    pretrain: {steps: 300000, batch_size: 32, lr: 0.0001, weight_decay: 0.0, schedule: cosine, warmup_steps: 500,
+               checkpoint_every: 5000, log_every: 100, bf16: true, num_workers: 4}
+    finetune: {steps: 100000, batch_size: 32, lr: 0.00001, weight_decay: 0.0, schedule: cosine, warmup_steps: 500,
+               checkpoint_every: 5000, log_every: 100, bf16: true, num_workers: 4}
+    eval_pairs: 500
+  system1:
+    # ViT-Tiny (hidden 192, 12 layers, 3 heads, patch 16 at 128²), 10k iterations at batch 128, lr 1e-4 (§6.3),
+    # on the 20 expert demos a task and camera
+    vit: {patch_size: 16, width: 192, layers: 12, heads: 3}
+    train: {steps: 10000, batch_size: 128, lr: 0.0001, weight_decay: 0.01, schedule: cosine, warmup_steps: 500,
+            checkpoint_every: 1000, log_every: 100, bf16: true}
+    cameras: [corner, corner2, corner3]
+  bc:
+    vit: {patch_size: 16, width: 192, layers: 12, heads: 3}
+    train: {steps: 10000, batch_size: 128, lr: 0.0001, weight_decay: 0.01, schedule: cosine, warmup_steps: 500,
+            checkpoint_every: 1000, log_every: 100, bf16: true}
+    cameras: [corner, corner2, corner3]
+
+eval_metaworld:
+  # AVDC's protocol (Table 6.1): 11 tasks × corner/corner2/corner3 × seeds 0–24
+  cameras: [corner, corner2, corner3]
+  seeds: 25
+  workers: 8

@@ -1,7 +1,10 @@
 # Quality tier (docs/design.md §2): overrides of params.yaml; same data, trained long enough on this CPU
 # (hours) to test the thesis's claims. Run with `make quality`; reports go to results/quality/.
 demos:
-  train_seeds: {start: 0, stop: 5}
+  train_seeds: {start: 0, stop: 10}
+  cameras: [corner, corner2, corner3]
+  pretrain: {tasks: [drawer-open-v3, drawer-close-v3, window-open-v3, window-close-v3, reach-v3, push-v3,
+                     plate-slide-v3, coffee-button-v3, door-lock-v3, lever-pull-v3, sweep-into-v3, dial-turn-v3]}
 
 flow:
   # RAFT on frames enlarged 2× (a 16×16 grid instead of 8×8 at 64²): measured on chairs-only training, 200
@@ -27,3 +30,25 @@ lss:
   objective: {momentum: 0.99}
   train: {steps: 400, batch_size: 16, warmup_steps: 20, checkpoint_every: 100}
   transductive_steps: 150
+
+# LangToMo group (`make quality STAGES="demos langtomo eval_metaworld"`; flow keeps its fixture tier: the demo flows
+# are the simulator's exact flow, flow.demos.estimator: exact). Action-free videos are plentiful (every training
+# seed, all three cameras, 12 other tasks for pre-training) while labelled demos are scarce: LTM-S and BC-Scratch
+# are fitted on N ∈ {1, 3, 10} demos a task on `corner` and scored on held-out seeds on all three cameras
+# (viewpoint transfer); the default System 1 / BC rows use the thesis's own setting, 10 demos a task and camera.
+# These demos sections override the flow group's `demos.train_seeds: 0..5` above: its committed results
+# (results/quality/flow.*, provenance.json) were made with 5 seeds on corner.
+langtomo:
+  system2:
+    pretrain: {steps: 3000, checkpoint_every: 500}
+    finetune: {steps: 3000, checkpoint_every: 500}
+    eval_pairs: 300
+  system1: {train: {steps: 3000, checkpoint_every: 500}, cameras: [corner, corner2, corner3]}
+  bc: {train: {steps: 3000, checkpoint_every: 500}, cameras: [corner, corner2, corner3]}
+  demo_counts: [1, 3, 10]     # fitted on corner alone (langtomo.sweep_cameras)
+
+eval_metaworld:
+  policies: [expert, random, bc_scratch, ltm_s, ltm_h, bc_scratch_n1, ltm_s_n1, bc_scratch_n3, ltm_s_n3,
+             bc_scratch_n10, ltm_s_n10, ltm_s_n10_oracle, ltm_s_n10_zero_flow, ltm_s_n10_last_flow, ltm_h_oracle]
+  cameras: [corner, corner2, corner3]
+  seeds: 5

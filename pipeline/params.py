@@ -11,6 +11,8 @@ from pipeline.data.demos_params import DemosConfig
 from pipeline.data.world_params import WorldConfig
 from pipeline.flow.params import FlowConfig
 from pipeline.itp.params import ITPConfig
+from pipeline.langtomo.eval_params import EvalMetaWorldConfig
+from pipeline.langtomo.params import LangToMoConfig
 from pipeline.lss.params import LSSConfig
 
 
@@ -24,6 +26,8 @@ class Params(StageParams):
     concepts: ConceptsConfig = ConceptsConfig()
     itp: ITPConfig = ITPConfig()
     lss: LSSConfig = LSSConfig()
+    langtomo: LangToMoConfig = LangToMoConfig()
+    eval_metaworld: EvalMetaWorldConfig = EvalMetaWorldConfig()
 
 
 def load_all_params(path: str | Path = "params.yaml", overrides: str | Path | None = None) -> Params:

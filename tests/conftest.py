@@ -3,6 +3,7 @@
 import os
 from pathlib import Path
 
+import diffusers  # noqa: F401  (before any test module imports mujoco or cv2: the other order crashed, design §3)
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")

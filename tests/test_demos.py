@@ -187,7 +187,7 @@ def test_tiny_run_tables_and_arrays(tiny_runs):
         obs, reward, success, _ = menv.step(np.asarray(s["action"], np.float32))
         assert np.float32(reward) == np.float32(s["reward"]) and success == s["success"]
     assert metrics["episodes_attempted"] == 6 and metrics["episodes_kept"] == 3
-    assert metrics["episodes_kept_by_split"] == {"train": 1, "val": 1, "test": 1}
+    assert metrics["episodes_kept_by_split"] == {"train": 1, "val": 1, "test": 1, "pretrain": 0}
     assert metrics["success_rate"] == {"button-press-topdown-v3": 0.0, "handle-press-v3": 1.0}
     assert metrics["success_overall"] == 0.5
     assert np.array_equal(load_npy(folder / "cameras.npy")[0], cam_to_world)
@@ -240,3 +240,14 @@ def test_every_demo_failing_is_an_error_with_no_output(tmp_path):
     with pytest.raises(LangvideoError, match="the expert failed every training episode.*keep_failed"):
         run_demos(cfg, tmp_path / "demos", tmp_path / "reports")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_pretrain_videos_must_be_other_tasks_named_once():
+    with pytest.raises(ValueError, match="pretrain.tasks handle-press-v3 are also in tasks"):
+        _tiny(pretrain={"tasks": ["handle-press-v3"]})
+    with pytest.raises(ValueError, match="pretrain.cameras lists corner more than once"):
+        _tiny(pretrain={"tasks": ["reach-v3"], "cameras": ["corner", "corner"]})
+    with pytest.raises(ConfigError, match="demos.pretrain.tasks: unknown MetaWorld task 'reach-v9'"):
+        from pipeline.data.demos import episode_specs
+
+        episode_specs(_tiny(pretrain={"tasks": ["reach-v9"]}))

@@ -182,9 +182,6 @@ def expert(task: str) -> Any:
 
 # --- rendering: one mujoco.Renderer (one OpenGL context) per process --------------------------------
 
-_current: dict[str, Any] = {"model": None, "renderer": None}
-
-
 def make_renderer(model: mujoco.MjModel, resolution: int) -> mujoco.Renderer:
     """The fast render settings, identical for data collection and evaluation (docs/design.md §3)."""
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, resolution)
@@ -203,19 +200,25 @@ def _scene_option() -> mujoco.MjvOption:
     return opt
 
 
+# one renderer per live model; demos keep one at a time, lockstep evaluation one per env of its batch
+_renderers: dict[int, tuple[mujoco.MjModel, mujoco.Renderer]] = {}
+
+
 def renderer_for(menv: MetaWorldEnv) -> mujoco.Renderer:
-    """This process's renderer, rebuilt (old one closed first) when the model or size changes."""
-    r = _current["renderer"]
-    if _current["model"] is not menv.model or r is None or (r.height, r.width) != (menv.resolution,) * 2:
-        close_renderer()
-        _current["renderer"], _current["model"] = make_renderer(menv.model, menv.resolution), menv.model
-    return _current["renderer"]
+    """This process's renderer of menv's model at its resolution (made on first use, kept until closed)."""
+    entry = _renderers.get(id(menv.model))
+    if entry is None or entry[0] is not menv.model or (entry[1].height, entry[1].width) != (menv.resolution,) * 2:
+        if entry is not None:
+            entry[1].close()
+        entry = _renderers[id(menv.model)] = (menv.model, make_renderer(menv.model, menv.resolution))
+    return entry[1]
 
 
 def close_renderer() -> None:
-    if _current["renderer"] is not None:
-        _current["renderer"].close()
-    _current["renderer"] = _current["model"] = None
+    """Free every renderer of this process (before the next models, and before the process exits)."""
+    for _, renderer in _renderers.values():
+        renderer.close()
+    _renderers.clear()
 
 
 def render_frame(r: mujoco.Renderer, data: mujoco.MjData, camera: str, flip: bool = True

@@ -188,9 +188,10 @@ def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model
     method = ranking["demos"] if choice == "auto" else choice
     demo_estimator = None if method == "exact" else (
         estimators["raft_bf16" if cfg.demos.bf16 else "raft"] if method == "raft" else make_estimator(method))
-    # held-out episodes exist to be scored; pretrain videos are System 2's pre-training data
-    train_episodes = [e for e in episodes if e["split"] in ("train", "pretrain")]
-    demo_flows = run_demo_flows(train_episodes, demos_dir, out_dir, cfg.demos.offset, demo_estimator)
+    # LangToMo's targets: the training and pretrain videos, and the test split that scores System 2's EPE (the
+    # val split ranks the flow estimators above and gets no demo flow)
+    flowed = [e for e in episodes if e["split"] in ("train", "pretrain", "test")]
+    demo_flows = run_demo_flows(flowed, demos_dir, out_dir, cfg.demos.offset, demo_estimator)
     shown_method = "raft_bf16" if method == "raft" and cfg.demos.bf16 else method
     test_benches = list(benches["test"])
     raft_runs = [{"seed": seed + i, "steps": r["result"].steps, "val_score": r["val_score"], "kept": i == kept,

@@ -1,0 +1,1 @@
+"""LangToMo: language-conditioned pixel motion (System 2) and the policies that act on it (System 1)."""

@@ -1,0 +1,89 @@
+"""Params of stage `eval_metaworld`: closed-loop MetaWorld evaluation of LangToMo and its baselines (§6.3.1)."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from pydantic import Field, field_validator
+
+from pipeline.config import Section, StageParams
+from pipeline.data.demos_params import DemosConfig
+from pipeline.flow.params import FlowDemosConfig
+from pipeline.langtomo.handcrafted import HandcraftedConfig
+from pipeline.langtomo.params import LangToMoConfig
+
+BASE_POLICIES = ("expert", "random", "bc_scratch", "ltm_s", "ltm_h")
+# System 1 fed another motion source (§6.3 diagnostics, Table 6.4): the expert's own next frames from the same
+# simulator state, no motion, or the last observed motion
+FLOW_SOURCES = ("oracle", "zero_flow", "last_flow")
+# bc_scratch / ltm_s [_n<N>: the models fitted on N labelled demos per task, langtomo.demo_counts]; ltm_s / ltm_h
+# [_<source>]
+POLICY_PATTERN = re.compile(r"(expert|random)|(bc_scratch)(?:_n(\d+))?|(ltm_s)(?:_n(\d+))?(?:_(\w+))?"
+                            r"|(ltm_h)(?:_(\w+))?")
+ALLOWED = "expert, random, bc_scratch[_n<N>], ltm_s[_n<N>][_<source>], ltm_h[_<source>]; source: " + \
+    ", ".join(FLOW_SOURCES)
+
+
+@dataclass(frozen=True)
+class PolicyName:
+    """A parsed row name: base policy, labelled demos per task (None: the default model), motion source."""
+
+    base: str
+    demos: int | None = None
+    source: str = "system2"
+
+
+def parse_policy(name: str) -> PolicyName:
+    m = POLICY_PATTERN.fullmatch(name)
+    if m is None:
+        raise ValueError(f"unknown policy {name}; allowed: {ALLOWED}")
+    simple, bc, bc_n, ltm_s, s_n, s_src, ltm_h, h_src = m.groups()
+    source = s_src or h_src or "system2"
+    if source != "system2" and source not in FLOW_SOURCES:
+        raise ValueError(f"unknown policy {name}: motion source {source!r}; allowed: {ALLOWED}")
+    demos = bc_n or s_n
+    return PolicyName(simple or bc or ltm_s or ltm_h, int(demos) if demos else None, source)
+
+
+class EvalMetaWorldConfig(Section):
+    """AVDC's protocol (11 tasks × corner/corner2/corner3 × seeds 0–24) at the paper preset; success =
+    info["success"] within max_steps."""
+
+    policies: list[str] = Field(list(BASE_POLICIES), min_length=1, description=f"rows: {ALLOWED}")
+    tasks: list[str] = Field([], description="MetaWorld tasks; empty: demos.tasks")
+    cameras: list[str] = Field(["corner"], min_length=1, description="evaluation cameras")
+    seeds: int = Field(3, ge=1, description="episodes per task and camera: the first of demos.eval_seeds")
+    max_steps: int = Field(500, ge=1, le=500, description="success must come within this many steps")
+    workers: int = Field(2, ge=1, description="episode worker processes (spawned)")
+    batch_episodes: int = Field(11, ge=1, description="episodes of one policy a worker runs in lockstep, one "
+                                "renderer each and one batched model call a step")
+    handcrafted: HandcraftedConfig = HandcraftedConfig()
+    videos: int = Field(1, ge=0, description="episodes per policy saved as videos with the forecast flow drawn")
+    bf16: bool = Field(False, description="System 2 and the policies under bf16 autocast")
+
+    @field_validator("policies")
+    @classmethod
+    def _known(cls, names: list[str]) -> list[str]:
+        for n in names:
+            parse_policy(n)
+        if len(set(names)) != len(names):
+            raise ValueError("lists a policy more than once; name each once")
+        return names
+
+
+class FlowDemosOnly(Section):
+    """The one part of section `flow` eval_metaworld reads: the demos' estimator and offset (oracle, last flow)."""
+
+    model_config = Section.model_config | {"extra": "ignore"}
+    demos: FlowDemosConfig = FlowDemosConfig()
+
+
+class EvalMetaWorldParams(StageParams):
+    """What stage `eval_metaworld` reads from params.yaml (no seed: an episode's random state is fixed by its
+    (task, camera, seed); the workers run on the CPU, one thread each)."""
+
+    demos: DemosConfig = DemosConfig()  # tasks, eval seeds and the render resolution
+    flow: FlowDemosOnly = FlowDemosOnly()
+    langtomo: LangToMoConfig = LangToMoConfig()  # sys1_steps, text: System 1 steps per System 2 call, encoder
+    eval_metaworld: EvalMetaWorldConfig = EvalMetaWorldConfig()

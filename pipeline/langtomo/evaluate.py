@@ -1,0 +1,251 @@
+"""Stage `eval_metaworld`: every policy on the same (task, camera, seed) starts, episodes in spawned worker
+processes (one OpenGL context each), success = info["success"] within max_steps (§6.3.1, AVDC's protocol)."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import shutil
+import time
+import zlib
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import diffusers  # noqa: F401  (before mujoco and cv2: the other order crashed, docs/design.md §3)
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from pipeline.data import metaworld as mw
+from pipeline.errors import ConfigError
+from pipeline.flow.estimators import make_estimator
+from pipeline.langtomo.eval_params import EvalMetaWorldConfig, parse_policy
+from pipeline.langtomo.metaworld_report import metaworld_markdown
+from pipeline.langtomo.modeling_policy import ActionRegressor
+from pipeline.langtomo.modeling_system2 import System2
+from pipeline.langtomo.policies import (
+    LTMH,
+    LTMS,
+    BCScratch,
+    Episode,
+    Expert,
+    FlowFn,
+    LastFlow,
+    OracleFlow,
+    Random,
+    System2Flow,
+    ZeroFlow,
+    exact_between,
+)
+from pipeline.langtomo.videos import write_rollout_video
+from pipeline.report import write_report
+from pipeline.text import load_encoder
+
+
+@dataclass(frozen=True)
+class Job:
+    policy: str
+    task: str
+    camera: str
+    seed: int
+    video: bool
+
+
+@dataclass(frozen=True)
+class Setup:
+    """What every worker needs, sent once: the config, the models' folder, the flow estimator's name."""
+
+    cfg: EvalMetaWorldConfig
+    model_dir: str
+    flow_model_dir: str
+    estimator: str
+    resolution: int
+    sys1_steps: int
+    k: int  # the flow offset: System 2 forecasts x_i → x_{i+k}
+    instructions: dict[str, list[float]]
+    video_dir: str
+
+
+def start_seed(task: str, camera: str, seed: int) -> int:
+    """The random state of an episode, fixed by (task, camera, seed): identical for every policy."""
+    return zlib.crc32(f"{task}|{camera}|{seed}".encode())
+
+
+_worker: dict[str, Any] = {}
+
+
+def _init(setup: Setup) -> None:
+    os.environ.setdefault("LP_NUM_THREADS", "1")
+    torch.set_num_threads(1)  # the workers fill the cores (docs/design.md §3)
+    _worker["setup"] = setup
+    _worker["models"] = {}
+
+
+def _model(name: str) -> Any:
+    models, setup = _worker["models"], _worker["setup"]
+    if name not in models:
+        folder = Path(setup.model_dir) / name
+        models[name] = System2.from_pretrained(folder) if name == "system2" else ActionRegressor.from_pretrained(folder)
+    return models[name]
+
+
+def _between(setup: Setup) -> FlowFn:
+    if setup.estimator == "exact":
+        return exact_between
+    estimate = make_estimator(setup.estimator, setup.flow_model_dir, device="cpu")
+    return lambda a, b: estimate(a.rgb[None], b.rgb[None])[0]
+
+
+def make_policy(name: str, setup: Setup) -> Any:
+    cfg, period, row = setup.cfg, setup.sys1_steps, parse_policy(name)
+    suffix = "" if row.demos is None else f"_n{row.demos}"
+    if row.base == "expert":
+        return Expert()
+    if row.base == "random":
+        return Random()
+    if row.base == "bc_scratch":
+        return BCScratch(_model("bc_scratch" + suffix), cfg.bf16)
+    source = {"system2": lambda: System2Flow(_model("system2"), cfg.bf16),
+              "oracle": lambda: OracleFlow(_between(setup)), "zero_flow": ZeroFlow,
+              "last_flow": lambda: LastFlow(_between(setup), period)}[row.source]()
+    if row.base == "ltm_s":
+        return LTMS(_model("system1" + suffix), source, period, cfg.bf16)
+    return LTMH(cfg.handcrafted, source, period)
+
+
+def run_batch(jobs: list[Job]) -> list[dict[str, Any]]:
+    """Episodes of one policy in lockstep, each from the start fixed by its (task, camera, seed): one batched
+    model call per step for all that are still running (the per-episode generators keep every episode
+    independent of its batch)."""
+    setup = _worker["setup"]
+    policy = make_policy(jobs[0].policy, setup)
+    eps = []
+    for job in jobs:
+        menv = mw.make_env(job.task, job.camera, job.seed, setup.resolution)
+        s = start_seed(job.task, job.camera, job.seed)
+        eps.append(Episode(menv, menv.reset(), torch.tensor([setup.instructions[job.task]]),
+                           np.random.default_rng(s), torch.Generator().manual_seed(s), k=setup.k, seed=s))
+    policy.reset(eps)
+    running, steps, success = list(range(len(jobs))), [0] * len(jobs), [False] * len(jobs)
+    frames: dict[int, list] = {i: [] for i, job in enumerate(jobs) if job.video}
+    flows: dict[int, list] = {i: [] for i in frames}
+    t0 = time.perf_counter()
+    for t in range(setup.cfg.max_steps):
+        live = [eps[i] for i in running]
+        for ep in live:
+            ep.t, ep.frame = t, None
+        actions = np.asarray(policy.act(live), np.float32)
+        for i, ep, action in zip(list(running), live, actions, strict=True):
+            if not np.all(np.isfinite(action)):
+                job = jobs[i]
+                raise RuntimeError(f"{job.policy} on {job.task}/{job.camera}/{job.seed}: non-finite action at "
+                                   f"step {t}")
+            if i in frames:
+                frames[i].append(ep.rgb())
+                flows[i].append(ep.flow)
+            ep.obs, _, done, _ = ep.menv.step(np.clip(action, -1, 1))
+            steps[i] = t + 1
+            if done:
+                success[i] = True
+                running.remove(i)
+        if not running:
+            break
+    for i in frames:
+        job = jobs[i]
+        write_rollout_video(Path(setup.video_dir) / f"{job.policy}__{job.task}__{job.camera}__{job.seed}.mp4",
+                            frames[i], flows[i], success[i])
+    mw.close_renderer()
+    seconds = (time.perf_counter() - t0) / len(jobs)
+    return [{"policy": j.policy, "task": j.task, "camera": j.camera, "seed": j.seed, "success": success[i],
+             "steps": steps[i], "seconds": seconds} for i, j in enumerate(jobs)]
+
+
+def jobs_for(cfg: EvalMetaWorldConfig, tasks: list[str], seeds: list[int]) -> list[list[Job]]:
+    """Batches of at most cfg.batch_episodes episodes of one policy, in a fixed order (not the workers')."""
+    batches = []
+    for policy in cfg.policies:
+        jobs, n = [], 0
+        for task in tasks:
+            for camera in cfg.cameras:
+                for seed in seeds:
+                    video = policy.startswith("ltm") and n < cfg.videos
+                    n += video
+                    jobs.append(Job(policy, task, camera, seed, video))
+        batches += [jobs[i:i + cfg.batch_episodes] for i in range(0, len(jobs), cfg.batch_episodes)]
+    return batches
+
+
+def summarise(cfg: EvalMetaWorldConfig, tasks: list[str], seeds: list[int],
+              results: list[dict[str, Any]]) -> dict[str, Any]:
+    policies = {}
+    for policy in cfg.policies:
+        rows = [r for r in results if r["policy"] == policy]
+        policies[policy] = {
+            "overall": float(np.mean([r["success"] for r in rows])), "episodes": len(rows),
+            "tasks": {t: float(np.mean([r["success"] for r in rows if r["task"] == t])) for t in tasks},
+            "cameras": {c: float(np.mean([r["success"] for r in rows if r["camera"] == c])) for c in cfg.cameras},
+            "mean_steps": float(np.mean([r["steps"] for r in rows])),
+        }
+    starts = {p: sorted((r["task"], r["camera"], r["seed"]) for r in results if r["policy"] == p)
+              for p in cfg.policies}
+    same = all(s == starts[cfg.policies[0]] for s in starts.values())
+    return {"protocol": {"tasks": tasks, "cameras": list(cfg.cameras), "seeds": seeds,
+                         "max_steps": cfg.max_steps, "same_starts": same},
+            "policies": policies}
+
+
+def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_seeds: list[int], resolution: int,
+                       sys1_steps: int, estimator: str, model_dir: Path, flow_model_dir: Path, reports_dir: Path,
+                       text_spec: str = "minilm", k: int = 8) -> dict[str, Any]:
+    """Stage entry point: reports/metaworld.{json,md} and rollout videos under reports/plots/metaworld/."""
+    start = time.perf_counter()
+    tasks = list(cfg.tasks or demo_tasks)
+    for task in tasks:
+        mw.check_task(task, "eval_metaworld.tasks")
+    for camera in cfg.cameras:
+        mw.check_camera(camera, "eval_metaworld.cameras")
+    seeds = eval_seeds[:cfg.seeds]
+    for name in cfg.policies:  # every model a row needs, before any worker starts
+        row = parse_policy(name)
+        suffix = "" if row.demos is None else f"_n{row.demos}"
+        folders = {"bc_scratch": ["bc_scratch" + suffix], "ltm_s": ["system1" + suffix],
+                   "ltm_h": []}.get(row.base, [])
+        folders += ["system2"] if row.base.startswith("ltm") and row.source == "system2" else []
+        for folder in folders:
+            if not (Path(model_dir) / folder).is_dir():
+                hint = f"; add {row.demos} to langtomo.demo_counts" if row.demos is not None else ""
+                raise ConfigError(f"eval_metaworld.policies: {name} needs {Path(model_dir) / folder}, which does "
+                                  f"not exist; run `dvc repro langtomo`{hint}")
+    encoder = load_encoder(text_spec)
+    emb = encoder.encode([mw.INSTRUCTIONS[t] for t in tasks]).astype(np.float32)
+    video_dir = reports_dir / "plots" / "metaworld"
+    partial = video_dir.with_name("metaworld.partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    setup = Setup(cfg, str(model_dir), str(flow_model_dir), estimator, resolution, sys1_steps, k,
+                  {t: e.tolist() for t, e in zip(tasks, emb, strict=True)}, str(partial))
+    batches = jobs_for(cfg, tasks, seeds)
+    results: list[dict[str, Any]] = []
+    ctx = mp.get_context("spawn")  # no fork after an OpenGL context exists (docs/design.md §3)
+    with ProcessPoolExecutor(min(cfg.workers, len(batches)), mp_context=ctx, initializer=_init,
+                             initargs=(setup,)) as pool, tqdm(total=sum(map(len, batches)), desc="eval_metaworld",
+                                                                unit="episode") as bar:
+        for rows in pool.map(run_batch, batches):  # batch order: outputs do not depend on which worker ran what
+            results += rows
+            bar.update(len(rows))
+    shutil.rmtree(video_dir, ignore_errors=True)
+    partial.rename(video_dir)
+    metrics = summarise(cfg, tasks, seeds, results)
+    metrics["episodes"] = [{k: r[k] for k in ("policy", "task", "camera", "seed", "success", "steps")}
+                           for r in results]
+    seconds = time.perf_counter() - start
+    per_policy = {p: round(sum(r["seconds"] for r in results if r["policy"] == p), 1) for p in cfg.policies}
+    write_report(reports_dir, "metaworld", metrics, metaworld_markdown(metrics),
+                 timings={"seconds": round(seconds, 2), "episode_seconds_by_policy": per_policy,
+                          "workers": cfg.workers})
+    print("eval_metaworld: " + ", ".join(f"{p} {v['overall']:.2f}" for p, v in metrics["policies"].items())
+          + f" over {len(results) // len(cfg.policies)} episodes each; {seconds:.0f} s")
+    return metrics
+

@@ -1,0 +1,52 @@
+"""reports/metaworld.md laid out like thesis Table 6.1: tasks as columns, Overall last; the published rows in a
+separate, labelled block."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pipeline.report import markdown_table
+
+SHORT = {"door-open-v3": "door-open", "door-close-v3": "door-close", "basketball-v3": "basketball",
+         "shelf-place-v3": "shelf-place", "button-press-v3": "btn-press", "button-press-topdown-v3": "btn-top",
+         "faucet-close-v3": "faucet-close", "faucet-open-v3": "faucet-open", "handle-press-v3": "handle-press",
+         "hammer-v3": "hammer", "assembly-v3": "assembly"}
+# Table 6.1 of the thesis: success % over 3 cameras × 25 seeds, AVDC's protocol at paper scale
+THESIS_TABLE_6_1 = {
+    "BC-Scratch": [21.3, 36.0, 0.0, 0.0, 34.7, 12.0, 18.7, 17.3, 37.3, 0.0, 1.3, 16.2],
+    "BC-R3M": [1.3, 58.7, 0.0, 0.0, 36.0, 4.0, 18.7, 22.7, 28.0, 0.0, 0.0, 15.4],
+    "UniPi (With Replan)": [0.0, 36.0, 0.0, 0.0, 6.7, 0.0, 4.0, 9.3, 13.3, 4.0, 0.0, 6.1],
+    "AVDC (Flow)": [0.0, 0.0, 0.0, 0.0, 1.3, 40.0, 42.7, 0.0, 66.7, 0.0, 0.0, 13.7],
+    "AVDC (Default)": [72.0, 89.3, 37.3, 18.7, 60.0, 24.0, 53.3, 24.0, 81.3, 8.0, 6.7, 43.1],
+    "LTM-H": [76.0, 94.7, 38.0, 15.2, 82.0, 84.7, 41.3, 33.3, 97.3, 4.2, 6.9, 52.1],
+    "LTM-S": [77.3, 95.0, 39.0, 18.7, 82.0, 84.3, 46.7, 35.3, 98.0, 6.7, 6.9, 53.6],
+}
+NAMES = {"expert": "expert (scripted, bound)", "random": "random (bound)", "bc_scratch": "BC-Scratch",
+         "ltm_s": "LTM-S", "ltm_h": "LTM-H"}
+
+
+def metaworld_markdown(m: dict[str, Any]) -> str:
+    p = m["protocol"]
+    tasks = p["tasks"]
+    headers = ["policy", *[SHORT.get(t, t) for t in tasks], "Overall"]
+    rows = [[NAMES.get(name, name), *[100 * r["tasks"][t] for t in tasks], 100 * r["overall"]]
+            for name, r in m["policies"].items()]
+    thesis_headers = ["thesis (Table 6.1)", *SHORT.values(), "Overall"]
+    thesis = [[name, *vals] for name, vals in THESIS_TABLE_6_1.items()]
+    cams = [[NAMES.get(name, name), *[100 * r["cameras"][c] for c in p["cameras"]], r["mean_steps"]]
+            for name, r in m["policies"].items()]
+    return "\n".join([
+        "# eval_metaworld: closed-loop MetaWorld success\n",
+        f"Success rate (%) = `info[\"success\"]` within {p['max_steps']} steps, over cameras "
+        f"{', '.join(p['cameras'])} × seeds {', '.join(map(str, p['seeds']))} per task (seeds disjoint from every "
+        f"training seed); every policy met the same (task, camera, seed) starts: "
+        f"{'yes' if p['same_starts'] else 'NO'}. `_oracle`: System 1 fed the flow of the expert's own next frames "
+        "from the same simulator state; `_zero_flow` / `_last_flow`: no motion / the last observed motion.\n",
+        "## This run\n", markdown_table(headers, rows),
+        "## Published (thesis Table 6.1: 11 tasks × 3 cameras × 25 seeds, paper scale; not this run)\n",
+        markdown_table(thesis_headers, thesis),
+        "## Per camera, and mean episode length\n",
+        markdown_table(["policy", *p["cameras"], "mean steps"], cams),
+        "Tables 6.5 (human demonstrations) and 6.6 (iThor) are out of scope: neither data set exists here.\n",
+        "Rollout videos with the flow System 1 follows drawn as arrows: `plots/metaworld/`.\n",
+    ])

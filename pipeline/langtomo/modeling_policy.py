@@ -1,0 +1,61 @@
+"""Pixel policies fitted on expert demos: LTM-S's System 1 on [x_i, x_{i+j}, ŷ_{i,i+k}] (eq 6.3, §6.2.3) and
+BC-Scratch on the current frame and the instruction (§6.3.1), both a ViT-Tiny-style timm VisionTransformer with
+an MLP head regressing the 4-d action. Saved as config.json + model.safetensors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from pipeline.errors import ArtifactError
+
+CONFIG, WEIGHTS = "config.json", "model.safetensors"
+FLOW_SCALE_PX = 4.0  # System 1's flow input in units of 4 px: demo motion over k = 8 steps is a few pixels
+
+
+class ActionRegressor(nn.Module):
+    """(B, in_chans, H, W) in [0, 1] (flow channels in FLOW_SCALE_PX units) [+ text (B, text_dim)] -> (B, 4) in
+    [−1, 1], MetaWorld's action range (tanh)."""
+
+    def __init__(self, config: dict[str, Any]) -> None:
+        from timm.models.vision_transformer import VisionTransformer
+
+        super().__init__()
+        self.config = dict(config)
+        c = self.config
+        self.vit = VisionTransformer(img_size=c["image_size"], patch_size=c["patch_size"], in_chans=c["in_chans"],
+                                     num_classes=0, embed_dim=c["width"], depth=c["layers"], num_heads=c["heads"],
+                                     global_pool="avg", class_token=False)
+        self.head = nn.Sequential(nn.Linear(c["width"] + c["text_dim"], c["width"]), nn.GELU(),
+                                  nn.Linear(c["width"], 4), nn.Tanh())
+
+    def forward(self, x: torch.Tensor, text: torch.Tensor | None = None) -> torch.Tensor:
+        h = self.vit(x)
+        if self.config["text_dim"]:
+            h = torch.cat([h, text], -1)
+        return self.head(h)
+
+    def save_pretrained(self, folder: str | Path) -> None:
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / CONFIG).write_text(json.dumps(self.config, indent=2, sort_keys=True) + "\n")
+        save_file({k: v.detach().contiguous().cpu() for k, v in self.state_dict().items()}, str(folder / WEIGHTS))
+
+    @classmethod
+    def from_pretrained(cls, folder: str | Path) -> ActionRegressor:
+        folder = Path(folder)
+        if not (folder / CONFIG).is_file() or not (folder / WEIGHTS).is_file():
+            raise ArtifactError(f"{folder}: no policy ({CONFIG} and {WEIGHTS}); run `dvc repro langtomo`")
+        model = cls(json.loads((folder / CONFIG).read_text()))
+        model.load_state_dict(load_file(str(folder / WEIGHTS)))
+        return model.eval()
+
+
+def ltm_s_input(x_i: torch.Tensor, x_ij: torch.Tensor, flow_px: torch.Tensor) -> torch.Tensor:
+    """eq 6.3's channel concatenation [x_i, x_{i+j}, ŷ] (B, 8, H, W): frames in [0, 1], flow / FLOW_SCALE_PX."""
+    return torch.cat([x_i, x_ij, flow_px / FLOW_SCALE_PX], 1)

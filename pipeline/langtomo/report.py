@@ -1,0 +1,41 @@
+"""reports/langtomo.md: System 2's held-out EPE against zero and last motion, per prediction target, and the
+training curves' ends of every model of the stage."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pipeline.langtomo.params import LangToMoConfig
+from pipeline.report import markdown_table
+
+
+def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
+    s2, d = cfg.system2, m["data"]
+    rows = [[target, e["predicted"], e["zero_flow"], e["last_flow"], e["pairs"],
+             "yes" if e["predicted"] < min(e["zero_flow"], e["last_flow"]) else "no"]
+            for target, e in m["epe_by_target"].items()]
+    train_rows = []
+    for name, t in m["training"].items():
+        for phase, v in (t.items() if name.startswith("system2") else [("", t)]):
+            train_rows.append([f"{name} {phase}".strip(), v["first_loss"], v["last_loss"], v["seconds"]])
+    return "\n".join([
+        "# langtomo: System 2 (language → pixel motion) and the pixel policies\n",
+        f"System 2: a diffusers UNet2DConditionModel at {s2.unet.resolution}² (channels "
+        f"{s2.unet.block_out_channels}), inputs [noisy flow, image, previous flow], cross-attention on the "
+        f"instruction's `{cfg.text}` embedding (the stand-in for the Universal Sentence Encoder, §6.5.3); DDPM "
+        f"with {s2.train_timesteps} timesteps, DDIM {s2.ddim_steps} steps per call. Motion x_i → x_{{i+{m['k']}}}. "
+        f"Pre-trained on {d['pretrain_videos']} action-free videos of {len(d['pretrain_tasks'])} other tasks "
+        f"({', '.join(d['pretrain_tasks']) or 'none'}), fine-tuned on {d['finetune_videos']} training videos of the "
+        f"evaluation tasks" + (" — **fine-tuning skipped: the pre-training-only (zero-shot) row**" if s2.pretrain_only
+                               else "") + ".\n",
+        "## End-point error on held-out seeds\n",
+        f"EPE in pixels of the {m['data'].get('resolution', '')}frames against the demos' flow, on evenly spaced "
+        "moving pairs of the test-split episodes, the previous flow given. `epsilon` is the default target (the "
+        "public code's); `sample` predicts the clean motion. The thesis reports no EPE: no thesis column.\n",
+        markdown_table(["target", "System 2", "zero flow", "last flow", "pairs", "below both"], rows),
+        "## Training\n",
+        f"LTM-S System 1: {d['system1_demos']} labelled demos ({', '.join(cfg.system1.cameras)}); BC-Scratch: "
+        f"{d['bc_demos']}. Loss = MSE (System 2: of its prediction target; policies: of the 4-d action).\n",
+        markdown_table(["model", "first loss", "last loss", "seconds"], train_rows),
+        "Closed-loop success of every policy: reports/metaworld.md.\n",
+    ])

@@ -1,0 +1,162 @@
+"""Stage `langtomo`: System 2 pre-trained on action-free videos of other tasks and fine-tuned on the evaluation
+tasks' videos (§6.3), its held-out EPE against zero and last motion, and the pixel policies fitted on labelled
+demos: LTM-S's System 1 and BC-Scratch. Closed-loop success is stage eval_metaworld's."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipeline.data.demos_params import DemosConfig
+from pipeline.io import atomic_dir, check_replaceable
+from pipeline.langtomo.data import (
+    DemoVideos,
+    action_samples,
+    motion_samples,
+    policy_batch_fn,
+    system2_batch_fn,
+)
+from pipeline.langtomo.modeling_policy import ActionRegressor
+from pipeline.langtomo.modeling_system2 import System2
+from pipeline.langtomo.params import LangToMoConfig, PolicyTrainConfig, System2Config
+from pipeline.langtomo.report import langtomo_markdown
+from pipeline.report import write_report
+from pipeline.text import load_encoder
+from pipeline.train import fit
+from pipeline.train.device import resolve_device, set_deterministic
+
+PREDICTIONS = ("epsilon", "sample")  # both targets are trained and reported; the first drives the policies
+
+
+def system2_config(cfg: System2Config, prediction: str, text_dim: int) -> dict[str, Any]:
+    return {"unet": cfg.unet.model_dump(mode="json"), "text_dim": text_dim, "prediction": prediction,
+            "train_timesteps": cfg.train_timesteps, "ddim_steps": cfg.ddim_steps, "flow_norm": cfg.flow_norm,
+            "use_image": cfg.use_image, "use_language": cfg.use_language, "use_prev_flow": cfg.use_prev_flow}
+
+
+def train_system2(cfg: System2Config, prediction: str, pretrain: DemoVideos | None, finetune: DemoVideos,
+                  text_dim: int, seed: int, ckpt_dir: Path, live_dir: Path, device: str) -> tuple[System2, dict]:
+    """Pre-training (when pretrain videos exist) then fine-tuning (unless cfg.pretrain_only), the shared loop."""
+    torch.manual_seed(seed)
+    model = System2(system2_config(cfg, prediction, text_dim))
+    losses: dict[str, Any] = {}
+    phases = [("pretrain", pretrain, cfg.pretrain)] if pretrain is not None and cfg.use_pretrain else []
+    if not cfg.pretrain_only:
+        phases.append(("finetune", finetune, cfg.finetune))
+    for phase, videos, train in phases:
+        samples = motion_samples(videos, cfg)
+        result = fit(model, system2_batch_fn(videos, samples, model, cfg, train.batch_size),
+                     lambda m, b: {"loss": m.loss(b)}, train, seed=seed, ckpt_dir=ckpt_dir / f"{prediction}_{phase}",
+                     live_dir=live_dir / f"system2_{prediction}_{phase}", desc=f"system2 {prediction} {phase}",
+                     fingerprint={"phase": phase, "system2": cfg.model_dump(mode="json"), "pairs": len(samples),
+                                  "after": list(losses)}, device=device)
+        losses[phase] = {"first_loss": result.losses[0], "last_loss": result.losses[-1], "pairs": len(samples),
+                         "seconds": round(result.seconds, 1)}
+    return model.cpu(), losses
+
+
+def flow_epe(model: System2, videos: DemoVideos, count: int, seed: int) -> dict[str, float]:
+    """Mean end-point error (px, at the frames' resolution) on `count` evenly spaced held-out moving pairs of
+    System 2's forecast (previous flow given, as in a rolled-out episode), of zero motion and of the last motion
+    (the reversed x_i → x_{i−k} flow)."""
+    pairs = [(e, i) for e, flow in enumerate(videos.flow) for i in range(videos.k, len(flow))
+             if np.abs(flow[i, 0].astype(np.float32)).max() > 0]
+    pairs = [pairs[int(j)] for j in np.round(np.linspace(0, len(pairs) - 1, min(count, len(pairs))))]
+    g = torch.Generator().manual_seed(seed)
+    sums = {"predicted": 0.0, "zero_flow": 0.0, "last_flow": 0.0}
+    for e, i in pairs:
+        image = torch.from_numpy(np.ascontiguousarray(videos.rgb[e][i])).permute(2, 0, 1)[None].float() / 255
+        truth = torch.from_numpy(videos.flow[e][i, 0].astype(np.float32)).permute(2, 0, 1)[None]
+        prev = torch.from_numpy(videos.flow[e][i, 1].astype(np.float32)).permute(2, 0, 1)[None]
+        pred = model.predict(image, prev, torch.from_numpy(videos.text[e])[None], g)
+        for key, guess in (("predicted", pred), ("zero_flow", torch.zeros_like(truth)), ("last_flow", -prev)):
+            sums[key] += float((guess - truth).norm(dim=1).mean())
+    return {k: v / len(pairs) for k, v in sums.items()} | {"pairs": len(pairs)}
+
+
+def train_policy(kind: str, cfg: PolicyTrainConfig, videos: DemoVideos, sys1_steps: int, text_dim: int, seed: int,
+                 ckpt_dir: Path, live_dir: Path, device: str) -> tuple[ActionRegressor, dict]:
+    """LTM-S's System 1 (kind "ltm_s", 8 channels, no text) or BC-Scratch ("bc", 3 channels + instruction)."""
+    torch.manual_seed(seed)
+    size = int(videos.rgb[0].shape[1])
+    model = ActionRegressor({"in_chans": 8 if kind == "ltm_s" else 3, "image_size": size,
+                             "text_dim": 0 if kind == "ltm_s" else text_dim, **cfg.vit.model_dump()})
+    samples = action_samples(videos, sys1_steps if kind == "ltm_s" else 1)
+
+    def loss_fn(m: ActionRegressor, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return {"loss": torch.nn.functional.mse_loss(m(b["x"], b["text"]), b["action"])}
+
+    result = fit(model, policy_batch_fn(videos, samples, kind, cfg), loss_fn, cfg.train, seed=seed,
+                 ckpt_dir=ckpt_dir / kind, live_dir=live_dir / kind, desc=kind,
+                 fingerprint={"kind": kind, "policy": cfg.model_dump(mode="json"), "samples": len(samples),
+                              "episodes": [e["episode_id"] for e in videos.episodes]}, device=device)
+    return model.cpu().eval(), {"first_loss": result.losses[0], "last_loss": result.losses[-1],
+                                "samples": len(samples), "demos": len(videos), "seconds": round(result.seconds, 1)}
+
+
+def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: Path, flow_dir: Path,
+                 model_dir: Path, reports_dir: Path, ckpt_dir: Path, *, device: str = "auto",
+                 deterministic: bool = True) -> dict[str, Any]:
+    """Stage entry point: models/langtomo/{system2, system2_sample, system1, bc_scratch}."""
+    start = time.perf_counter()
+    set_deterministic(deterministic)
+    check_replaceable(model_dir, "langtomo")
+    dev = str(resolve_device(device))
+    encoder = load_encoder(cfg.text)
+    tasks = list(demos.tasks)
+    pretrain = DemoVideos.load(demos_dir, flow_dir, ("pretrain",), encoder.encode) if demos.pretrain.tasks else None
+    videos = DemoVideos.load(demos_dir, flow_dir, ("train",), encoder.encode, tasks=tasks)
+    held = DemoVideos.load(demos_dir, flow_dir, ("test",), encoder.encode, tasks=tasks)
+    p1 = cfg.system1
+    labelled = DemoVideos.load(demos_dir, flow_dir, ("train",), encoder.encode, tasks=tasks, cameras=p1.cameras,
+                               per_task=p1.demos_per_task)
+    bc_demos = DemoVideos.load(demos_dir, flow_dir, ("train",), encoder.encode, tasks=tasks,
+                               cameras=cfg.bc.cameras, per_task=cfg.bc.demos_per_task)
+    live = reports_dir / "train" / "langtomo"
+    training: dict[str, Any] = {}
+    epe: dict[str, Any] = {}
+    models: dict[str, Any] = {}
+    for prediction in PREDICTIONS:
+        model, training[f"system2_{prediction}"] = train_system2(cfg.system2, prediction, pretrain, videos,
+                                                                 int(encoder.dim), seed, ckpt_dir, live, dev)
+        epe[prediction] = flow_epe(model, held, cfg.system2.eval_pairs, seed)
+        models[prediction] = model
+    models["system1"], training["system1"] = train_policy("ltm_s", p1, labelled, cfg.sys1_steps, int(encoder.dim),
+                                                          seed, ckpt_dir, live, dev)
+    models["bc"], training["bc_scratch"] = train_policy("bc", cfg.bc, bc_demos, cfg.sys1_steps, int(encoder.dim),
+                                                        seed, ckpt_dir, live, dev)
+    for n in cfg.demo_counts:  # the scarce-label sweep: the same recipes on the first n demos of each task
+        for kind, name, pcfg in (("ltm_s", "system1", p1), ("bc", "bc_scratch", cfg.bc)):
+            few = DemoVideos.load(demos_dir, flow_dir, ("train",), encoder.encode, tasks=tasks,
+                                  cameras=cfg.sweep_cameras, per_task=n)
+            models[f"{name}_n{n}"], training[f"{name}_n{n}"] = train_policy(
+                kind, pcfg, few, cfg.sys1_steps, int(encoder.dim), seed, ckpt_dir / f"n{n}", live / f"n{n}", dev)
+    with atomic_dir(model_dir, "langtomo") as tmp:
+        models["epsilon"].save_pretrained(tmp / "system2")
+        models["sample"].save_pretrained(tmp / "system2_sample")
+        models["system1"].save_pretrained(tmp / "system1")
+        models["bc"].save_pretrained(tmp / "bc_scratch")
+        for n in cfg.demo_counts:
+            models[f"system1_n{n}"].save_pretrained(tmp / f"system1_n{n}")
+            models[f"bc_scratch_n{n}"].save_pretrained(tmp / f"bc_scratch_n{n}")
+    default = PREDICTIONS[0]
+    metrics = {
+        "epe": {k: epe[default][k] for k in ("predicted", "zero_flow", "last_flow")},
+        "epe_by_target": epe, "k": videos.k, "training": training,
+        "data": {"pretrain_videos": len(pretrain) if pretrain else 0, "finetune_videos": len(videos),
+                 "held_out_videos": len(held), "system1_demos": len(labelled), "bc_demos": len(bc_demos),
+                 "pretrain_tasks": list(demos.pretrain.tasks)},
+    }
+    seconds = time.perf_counter() - start
+    write_report(reports_dir, "langtomo", metrics, langtomo_markdown(metrics, cfg),
+                 timings={"seconds": round(seconds, 2),
+                          "train_seconds": {k: sum(p["seconds"] for p in v.values()) if k.startswith("system2")
+                                            else v["seconds"] for k, v in training.items()}})
+    e = metrics["epe"]
+    print(f"langtomo: System 2 EPE {e['predicted']:.3f} px vs zero {e['zero_flow']:.3f}, last "
+          f"{e['last_flow']:.3f} on {epe[default]['pairs']} held-out pairs; {seconds:.0f} s -> {model_dir}")
+    return metrics

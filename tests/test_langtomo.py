@@ -1,0 +1,213 @@
+"""LangToMo: System 2's UNet, its normalisation and deterministic DDIM sampling, the training batches, the pixel
+policies, and stages langtomo + eval_metaworld on tiny real demos (the expert through the harness included)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import diffusers  # noqa: F401  (before mujoco and cv2, docs/design.md §3)
+import numpy as np
+import pytest
+import torch
+
+from pipeline.data import metaworld as mw
+from pipeline.data.demos import run_demos
+from pipeline.data.demos_params import DemosConfig
+from pipeline.errors import ConfigError
+from pipeline.flow.demo_flow import read_episodes, run_demo_flows
+from pipeline.langtomo.data import DemoVideos, action_samples, motion_samples, policy_batch_fn, system2_batch_fn
+from pipeline.langtomo.eval_params import EvalMetaWorldConfig
+from pipeline.langtomo.evaluate import run_eval_metaworld, start_seed
+from pipeline.langtomo.modeling_policy import ActionRegressor
+from pipeline.langtomo.modeling_system2 import System2
+from pipeline.langtomo.params import LangToMoConfig, System2Config
+from pipeline.langtomo.policies import restore_state, save_state
+from pipeline.langtomo.stage import run_langtomo, system2_config
+
+TINY_UNET = {"resolution": 16, "block_out_channels": [16, 32], "layers_per_block": 1, "attention_head_dim": 8,
+             "attention_levels": 2, "norm_num_groups": 8}
+
+
+def tiny_system2(prediction: str = "epsilon", **kw) -> System2:
+    torch.manual_seed(0)
+    cfg = System2Config.model_validate({"unet": TINY_UNET, "ddim_steps": 3, **kw})
+    return System2(system2_config(cfg, prediction, 384))
+
+
+def test_unet_maps_seven_channels_to_two():
+    model = tiny_system2()
+    out = model(torch.randn(2, 2, 16, 16), torch.tensor([3, 500]), torch.randn(2, 5, 16, 16), torch.randn(2, 1, 384))
+    assert out.shape == (2, 2, 16, 16)
+    assert model.unet.config.in_channels == 7 and model.unet.config.out_channels == 2
+    # cross-attention in the down and up blocks, not only in the mid block
+    assert all("CrossAttn" in t for t in model.unet.config.down_block_types + model.unet.config.up_block_types)
+
+
+def test_flow_normalisation_round_trip_and_scale():
+    model = tiny_system2()
+    flow = torch.zeros(1, 2, 32, 32)
+    flow[:, 0] = 32.0  # W pixels of a 32² frame = 16 UNet pixels = 1 unit
+    unit = model.to_unit(flow, 32 / 16)
+    assert unit.shape == (1, 2, 16, 16) and torch.allclose(unit[:, 0], torch.ones(1, 16, 16))
+    assert torch.allclose(model.from_unit(unit, 32), flow)
+
+
+def test_ddim_sampling_is_deterministic_with_a_fixed_seed(tmp_path):
+    model = tiny_system2()
+    image, text = torch.rand(2, 3, 32, 32), torch.randn(2, 384)
+    a = model.predict(image, None, text, torch.Generator().manual_seed(7))
+    b = model.predict(image, None, text, torch.Generator().manual_seed(7))
+    c = model.predict(image, None, text, torch.Generator().manual_seed(8))
+    assert a.shape == (2, 2, 32, 32) and torch.equal(a, b) and not torch.equal(a, c)
+    model.save_pretrained(tmp_path / "s2")
+    again = System2.from_pretrained(tmp_path / "s2")
+    assert torch.equal(again.predict(image, None, text, torch.Generator().manual_seed(7)), a)
+
+
+def test_losses_of_every_target_and_switched_off_conditions():
+    batch = {"image": torch.rand(2, 3, 16, 16), "target": torch.randn(2, 2, 16, 16) * 0.1,
+             "prev": torch.randn(2, 2, 16, 16), "text": torch.randn(2, 384), "noise": torch.randn(2, 2, 16, 16),
+             "timesteps": torch.tensor([10, 900])}
+    for prediction in ("epsilon", "sample", "regress"):
+        loss = tiny_system2(prediction).loss(batch)
+        assert loss.ndim == 0 and torch.isfinite(loss)
+    off = tiny_system2(use_image=False, use_language=False, use_prev_flow=False)
+    cond, text = off.condition(batch["image"], batch["prev"], batch["text"])
+    assert torch.count_nonzero(cond) == 0 and torch.count_nonzero(text) == 0
+
+
+def synthetic_videos(n: int = 20, size: int = 32, k: int = 4) -> DemoVideos:
+    """One video whose every flow is a constant (2, 1) px, still (zero) flow at frames 5 and 6."""
+    flow = np.zeros((n + 1 - k, 2, size, size, 2), np.float16)
+    flow[:, 0] = (2.0, 1.0)
+    flow[k:, 1] = (-2.0, -1.0)
+    flow[5:7, 0] = 0
+    rgb = np.random.default_rng(0).integers(0, 255, (n + 1, size, size, 3), dtype=np.uint8)
+    actions = np.tile(np.linspace(-1, 1, 4, dtype=np.float32), (n, 1))
+    return DemoVideos([{"episode_id": "e", "instruction": "x"}], [rgb], [flow], [actions],
+                      np.ones((1, 384), np.float32), k)
+
+
+def test_motion_samples_drop_still_pairs_and_add_zero_motion_ends():
+    videos = synthetic_videos()
+    cfg = System2Config(end_frames=2)
+    frames = [i for _, i in motion_samples(videos, cfg)]
+    assert 5 not in frames and 6 not in frames
+    assert frames[-2:] == [19, 20]  # the last two frames, past the last flow row (17), with zero targets
+
+
+def test_system2_batches_keep_the_flow_consistent_with_the_crop():
+    videos = synthetic_videos()
+    model = tiny_system2()
+    cfg = System2Config.model_validate({"unet": TINY_UNET, "crop_scale": (0.5, 0.5), "prev_corrupt": 0.0,
+                                        "end_frames": 0})
+    batch = system2_batch_fn(videos, motion_samples(videos, cfg), model, cfg, 4)(0, torch.Generator().manual_seed(0))
+    assert batch["image"].shape == (4, 3, 16, 16) and batch["timesteps"].shape == (4,)
+    # a 16-px crop of the 32² frame resized to 16²: vectors keep their pixel length; 16 px = 1 unit
+    assert torch.allclose(batch["target"][:, 0], torch.full((4, 16, 16), 2 / 16), atol=1e-3)
+    assert torch.allclose(batch["target"][:, 1], torch.full((4, 16, 16), 1 / 16), atol=1e-3)
+    again = system2_batch_fn(videos, motion_samples(videos, cfg), model, cfg, 4)(0, torch.Generator().manual_seed(0))
+    assert all(torch.equal(batch[key], again[key]) for key in batch)
+
+
+def test_policy_batches_and_the_action_regressor(tmp_path):
+    videos = synthetic_videos()
+    samples = action_samples(videos, 3)
+    assert len(samples) == 20 * 3 - 3  # j < 3 with i + j < 20 actions
+    cfg = LangToMoConfig().system1.model_copy(update={"train": LangToMoConfig().system1.train.model_copy(
+        update={"batch_size": 5})})
+    batch = policy_batch_fn(videos, samples, "ltm_s", cfg)(0, torch.Generator().manual_seed(0))
+    assert batch["x"].shape == (5, 8, 32, 32) and batch["action"].shape == (5, 4)
+    model = ActionRegressor({"in_chans": 8, "image_size": 32, "text_dim": 0, "patch_size": 8, "width": 24,
+                             "layers": 1, "heads": 2})
+    out = model(batch["x"])
+    assert out.shape == (5, 4) and out.abs().max() <= 1
+    model.save_pretrained(tmp_path / "p")
+    assert torch.equal(ActionRegressor.from_pretrained(tmp_path / "p")(batch["x"]), out.detach())
+
+
+def test_a_saved_simulator_state_restores_exactly():
+    menv = mw.make_env("door-open-v3", "corner", 1000, 32)
+    obs = menv.reset()
+    expert = mw.expert("door-open-v3")
+    state = save_state(menv)
+    after = [menv.step(np.clip(expert.get_action(obs.copy()), -1, 1))[0] for _ in range(5)]
+    restore_state(menv, state)
+    again = [menv.step(np.clip(expert.get_action(obs.copy()), -1, 1))[0] for _ in range(5)]
+    assert np.allclose(np.stack(after), np.stack(again))
+    assert start_seed("door-open-v3", "corner", 1000) == start_seed("door-open-v3", "corner", 1000)
+    assert start_seed("door-open-v3", "corner", 1000) != start_seed("door-open-v3", "corner", 1001)
+
+
+def test_unknown_task_camera_or_policy_is_rejected_with_the_allowed_names(tmp_path):
+    with pytest.raises(ValueError, match="unknown policy ltm_x; allowed: expert"):
+        EvalMetaWorldConfig(policies=["ltm_x"])
+    for cfg, match in ((EvalMetaWorldConfig(tasks=["door-opne-v3"]), "eval_metaworld.tasks: unknown MetaWorld task"),
+                       (EvalMetaWorldConfig(cameras=["corner9"]), "eval_metaworld.cameras: unknown MetaWorld camera")):
+        with pytest.raises(ConfigError, match=match):
+            run_eval_metaworld(cfg, ["door-open-v3"], [1000], 32, 10, "exact", tmp_path, tmp_path, tmp_path)
+    assert not (tmp_path / "metaworld.json").exists()
+
+
+def test_the_expert_succeeds_through_the_evaluation_harness(tmp_path):
+    cfg = EvalMetaWorldConfig(policies=["expert", "random"], seeds=1, max_steps=150)
+    m = run_eval_metaworld(cfg, ["handle-press-v3", "button-press-topdown-v3"], [1000], 64, 10, "exact",
+                           tmp_path / "models", tmp_path / "flow", tmp_path / "reports")
+    assert m["policies"]["expert"]["overall"] == 1.0 and m["policies"]["expert"]["episodes"] == 2
+    assert m["protocol"]["same_starts"] and m["protocol"]["seeds"] == [1000]
+    saved = json.loads((tmp_path / "reports" / "metaworld.json").read_text())
+    assert set(saved["policies"]) == {"expert", "random"}
+    assert "Published (thesis Table 6.1" in (tmp_path / "reports" / "metaworld.md").read_text()
+
+
+@pytest.fixture(scope="module")
+def tiny_stages(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """demos (2 tasks + 1 pre-training task) → exact demo flows → langtomo → eval_metaworld, all tiny."""
+    tmp = tmp_path_factory.mktemp("langtomo")
+    demos = DemosConfig(tasks=["handle-press-v3", "button-press-topdown-v3"], cameras=["corner"],
+                        train_seeds={"start": 0, "stop": 1}, val_seeds={"start": 100, "stop": 101},
+                        test_seeds={"start": 200, "stop": 201}, resolution=32, workers=2,
+                        pretrain={"tasks": ["reach-v3"], "cameras": ["corner2"]})
+    run_demos(demos, tmp / "demos", tmp / "reports")
+    episodes = [e for e in read_episodes(tmp / "demos") if e["split"] != "val"]
+    run_demo_flows(episodes, tmp / "demos", tmp / "flow", 4, None)
+    train = {"steps": 3, "batch_size": 4, "checkpoint_every": 2, "log_every": 1}
+    cfg = LangToMoConfig.model_validate({
+        "system2": {"unet": TINY_UNET, "ddim_steps": 2, "pretrain": train, "finetune": train, "eval_pairs": 4},
+        "system1": {"vit": {"width": 24, "layers": 1, "heads": 2}, "train": train},
+        "bc": {"vit": {"width": 24, "layers": 1, "heads": 2}, "train": train}, "sys1_steps": 5, "demo_counts": [1]})
+    metrics = run_langtomo(cfg, demos, 0, tmp / "demos", tmp / "flow", tmp / "models", tmp / "reports",
+                           tmp / "ckpt", device="cpu")
+    return {"tmp": tmp, "metrics": metrics, "cfg": cfg, "demos": demos}
+
+
+def test_langtomo_stage_trains_both_phases_and_reports_epe(tiny_stages):
+    m, tmp = tiny_stages["metrics"], tiny_stages["tmp"]
+    assert set(m["epe"]) == {"predicted", "zero_flow", "last_flow"} and m["k"] == 4
+    assert set(m["training"]["system2_epsilon"]) == {"pretrain", "finetune"}
+    assert m["data"]["pretrain_videos"] == 1 and m["data"]["finetune_videos"] == 2
+    for name in ("system2", "system2_sample", "system1", "bc_scratch", "system1_n1", "bc_scratch_n1"):
+        assert (tmp / "models" / name).is_dir()
+    assert m["training"]["system1_n1"]["demos"] == 2  # one per task
+    assert "End-point error on held-out seeds" in (tmp / "reports" / "langtomo.md").read_text()
+
+
+def test_every_policy_row_runs_closed_loop_on_identical_starts(tiny_stages):
+    tmp = tiny_stages["tmp"]
+    cfg = EvalMetaWorldConfig(policies=["bc_scratch", "ltm_s", "ltm_h", "ltm_s_oracle", "ltm_h_zero_flow",
+                                        "ltm_s_last_flow", "bc_scratch_n1", "ltm_s_n1"], seeds=1, max_steps=12,
+                              videos=1)
+    m = run_eval_metaworld(cfg, ["handle-press-v3"], [1000], 32, 5, "exact", tmp / "models", tmp / "flow",
+                           tmp / "eval", k=4)
+    assert m["protocol"]["same_starts"] and all(p["episodes"] == 1 for p in m["policies"].values())
+    videos = sorted(p.name for p in (tmp / "eval" / "plots" / "metaworld").iterdir())
+    assert videos[0].endswith(".mp4") and any(v.startswith("ltm_s__") for v in videos)
+
+
+def test_a_row_whose_model_was_not_trained_is_refused_before_any_episode(tiny_stages, tmp_path):
+    cfg = EvalMetaWorldConfig(policies=["expert", "ltm_s_n3"], seeds=1)
+    with pytest.raises(ConfigError, match="ltm_s_n3 needs .*system1_n3.*add 3 to langtomo.demo_counts"):
+        run_eval_metaworld(cfg, ["handle-press-v3"], [1000], 32, 5, "exact", tiny_stages["tmp"] / "models",
+                           tmp_path, tmp_path / "reports")
+    assert not (tmp_path / "reports").exists()
