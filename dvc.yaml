@@ -280,6 +280,7 @@ stages:
       - pipeline/langtomo/__init__.py
       - pipeline/langtomo/eval_params.py
       - pipeline/langtomo/evaluate.py
+      - pipeline/langtomo/figures.py
       - pipeline/langtomo/handcrafted.py
       - pipeline/langtomo/metaworld_report.py
       - pipeline/langtomo/modeling_policy.py
@@ -300,7 +301,7 @@ stages:
     outs:
       - reports/metaworld.md:
           cache: false
-      - reports/plots/metaworld:  # rollout videos with the forecast flow drawn as arrows
+      - reports/plots/metaworld:  # rollout videos with the forecast flow drawn; success_vs_demos.png (sweep)
           cache: false
     metrics:
       - reports/metaworld.json:

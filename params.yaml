@@ -110,7 +110,7 @@ lss:
 
 langtomo:
   system2:
-    unet: {resolution: 32, block_out_channels: [32, 64], layers_per_block: 1, attention_head_dim: 8,
+    unet: {resolution: 32, block_out_channels: [16, 32], layers_per_block: 1, attention_head_dim: 8,
            attention_levels: 1, norm_num_groups: 8}
     prediction: epsilon       # epsilon (the public code) | sample (the clean motion) | regress (no diffusion)
     train_timesteps: 1000
@@ -157,6 +157,7 @@ eval_metaworld:
   seeds: 3                    # the first 3 of demos.eval_seeds per task and camera
   max_steps: 500
   workers: 2
+  batch_episodes: 0           # episodes run in lockstep by one worker; 0: a policy's episodes split over the workers
   handcrafted: {track: object}
   videos: 1
   bf16: false

@@ -196,13 +196,14 @@ def test_langtomo_stage_trains_both_phases_and_reports_epe(tiny_stages):
 def test_every_policy_row_runs_closed_loop_on_identical_starts(tiny_stages):
     tmp = tiny_stages["tmp"]
     cfg = EvalMetaWorldConfig(policies=["bc_scratch", "ltm_s", "ltm_h", "ltm_s_oracle", "ltm_h_zero_flow",
-                                        "ltm_s_last_flow", "bc_scratch_n1", "ltm_s_n1"], seeds=1, max_steps=12,
-                              videos=1)
+                                        "ltm_s_last_flow", "bc_scratch_n1", "ltm_s_n1", "ltm_h_controller"],
+                              seeds=1, max_steps=12, videos=1)
     m = run_eval_metaworld(cfg, ["handle-press-v3"], [1000], 32, 5, "exact", tmp / "models", tmp / "flow",
                            tmp / "eval", k=4)
     assert m["protocol"]["same_starts"] and all(p["episodes"] == 1 for p in m["policies"].values())
     videos = sorted(p.name for p in (tmp / "eval" / "plots" / "metaworld").iterdir())
-    assert videos[0].endswith(".mp4") and any(v.startswith("ltm_s__") for v in videos)
+    assert any(v.startswith("ltm_s__") and v.endswith(".mp4") for v in videos)
+    assert "success_vs_demos.png" in videos  # the _n<N> rows ran
 
 
 def test_a_row_whose_model_was_not_trained_is_refused_before_any_episode(tiny_stages, tmp_path):

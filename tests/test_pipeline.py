@@ -24,7 +24,7 @@ CI_SIZES = {  # overrides of params.yaml: sizes only; every other setting (augme
     "world": {"num_videos": 6, "num_frames": 8, "size": 64, "max_objects": 2},
     "demos": {"tasks": ["button-press-topdown-v3", "handle-press-v3"], "cameras": ["corner"],
               "train_seeds": {"start": 0, "stop": 1}, "eval_seeds": {"start": 1000, "stop": 1001},
-              "resolution": 64, "workers": 2},
+              "resolution": 64, "workers": 2, "pretrain": {"tasks": ["reach-v3"], "cameras": ["corner2"]}},
     "flow": {"train": {"steps": 6, "batch_size": 2, "checkpoint_every": 3, "log_every": 2},
              "model": {"num_updates": 4}, "eval_pairs": 8, "demos": {"offset": 4}},
     "concepts": {"variant_b": {"keep": 4}, "variant_c": {"videos": 2, "keep": 2}},
@@ -32,6 +32,15 @@ CI_SIZES = {  # overrides of params.yaml: sizes only; every other setting (augme
             "train": {"steps": 4, "batch_size": 8, "checkpoint_every": 2, "log_every": 2}},
     "lss": {"views": {"frames": 2, "size": 32}, "transductive_steps": 2, "eval": {"frames": 2, "probe_steps": 5},
             "train": {"steps": 2, "batch_size": 2, "checkpoint_every": 2, "log_every": 1}},
+    "langtomo": {"system2": {"unet": {"resolution": 16, "block_out_channels": [16, 32]}, "ddim_steps": 2,
+                             "eval_pairs": 4,
+                             "pretrain": {"steps": 2, "batch_size": 4, "checkpoint_every": 2, "log_every": 1},
+                             "finetune": {"steps": 2, "batch_size": 4, "checkpoint_every": 2, "log_every": 1}},
+                 "system1": {"vit": {"width": 24, "layers": 1, "heads": 2},
+                             "train": {"steps": 2, "batch_size": 4, "checkpoint_every": 2, "log_every": 1}},
+                 "bc": {"vit": {"width": 24, "layers": 1, "heads": 2},
+                        "train": {"steps": 2, "batch_size": 4, "checkpoint_every": 2, "log_every": 1}}},
+    "eval_metaworld": {"seeds": 1, "max_steps": 12, "batch_episodes": 2},
 }
 SKIP = {".venv", ".git", "data", "models", "reports", "results", "dvclive", ".pytest_cache", ".ruff_cache"}
 ROOT = Path(__file__).resolve().parents[1]
@@ -83,7 +92,7 @@ def repo(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.slow
 def test_repro_builds_every_stage_in_order(repo: Path) -> None:
-    for stage in ("world", "demos", "flow", "concepts", "itp", "lss"):
+    for stage in ("world", "demos", "flow", "concepts", "itp", "lss", "langtomo", "metaworld"):
         assert json.loads((repo / "reports" / f"{stage}.json").read_text())
         assert (repo / "reports" / f"{stage}.md").read_text().strip()
     status = _run([sys.executable, "-m", "dvc", "repro"], repo)

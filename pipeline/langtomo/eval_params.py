@@ -20,8 +20,8 @@ FLOW_SOURCES = ("oracle", "zero_flow", "last_flow")
 # bc_scratch / ltm_s [_n<N>: the models fitted on N labelled demos per task, langtomo.demo_counts]; ltm_s / ltm_h
 # [_<source>]
 POLICY_PATTERN = re.compile(r"(expert|random)|(bc_scratch)(?:_n(\d+))?|(ltm_s)(?:_n(\d+))?(?:_(\w+))?"
-                            r"|(ltm_h)(?:_(\w+))?")
-ALLOWED = "expert, random, bc_scratch[_n<N>], ltm_s[_n<N>][_<source>], ltm_h[_<source>]; source: " + \
+                            r"|(ltm_h)(_controller)?(?:_(\w+))?")
+ALLOWED = "expert, random, bc_scratch[_n<N>], ltm_s[_n<N>][_<source>], ltm_h[_controller][_<source>]; source: " + \
     ", ".join(FLOW_SOURCES)
 
 
@@ -32,18 +32,19 @@ class PolicyName:
     base: str
     demos: int | None = None
     source: str = "system2"
+    controller: bool = False  # ltm_h_controller: LTM-H tracking the gripper's mask (§6.5.8), not the object's
 
 
 def parse_policy(name: str) -> PolicyName:
     m = POLICY_PATTERN.fullmatch(name)
     if m is None:
         raise ValueError(f"unknown policy {name}; allowed: {ALLOWED}")
-    simple, bc, bc_n, ltm_s, s_n, s_src, ltm_h, h_src = m.groups()
+    simple, bc, bc_n, ltm_s, s_n, s_src, ltm_h, controller, h_src = m.groups()
     source = s_src or h_src or "system2"
     if source != "system2" and source not in FLOW_SOURCES:
         raise ValueError(f"unknown policy {name}: motion source {source!r}; allowed: {ALLOWED}")
     demos = bc_n or s_n
-    return PolicyName(simple or bc or ltm_s or ltm_h, int(demos) if demos else None, source)
+    return PolicyName(simple or bc or ltm_s or ltm_h, int(demos) if demos else None, source, bool(controller))
 
 
 class EvalMetaWorldConfig(Section):
@@ -56,8 +57,9 @@ class EvalMetaWorldConfig(Section):
     seeds: int = Field(3, ge=1, description="episodes per task and camera: the first of demos.eval_seeds")
     max_steps: int = Field(500, ge=1, le=500, description="success must come within this many steps")
     workers: int = Field(2, ge=1, description="episode worker processes (spawned)")
-    batch_episodes: int = Field(11, ge=1, description="episodes of one policy a worker runs in lockstep, one "
-                                "renderer each and one batched model call a step")
+    batch_episodes: int = Field(0, ge=0, description="episodes of one policy a worker runs in lockstep, one "
+                                "renderer each and one batched model call a step; 0: a policy's episodes split "
+                                "evenly over the workers")
     handcrafted: HandcraftedConfig = HandcraftedConfig()
     videos: int = Field(1, ge=0, description="episodes per policy saved as videos with the forecast flow drawn")
     bf16: bool = Field(False, description="System 2 and the policies under bf16 autocast")

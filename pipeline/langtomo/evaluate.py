@@ -22,6 +22,7 @@ from pipeline.data import metaworld as mw
 from pipeline.errors import ConfigError
 from pipeline.flow.estimators import make_estimator
 from pipeline.langtomo.eval_params import EvalMetaWorldConfig, parse_policy
+from pipeline.langtomo.figures import write_demo_sweep_plot
 from pipeline.langtomo.metaworld_report import metaworld_markdown
 from pipeline.langtomo.modeling_policy import ActionRegressor
 from pipeline.langtomo.modeling_system2 import System2
@@ -112,7 +113,8 @@ def make_policy(name: str, setup: Setup) -> Any:
               "last_flow": lambda: LastFlow(_between(setup), period)}[row.source]()
     if row.base == "ltm_s":
         return LTMS(_model("system1" + suffix), source, period, cfg.bf16)
-    return LTMH(cfg.handcrafted, source, period)
+    track = "controller" if row.controller else cfg.handcrafted.track
+    return LTMH(cfg.handcrafted.model_copy(update={"track": track}), source, period)
 
 
 def run_batch(jobs: list[Job]) -> list[dict[str, Any]]:
@@ -173,7 +175,8 @@ def jobs_for(cfg: EvalMetaWorldConfig, tasks: list[str], seeds: list[int]) -> li
                     video = policy.startswith("ltm") and n < cfg.videos
                     n += video
                     jobs.append(Job(policy, task, camera, seed, video))
-        batches += [jobs[i:i + cfg.batch_episodes] for i in range(0, len(jobs), cfg.batch_episodes)]
+        size = cfg.batch_episodes or -(-len(jobs) // cfg.workers)  # 0: one batch per worker
+        batches += [jobs[i:i + size] for i in range(0, len(jobs), size)]
     return batches
 
 
@@ -235,9 +238,10 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
         for rows in pool.map(run_batch, batches):  # batch order: outputs do not depend on which worker ran what
             results += rows
             bar.update(len(rows))
+    metrics = summarise(cfg, tasks, seeds, results)
+    write_demo_sweep_plot(partial / "success_vs_demos.png", metrics["policies"], list(cfg.cameras))
     shutil.rmtree(video_dir, ignore_errors=True)
     partial.rename(video_dir)
-    metrics = summarise(cfg, tasks, seeds, results)
     metrics["episodes"] = [{k: r[k] for k in ("policy", "task", "camera", "seed", "success", "steps")}
                            for r in results]
     seconds = time.perf_counter() - start

@@ -31,7 +31,8 @@ class HandcraftedConfig(Section):
         "object", description="object: the task object's mask (AVDC's code); controller: the gripper's mask "
         "(thesis §6.5.8), whose motion moves the hand directly")
     points: int = Field(128, ge=MIN_POINTS, description="mask pixels sampled (evenly, in raster order) per plan")
-    ransac_iters: int = Field(64, ge=0, description="RANSAC samples of 4 points per fit")
+    # 16 samples: 33 ms a fit instead of 142 ms at 64 (a plan every 10 control steps of every LTM-H episode)
+    ransac_iters: int = Field(16, ge=0, description="RANSAC samples of 4 points per fit")
     inlier_px: float = Field(1.0, gt=0, description="reprojection error (px) below which a point is an inlier")
     gain: float = Field(20.0, gt=0, description="p of the position controller: action = clip(p (target − hand))")
     grasp_rise: float = Field(0.1, ge=0, description="metres: grasp when the planned object path rises more than "

@@ -152,4 +152,5 @@ class System2(nn.Module):
         folder = Path(folder)
         if not (folder / CONFIG).is_file() or not (folder / "unet").is_dir():
             raise ArtifactError(f"{folder}: no System 2 model ({CONFIG} and unet/); run `dvc repro langtomo`")
-        return cls(json.loads((folder / CONFIG).read_text()), UNet2DConditionModel.from_pretrained(folder / "unet"))
+        unet = UNet2DConditionModel.from_pretrained(folder / "unet", low_cpu_mem_usage=False)  # no accelerate here
+        return cls(json.loads((folder / CONFIG).read_text()), unet)

@@ -18,7 +18,7 @@ class UNetConfig(Section):
 
     resolution: int = Field(32, ge=8, description="side System 2 predicts at; frames and flows are resized to it "
                             "and the prediction upsampled back (vectors rescaled with the image)")
-    block_out_channels: list[int] = Field([32, 64], min_length=1, description="channels per resolution level")
+    block_out_channels: list[int] = Field([16, 32], min_length=1, description="channels per resolution level")
     layers_per_block: int = Field(1, ge=1, description="resnet layers per down / up block")
     attention_head_dim: int = Field(8, ge=1, description="channels per cross-attention head")
     # a transformer block at 32² attends over 1,024 tokens: 46 → 17 ms a forward pass on one thread when only

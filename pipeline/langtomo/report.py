@@ -29,7 +29,7 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
         f"evaluation tasks" + (" — **fine-tuning skipped: the pre-training-only (zero-shot) row**" if s2.pretrain_only
                                else "") + ".\n",
         "## End-point error on held-out seeds\n",
-        f"EPE in pixels of the {m['data'].get('resolution', '')}frames against the demos' flow, on evenly spaced "
+        "EPE in pixels of the frames against the demos' flow, on evenly spaced "
         "moving pairs of the test-split episodes, the previous flow given. `epsilon` is the default target (the "
         "public code's); `sample` predicts the clean motion. The thesis reports no EPE: no thesis column.\n",
         markdown_table(["target", "System 2", "zero flow", "last flow", "pairs", "below both"], rows),

@@ -10,6 +10,7 @@ import numpy as np
 SCALE = 4   # 64² frames drawn at 256²
 GRID = 8    # one arrow per 8 × 8 frame pixels
 GAIN = 2.0  # arrows drawn 2× their length: k-step motion in MetaWorld is a few pixels
+STRIDE = 2  # every 2nd control step, played at 10 frames/s: about 0.5 MB for a 500-step episode
 
 
 def draw_flow(frame: np.ndarray, flow: np.ndarray | None) -> np.ndarray:
@@ -31,12 +32,13 @@ def draw_flow(frame: np.ndarray, flow: np.ndarray | None) -> np.ndarray:
 
 
 def write_rollout_video(path: Path, frames: list[np.ndarray], flows: list[np.ndarray | None], success: bool) -> None:
-    """An mp4 (10 frames/s) of the episode; the last frame says whether it succeeded."""
+    """An mp4 of every STRIDE-th step of the episode at 10 frames/s; the last frame says whether it succeeded."""
     path.parent.mkdir(parents=True, exist_ok=True)
     h, w = frames[0].shape[0] * SCALE, frames[0].shape[1] * SCALE
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 10, (w, h))
-    for i, (frame, flow) in enumerate(zip(frames, flows, strict=True)):
-        img = draw_flow(frame, flow)
+    keep = [*range(0, len(frames) - 1, STRIDE), len(frames) - 1]
+    for i in keep:
+        img = draw_flow(frames[i], flows[i])
         if i == len(frames) - 1:
             cv2.putText(img, "success" if success else "failure", (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6,
                         (0, 255, 0) if success else (0, 0, 255), 2)
