@@ -295,7 +295,7 @@ def stage(tmp_path_factory: pytest.TempPathFactory) -> dict:
                         max_steps=60, steps_after_success=2)
     run_demos(demos, root / "demos", root / "reports")
     episodes = [e["episode_id"] for e in read_table(root / "demos" / "episodes.parquet", "episodes").to_pylist()
-                if e["split"] == "train"]
+                if e["split"] in ("train", "pretrain", "test")]  # LangToMo's: not val, which ranks estimators
     # no pans: 40 steps are too few for the pan phase and the plain phase after it both (the fixture's
     # 300-step model, pans included, gives ~0.02 px on identical frames)
     cfg = FlowConfig(model=FlowModelConfig(convex_upsample=True), max_shift=0, eval_pairs=6, runs=2,
@@ -350,7 +350,7 @@ def test_stage_ranking_names_auto_and_the_demos_estimator_from_val_scores(stage:
 def test_stage_demo_flows_have_declared_shape_dtype_and_index(stage: dict) -> None:
     root, k = stage["root"], stage["cfg"].demos.offset
     index = read_table(root / "flow" / "flow_index.parquet", "flow_index").to_pylist()
-    assert {r["episode_id"] for r in index} == set(stage["episodes"])  # training episodes only
+    assert {r["episode_id"] for r in index} == set(stage["episodes"])  # train, pretrain and test episodes
     for eid in stage["episodes"]:
         n = len(np.load(root / "demos" / "episodes" / eid / "rgb.npy", mmap_mode="r"))
         flow = load_npy(root / "flow" / f"{eid}.npy")
