@@ -17,7 +17,7 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
     train_rows = []
     for name, t in m["training"].items():
         for phase, v in (t.items() if name.startswith("system2") else [("", t)]):
-            train_rows.append([f"{name} {phase}".strip(), v["first_loss"], v["last_loss"], v["seconds"]])
+            train_rows.append([f"{name} {phase}".strip(), v["first_loss"], v["last_loss"]])
     return "\n".join([
         "# langtomo: System 2 (language → pixel motion) and the pixel policies\n",
         f"System 2: a diffusers UNet2DConditionModel at {s2.unet.resolution}² (channels "
@@ -36,6 +36,7 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
         "## Training\n",
         f"LTM-S System 1: {d['system1_demos']} labelled demos ({', '.join(cfg.system1.cameras)}); BC-Scratch: "
         f"{d['bc_demos']}. Loss = MSE (System 2: of its prediction target; policies: of the 4-d action).\n",
-        markdown_table(["model", "first loss", "last loss", "seconds"], train_rows),
+        markdown_table(["model", "first loss", "last loss"], train_rows),
+        "Training and stage times: timings/langtomo.json.\n",
         "Closed-loop success of every policy: reports/metaworld.md.\n",
     ])

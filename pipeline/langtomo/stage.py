@@ -55,7 +55,7 @@ def train_system2(cfg: System2Config, prediction: str, pretrain: DemoVideos | No
                      fingerprint={"phase": phase, "system2": cfg.model_dump(mode="json"), "pairs": len(samples),
                                   "after": list(losses)}, device=device)
         losses[phase] = {"first_loss": result.losses[0], "last_loss": result.losses[-1], "pairs": len(samples),
-                         "seconds": round(result.seconds, 1)}
+                         "seconds": round(result.seconds, 1)}  # moved to the timings by run_langtomo
     return model.cpu(), losses
 
 
@@ -144,6 +144,9 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
             models[f"system1_n{n}"].save_pretrained(tmp / f"system1_n{n}")
             models[f"bc_scratch_n{n}"].save_pretrained(tmp / f"bc_scratch_n{n}")
     default = PREDICTIONS[0]
+    # wall times vary run to run: they go to reports/timings/, the metrics stay byte-identical
+    train_seconds = {k: sum(p.pop("seconds") for p in v.values()) if k.startswith("system2") else v.pop("seconds")
+                     for k, v in training.items()}
     metrics = {
         "epe": {k: epe[default][k] for k in ("predicted", "zero_flow", "last_flow")},
         "epe_by_target": epe, "k": videos.k, "training": training,
@@ -153,9 +156,7 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
     }
     seconds = time.perf_counter() - start
     write_report(reports_dir, "langtomo", metrics, langtomo_markdown(metrics, cfg),
-                 timings={"seconds": round(seconds, 2),
-                          "train_seconds": {k: sum(p["seconds"] for p in v.values()) if k.startswith("system2")
-                                            else v["seconds"] for k, v in training.items()}})
+                 timings={"seconds": round(seconds, 2), "train_seconds": train_seconds})
     e = metrics["epe"]
     print(f"langtomo: System 2 EPE {e['predicted']:.3f} px vs zero {e['zero_flow']:.3f}, last "
           f"{e['last_flow']:.3f} on {epe[default]['pairs']} held-out pairs; {seconds:.0f} s -> {model_dir}")
