@@ -63,7 +63,7 @@ def main() -> None:
         for bf16 in (False, True):
             with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 times.append(timed(call, args.repeats))
-        rows.append([name, 1000 * times[0], 1000 * times[1], times[0] / times[1]])
+        rows.append([name + ", ms", 1000 * times[0], 1000 * times[1], times[0] / times[1]])
     if args.steps:
         menv = mw.make_env(p.demos.tasks[0], "corner", p.demos.eval_seeds.start, res)
         seconds = []
@@ -78,13 +78,13 @@ def main() -> None:
                     obs, *_ = menv.step(np.clip(action, -1, 1))
             seconds.append(time.perf_counter() - start)
         per_step = [1000 * s / args.steps for s in seconds]
-        rows.append([f"LTM-S closed loop, per control step ({args.steps} steps)", *per_step,
-                     seconds[0] / seconds[1]])
-        rows.append(["LTM-S 500-step episode (extrapolated), ×1000 = s", *per_step, seconds[0] / seconds[1]])
-        rows.append(["LTM-S control steps/s (as 1000 / ms)", *(1000 / v for v in per_step), seconds[0] / seconds[1]])
+        ratio = seconds[0] / seconds[1]
+        rows.append([f"LTM-S closed loop, ms per control step ({args.steps} steps)", *per_step, ratio])
+        rows.append(["LTM-S control steps/s", *(1000 / v for v in per_step), ratio])
+        rows.append(["LTM-S 500-step episode, s (extrapolated)", *(v / 2 for v in per_step), ratio])
         mw.close_renderer()
     print(f"LangToMo latency, {args.threads} threads, untrained weights, {res}² frames\n")
-    print(markdown_table(["what", "fp32 ms", "bf16 ms", "fp32 / bf16"], rows))
+    print(markdown_table(["what", "fp32", "bf16 autocast", "fp32 / bf16"], rows))
 
 
 if __name__ == "__main__":
