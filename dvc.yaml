@@ -11,7 +11,7 @@ metrics:
   - reports/timings/itp.json
   - reports/timings/lss.json
   - reports/timings/langtomo.json
-  - reports/timings/metaworld.json
+  - reports/timings/eval_metaworld.json
 
 stages:
   world:
@@ -299,10 +299,14 @@ stages:
       - langtomo
       - eval_metaworld
     outs:
+      - reports/eval_metaworld.md:
+          cache: false
       - reports/metaworld.md:
           cache: false
       - reports/plots/metaworld:  # rollout videos with the forecast flow drawn; success_vs_demos.png (sweep)
           cache: false
     metrics:
+      - reports/eval_metaworld.json:
+          cache: false
       - reports/metaworld.json:
           cache: false

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from pipeline.data import metaworld as mw
-from pipeline.langtomo.modeling_policy import ActionRegressor, ltm_s_input
+from pipeline.langtomo.modeling_policy import ActionRegressor, frame_tensor, ltm_s_input
 from pipeline.langtomo.modeling_system2 import System2
 from pipeline.langtomo.stage import system2_config
 from pipeline.params import load_all_params
@@ -71,7 +71,7 @@ def main() -> None:
             obs, start, y = menv.reset(), time.perf_counter(), None
             with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 for t in range(args.steps):
-                    x = torch.from_numpy(mw.render_rgb(menv).copy()).permute(2, 0, 1)[None].float() / 255
+                    x = frame_tensor(mw.render_rgb(menv))[None]
                     if t % cfg.sys1_steps == 0:  # the later calls get the last forecast, reversed (§6.5.2)
                         x_i, y = x, system2.predict(x, None if y is None else -y, text, g).float()
                     action = policy(ltm_s_input(x_i, x, y))[0].float().numpy()

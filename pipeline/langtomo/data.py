@@ -15,7 +15,7 @@ import torch.nn.functional as F
 
 from pipeline.errors import ArtifactError
 from pipeline.io import load_npy, read_table
-from pipeline.langtomo.modeling_policy import ltm_s_input
+from pipeline.langtomo.modeling_policy import flow_tensor, frame_tensor, ltm_s_input
 from pipeline.langtomo.modeling_system2 import System2
 from pipeline.langtomo.params import PolicyTrainConfig, System2Config
 
@@ -119,11 +119,10 @@ def system2_batch_fn(videos: DemoVideos, samples: list[tuple[int, int]], model: 
         images, targets, prevs, texts = [], [], [], []
         for s in torch.randint(0, len(samples), (batch_size,), generator=g).tolist():
             e, i = samples[s]
-            frame = torch.from_numpy(np.ascontiguousarray(videos.rgb[e][i])).permute(2, 0, 1).float() / 255
+            frame = frame_tensor(videos.rgb[e][i])
             flows = videos.flow[e]
             if i < len(flows):
-                target = torch.from_numpy(flows[i, 0].astype(np.float32)).permute(2, 0, 1)
-                prev = torch.from_numpy(flows[i, 1].astype(np.float32)).permute(2, 0, 1)
+                target, prev = flow_tensor(flows[i, 0]), flow_tensor(flows[i, 1])
                 prev_known = True
             else:  # an end frame: zero motion; its previous flow is not in data/flow, so noise as at a first call
                 target = torch.zeros(2, *frame.shape[1:])
@@ -158,10 +157,6 @@ def action_samples(videos: DemoVideos, sys1_steps: int) -> list[tuple[int, int, 
     return out
 
 
-def _frame(videos: DemoVideos, e: int, i: int) -> torch.Tensor:
-    return torch.from_numpy(np.ascontiguousarray(videos.rgb[e][i])).permute(2, 0, 1).float() / 255
-
-
 def policy_batch_fn(videos: DemoVideos, samples: list[tuple[int, int, int]], kind: str,
                     cfg: PolicyTrainConfig) -> BatchFn:
     """kind "ltm_s": input [x_i, x_{i+j}, y_{i,i+k}] (the demo flow; zero motion past the last flow row);
@@ -171,12 +166,12 @@ def policy_batch_fn(videos: DemoVideos, samples: list[tuple[int, int, int]], kin
         xs, texts, actions = [], [], []
         for s in torch.randint(0, len(samples), (cfg.train.batch_size,), generator=g).tolist():
             e, i, j = samples[s]
-            current = _frame(videos, e, i + j)
+            current = frame_tensor(videos.rgb[e][i + j])
             if kind == "ltm_s":
                 flows = videos.flow[e]
-                flow = torch.from_numpy(flows[i, 0].astype(np.float32)).permute(2, 0, 1) if i < len(flows) else \
+                flow = flow_tensor(flows[i, 0]) if i < len(flows) else \
                     torch.zeros(2, *current.shape[1:])
-                xs.append(ltm_s_input(_frame(videos, e, i)[None], current[None], flow[None])[0])
+                xs.append(ltm_s_input(frame_tensor(videos.rgb[e][i])[None], current[None], flow[None])[0])
             else:
                 xs.append(current)
             texts.append(torch.from_numpy(videos.text[e]))

@@ -1,5 +1,7 @@
 """Stage `eval_metaworld`: every policy on the same (task, camera, seed) starts, episodes in spawned worker
-processes (one OpenGL context each), success = info["success"] within max_steps (§6.3.1, AVDC's protocol)."""
+processes (each running a batch in lockstep with one renderer per env), success = info["success"] within
+max_steps (§6.3.1, AVDC's protocol). The table is reports/metaworld.{json,md} (the issue's names); the stage's own
+reports/eval_metaworld.{json,md} give the overall rates and point to it."""
 
 from __future__ import annotations
 
@@ -246,7 +248,11 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
                            for r in results]
     seconds = time.perf_counter() - start
     per_policy = {p: round(sum(r["seconds"] for r in results if r["policy"] == p), 1) for p in cfg.policies}
-    write_report(reports_dir, "metaworld", metrics, metaworld_markdown(metrics),
+    write_report(reports_dir, "metaworld", metrics, metaworld_markdown(metrics))
+    overall = {p: v["overall"] for p, v in metrics["policies"].items()}
+    write_report(reports_dir, "eval_metaworld", {"protocol": metrics["protocol"], "overall": overall},
+                 "# eval_metaworld\n\nOverall success: " + ", ".join(f"{p} {v:.3f}" for p, v in overall.items())
+                 + ". Per task and camera, with the published rows: metaworld.md.\n",
                  timings={"seconds": round(seconds, 2), "episode_seconds_by_policy": per_policy,
                           "workers": cfg.workers})
     print("eval_metaworld: " + ", ".join(f"{p} {v['overall']:.2f}" for p, v in metrics["policies"].items())

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
@@ -54,6 +55,16 @@ class ActionRegressor(nn.Module):
         model = cls(json.loads((folder / CONFIG).read_text()))
         model.load_state_dict(load_file(str(folder / WEIGHTS)))
         return model.eval()
+
+
+def frame_tensor(frame: np.ndarray) -> torch.Tensor:
+    """An RGB frame (H, W, 3) uint8 -> (3, H, W) float in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1).float() / 255
+
+
+def flow_tensor(flow: np.ndarray) -> torch.Tensor:
+    """A flow field (H, W, 2), any float dtype -> (2, H, W) float32 pixels."""
+    return torch.from_numpy(np.asarray(flow, np.float32)).permute(2, 0, 1)
 
 
 def ltm_s_input(x_i: torch.Tensor, x_ij: torch.Tensor, flow_px: torch.Tensor) -> torch.Tensor:

@@ -5,6 +5,7 @@ hand-crafted (LTM-H) System 1 — or System 1 fed another motion source (oracle,
 from __future__ import annotations
 
 import copy
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -16,7 +17,7 @@ import torch
 from pipeline.data import metaworld as mw
 from pipeline.flow.exact import exact_flow
 from pipeline.langtomo.handcrafted import HandcraftedConfig, HandcraftedSystem1
-from pipeline.langtomo.modeling_policy import ActionRegressor, ltm_s_input
+from pipeline.langtomo.modeling_policy import ActionRegressor, flow_tensor, frame_tensor, ltm_s_input
 from pipeline.langtomo.modeling_system2 import System2
 
 PY_STATE = ("curr_path_length", "_prev_obs", "_last_stable_obs", "_did_see_sim_exception")  # besides the physics
@@ -86,7 +87,8 @@ class Episode:
 
 
 def to_tensor(frame: np.ndarray) -> torch.Tensor:
-    return torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)[None].float() / 255
+    """(1, 3, H, W): one frame as a batch of one."""
+    return frame_tensor(frame)[None]
 
 
 # --- motion sources: what System 1 is fed at a System 2 call, for a batch of episodes in lockstep ---------------
@@ -103,7 +105,7 @@ class System2Flow:
         lasts = [ep.history.get("system2") for ep in eps]
         if any(last is None for last in lasts) and not all(last is None for last in lasts):
             return [f for ep in eps for f in self([ep])]  # first and later calls cannot share one batch
-        prev = None if lasts[0] is None else -torch.stack([torch.from_numpy(x).permute(2, 0, 1) for x in lasts])
+        prev = None if lasts[0] is None else -torch.stack([flow_tensor(x) for x in lasts])
         images = torch.cat([to_tensor(ep.rgb()) for ep in eps])
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
             flow = self.model.predict(images, prev, torch.cat([ep.text for ep in eps]), [ep.generator for ep in eps])
@@ -113,17 +115,19 @@ class System2Flow:
         return out
 
 
-class PerEpisode:
+class PerEpisode(ABC):
     """A motion source that looks at one episode at a time."""
 
     def __call__(self, eps: list[Episode]) -> list[np.ndarray]:
         return [self.one(ep) for ep in eps]
 
     def observe(self, ep: Episode) -> None:
-        pass
+        """Called every control step; a source that keeps history of the episode overrides it."""
+        return None
 
+    @abstractmethod
     def one(self, ep: Episode) -> np.ndarray:
-        raise NotImplementedError
+        """The motion (H, W, 2) px System 1 follows from this episode's current frame."""
 
 
 class OracleFlow(PerEpisode):
@@ -220,7 +224,7 @@ class LTMS:
             for ep, flow in zip(eps, self.source(eps), strict=True):
                 ep.flow = flow
                 ep.history["x_i"] = to_tensor(ep.rgb())
-                ep.history["y"] = torch.from_numpy(flow).permute(2, 0, 1)[None]
+                ep.history["y"] = flow_tensor(flow)[None]
         x = torch.cat([ltm_s_input(ep.history["x_i"], to_tensor(ep.rgb()), ep.history["y"]) for ep in eps])
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
             return self.model(x).float().numpy()

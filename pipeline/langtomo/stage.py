@@ -20,7 +20,7 @@ from pipeline.langtomo.data import (
     policy_batch_fn,
     system2_batch_fn,
 )
-from pipeline.langtomo.modeling_policy import ActionRegressor
+from pipeline.langtomo.modeling_policy import ActionRegressor, flow_tensor, frame_tensor
 from pipeline.langtomo.modeling_system2 import System2
 from pipeline.langtomo.params import LangToMoConfig, PolicyTrainConfig, System2Config
 from pipeline.langtomo.report import langtomo_markdown
@@ -69,9 +69,8 @@ def flow_epe(model: System2, videos: DemoVideos, count: int, seed: int) -> dict[
     g = torch.Generator().manual_seed(seed)
     sums = {"predicted": 0.0, "zero_flow": 0.0, "last_flow": 0.0}
     for e, i in pairs:
-        image = torch.from_numpy(np.ascontiguousarray(videos.rgb[e][i])).permute(2, 0, 1)[None].float() / 255
-        truth = torch.from_numpy(videos.flow[e][i, 0].astype(np.float32)).permute(2, 0, 1)[None]
-        prev = torch.from_numpy(videos.flow[e][i, 1].astype(np.float32)).permute(2, 0, 1)[None]
+        image = frame_tensor(videos.rgb[e][i])[None]
+        truth, prev = flow_tensor(videos.flow[e][i, 0])[None], flow_tensor(videos.flow[e][i, 1])[None]
         pred = model.predict(image, prev, torch.from_numpy(videos.text[e])[None], g)
         for key, guess in (("predicted", pred), ("zero_flow", torch.zeros_like(truth)), ("last_flow", -prev)):
             sums[key] += float((guess - truth).norm(dim=1).mean())
