@@ -112,12 +112,14 @@ langtomo:
   system2:
     unet: {resolution: 32, block_out_channels: [16, 32], layers_per_block: 1, attention_head_dim: 8,
            attention_levels: 1, norm_num_groups: 8}
-    prediction: epsilon       # epsilon (the public code) | sample (the clean motion) | regress (no diffusion)
+    prediction: epsilon       # the policies' System 2: epsilon (the public code) | sample (the clean motion) | regress
+    extra_targets: [sample]   # also trained, for their held-out EPE only
     train_timesteps: 1000
     ddim_steps: 5             # paper 25
     # UNet pixels mapped to 1 (0: the frame width W, docs/design.md's (flow + W) / (2W)); MetaWorld's mean motion
     # is sub-pixel, so W would shrink the target to ~0.005 and blow DDIM's residual noise up ×32
     flow_norm: 4.0
+    clip: 1.0                 # |x0| clipped to this (flow_norm units) while sampling; 0: none
     prev_corrupt: 0.5
     prev_noise_max: 1.0
     min_motion_px: 0.25

@@ -35,20 +35,32 @@ lss:
 # are the simulator's exact flow, flow.demos.estimator: exact). Action-free videos are plentiful (every training
 # seed, all three cameras, 12 other tasks for pre-training) while labelled demos are scarce: LTM-S and BC-Scratch
 # are fitted on N ∈ {1, 3, 10} demos a task on `corner` and scored on held-out seeds on all three cameras
-# (viewpoint transfer); the default System 1 / BC rows use the thesis's own setting, 10 demos a task and camera.
-# These demos sections override the flow group's `demos.train_seeds: 0..5` above: its committed results
-# (results/quality/flow.*, provenance.json) were made with 5 seeds on corner.
+# (viewpoint transfer); the default System 1 / BC rows use the thesis's own setting, ~20 demos a task over the three
+# cameras (7 a camera). These demos sections override the flow group's `demos.train_seeds: 0..5` above: its
+# committed results (results/quality/flow.*, provenance.json) were made with 5 seeds on corner.
+# System 2: measured on the fixture data at 300 + 300 steps (held-out EPE, zero flow 0.202 px, last flow 0.159):
+# epsilon at DDIM 5 / 25 1.96 / 0.71 px (DDIM 5's last jump, t 200 → 0, turns the ε error into ~1 px of motion);
+# sample 0.26 px and regress 0.24 at flow_norm 4; sample 0.23 and regress 0.19 at flow_norm 0.5 (the motion ×8
+# larger in the UNet's units, clip widened to match, the previous-flow noise scaled with it). So here the policies
+# use the clean-motion target at flow_norm 0.5, DDIM 5 (25 would add ~8 s an episode at this CPU's UNet speed);
+# epsilon and regress are trained on the same data and reported beside it.
 langtomo:
   system2:
-    pretrain: {steps: 3000, checkpoint_every: 500}
-    finetune: {steps: 3000, checkpoint_every: 500}
+    prediction: sample
+    extra_targets: [epsilon, regress]
+    flow_norm: 0.5
+    clip: 8.0
+    prev_noise_max: 0.8
+    pretrain: {steps: 800, checkpoint_every: 200}
+    finetune: {steps: 800, checkpoint_every: 200}
     eval_pairs: 300
-  system1: {train: {steps: 3000, checkpoint_every: 500}, cameras: [corner, corner2, corner3]}
-  bc: {train: {steps: 3000, checkpoint_every: 500}, cameras: [corner, corner2, corner3]}
+  system1: {train: {steps: 1000, checkpoint_every: 250}, cameras: [corner, corner2, corner3], demos_per_task: 7}
+  bc: {train: {steps: 1000, checkpoint_every: 250}, cameras: [corner, corner2, corner3], demos_per_task: 7}
   demo_counts: [1, 3, 10]     # fitted on corner alone (langtomo.sweep_cameras)
 
+# 2 seeds a task and camera (66 episodes a row): ~3 s an episode of 500 rendered steps with 2 workers
 eval_metaworld:
-  policies: [expert, random, bc_scratch, ltm_s, ltm_h, bc_scratch_n1, ltm_s_n1, bc_scratch_n3, ltm_s_n3,
-             bc_scratch_n10, ltm_s_n10, ltm_s_n10_oracle, ltm_s_n10_zero_flow, ltm_s_n10_last_flow, ltm_h_oracle]
+  policies: [expert, random, bc_scratch_n1, ltm_s_n1, bc_scratch_n3, ltm_s_n3, bc_scratch_n10, ltm_s_n10,
+             ltm_s_n10_oracle, ltm_s_n10_zero_flow, ltm_s_n10_last_flow, bc_scratch, ltm_s, ltm_s_zero_shot, ltm_h]
   cameras: [corner, corner2, corner3]
-  seeds: 5
+  seeds: 2

@@ -4,6 +4,7 @@ policies, and stages langtomo + eval_metaworld on tiny real demos (the expert th
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import diffusers  # noqa: F401  (before mujoco and cv2, docs/design.md §3)
@@ -51,6 +52,14 @@ def test_flow_normalisation_round_trip_and_scale():
     unit = model.to_unit(flow, 32 / 16)
     assert unit.shape == (1, 2, 16, 16) and torch.allclose(unit[:, 0], torch.ones(1, 16, 16))
     assert torch.allclose(model.from_unit(unit, 32), flow)
+
+
+def test_the_clip_param_sets_the_schedulers_clip_range_and_survives_a_save(tmp_path):
+    wide, off = tiny_system2(clip=8.0), tiny_system2(clip=0.0)
+    assert wide.sample_scheduler.config.clip_sample and wide.sample_scheduler.config.clip_sample_range == 8.0
+    assert not off.train_scheduler.config.clip_sample
+    wide.save_pretrained(tmp_path / "s2")
+    assert System2.from_pretrained(tmp_path / "s2").sample_scheduler.config.clip_sample_range == 8.0
 
 
 def test_ddim_sampling_is_deterministic_with_a_fixed_seed(tmp_path):
@@ -174,7 +183,8 @@ def tiny_stages(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     run_demo_flows(episodes, tmp / "demos", tmp / "flow", 4, None)
     train = {"steps": 3, "batch_size": 4, "checkpoint_every": 2, "log_every": 1}
     cfg = LangToMoConfig.model_validate({
-        "system2": {"unet": TINY_UNET, "ddim_steps": 2, "pretrain": train, "finetune": train, "eval_pairs": 4},
+        "system2": {"unet": TINY_UNET, "ddim_steps": 2, "pretrain": train, "finetune": train, "eval_pairs": 4,
+                    "prediction": "sample", "extra_targets": ["epsilon", "regress"]},
         "system1": {"vit": {"width": 24, "layers": 1, "heads": 2}, "train": train},
         "bc": {"vit": {"width": 24, "layers": 1, "heads": 2}, "train": train}, "sys1_steps": 5, "demo_counts": [1]})
     metrics = run_langtomo(cfg, demos, 0, tmp / "demos", tmp / "flow", tmp / "models", tmp / "reports",
@@ -187,8 +197,13 @@ def test_langtomo_stage_trains_both_phases_and_reports_epe(tiny_stages):
     assert set(m["epe"]) == {"predicted", "zero_flow", "last_flow"} and m["k"] == 4
     assert set(m["training"]["system2_epsilon"]) == {"pretrain", "finetune"}
     assert m["data"]["pretrain_videos"] == 1 and m["data"]["finetune_videos"] == 2
-    for name in ("system2", "system2_sample", "system1", "bc_scratch", "system1_n1", "bc_scratch_n1"):
+    for name in ("system2", "system2_pretrain", "system2_epsilon", "system2_regress", "system1", "bc_scratch",
+                 "system1_n1", "bc_scratch_n1"):
         assert (tmp / "models" / name).is_dir()
+    # langtomo.system2.prediction picks the policies' model; the extra targets are reported beside it
+    assert json.loads((tmp / "models" / "system2" / "system2.json").read_text())["prediction"] == "sample"
+    assert set(m["epe_by_target"]) == {"sample", "pretrain_only", "epsilon", "regress"}
+    assert m["epe"]["predicted"] == m["epe_by_target"]["sample"]["predicted"]
     assert m["training"]["system1_n1"]["demos"] == 2  # one per task
     assert "End-point error on held-out seeds" in (tmp / "reports" / "langtomo.md").read_text()
 
@@ -196,7 +211,8 @@ def test_langtomo_stage_trains_both_phases_and_reports_epe(tiny_stages):
 def test_every_policy_row_runs_closed_loop_on_identical_starts(tiny_stages):
     tmp = tiny_stages["tmp"]
     cfg = EvalMetaWorldConfig(policies=["bc_scratch", "ltm_s", "ltm_h", "ltm_s_oracle", "ltm_h_zero_flow",
-                                        "ltm_s_last_flow", "bc_scratch_n1", "ltm_s_n1", "ltm_h_controller"],
+                                        "ltm_s_last_flow", "bc_scratch_n1", "ltm_s_n1", "ltm_h_controller",
+                                        "ltm_s_zero_shot"],
                               seeds=1, max_steps=12, videos=1)
     m = run_eval_metaworld(cfg, ["handle-press-v3"], [1000], 32, 5, "exact", tmp / "models", tmp / "flow",
                            tmp / "eval", k=4)
@@ -210,5 +226,10 @@ def test_a_row_whose_model_was_not_trained_is_refused_before_any_episode(tiny_st
     cfg = EvalMetaWorldConfig(policies=["expert", "ltm_s_n3"], seeds=1)
     with pytest.raises(ConfigError, match="ltm_s_n3 needs .*system1_n3.*add 3 to langtomo.demo_counts"):
         run_eval_metaworld(cfg, ["handle-press-v3"], [1000], 32, 5, "exact", tiny_stages["tmp"] / "models",
+                           tmp_path, tmp_path / "reports")
+    shutil.copytree(tiny_stages["tmp"] / "models" / "system1", tmp_path / "models" / "system1")
+    zero_shot = EvalMetaWorldConfig(policies=["ltm_s_zero_shot"], seeds=1)  # a run that never pre-trained
+    with pytest.raises(ConfigError, match="ltm_s_zero_shot needs .*system2_pretrain.*demos.pretrain videos"):
+        run_eval_metaworld(zero_shot, ["handle-press-v3"], [1000], 32, 5, "exact", tmp_path / "models",
                            tmp_path, tmp_path / "reports")
     assert not (tmp_path / "reports").exists()

@@ -15,8 +15,9 @@ from pipeline.langtomo.params import LangToMoConfig
 
 BASE_POLICIES = ("expert", "random", "bc_scratch", "ltm_s", "ltm_h")
 # System 1 fed another motion source (§6.3 diagnostics, Table 6.4): the expert's own next frames from the same
-# simulator state, no motion, or the last observed motion
-FLOW_SOURCES = ("oracle", "zero_flow", "last_flow")
+# simulator state, no motion, or the last observed motion; zero_shot: System 2 as pre-training left it, before any
+# fine-tuning on the evaluation tasks (the analog of Tables 6.2 / 6.3)
+FLOW_SOURCES = ("oracle", "zero_flow", "last_flow", "zero_shot")
 # bc_scratch / ltm_s [_n<N>: the models fitted on N labelled demos per task, langtomo.demo_counts]; ltm_s / ltm_h
 # [_<source>]
 POLICY_PATTERN = re.compile(r"(expert|random)|(bc_scratch)(?:_n(\d+))?|(ltm_s)(?:_n(\d+))?(?:_(\w+))?"

@@ -90,7 +90,8 @@ def _model(name: str) -> Any:
     models, setup = _worker["models"], _worker["setup"]
     if name not in models:
         folder = Path(setup.model_dir) / name
-        models[name] = System2.from_pretrained(folder) if name == "system2" else ActionRegressor.from_pretrained(folder)
+        models[name] = System2.from_pretrained(folder) if name.startswith("system2") else \
+            ActionRegressor.from_pretrained(folder)
     return models[name]
 
 
@@ -111,6 +112,7 @@ def make_policy(name: str, setup: Setup) -> Any:
     if row.base == "bc_scratch":
         return BCScratch(_model("bc_scratch" + suffix), cfg.bf16)
     source = {"system2": lambda: System2Flow(_model("system2"), cfg.bf16),
+              "zero_shot": lambda: System2Flow(_model("system2_pretrain"), cfg.bf16),
               "oracle": lambda: OracleFlow(_between(setup)), "zero_flow": ZeroFlow,
               "last_flow": lambda: LastFlow(_between(setup), period)}[row.source]()
     if row.base == "ltm_s":
@@ -217,10 +219,13 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
         suffix = "" if row.demos is None else f"_n{row.demos}"
         folders = {"bc_scratch": ["bc_scratch" + suffix], "ltm_s": ["system1" + suffix],
                    "ltm_h": []}.get(row.base, [])
-        folders += ["system2"] if row.base.startswith("ltm") and row.source == "system2" else []
+        system2 = {"system2": "system2", "zero_shot": "system2_pretrain"}.get(row.source)
+        folders += [system2] if row.base.startswith("ltm") and system2 else []
         for folder in folders:
             if not (Path(model_dir) / folder).is_dir():
-                hint = f"; add {row.demos} to langtomo.demo_counts" if row.demos is not None else ""
+                hint = f"; add {row.demos} to langtomo.demo_counts" if row.demos is not None else \
+                    "; it needs demos.pretrain videos and langtomo.system2.pretrain_only false" \
+                    if row.source == "zero_shot" else ""
                 raise ConfigError(f"eval_metaworld.policies: {name} needs {Path(model_dir) / folder}, which does "
                                   f"not exist; run `dvc repro langtomo`{hint}")
     encoder = load_encoder(text_spec)

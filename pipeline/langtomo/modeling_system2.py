@@ -47,8 +47,9 @@ class System2(nn.Module):
         self.config = dict(config)
         self.unet = unet if unet is not None else build_unet(self.config)
         kind = "epsilon" if config["prediction"] == "epsilon" else "sample"  # "regress" never samples
-        self.train_scheduler = DDPMScheduler(num_train_timesteps=config["train_timesteps"], clip_sample=True,
-                                             prediction_type=kind)
+        clip = float(config.get("clip", 1.0))  # folders saved before the param clip at 1
+        self.train_scheduler = DDPMScheduler(num_train_timesteps=config["train_timesteps"], clip_sample=clip > 0,
+                                             clip_sample_range=clip or 1.0, prediction_type=kind)
         self.sample_scheduler = DDIMScheduler.from_config(self.train_scheduler.config)
 
     @property

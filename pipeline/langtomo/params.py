@@ -34,11 +34,17 @@ class System2Config(Section):
     unet: UNetConfig = UNetConfig()
     # "epsilon": the noise, as the public code trains; "sample": the clean motion (§6.2.2's "noise input and clean
     # output" read literally); "regress": no diffusion, one pass from a zero input (Table 6.4 "No diffusion")
-    prediction: Literal["epsilon", "sample", "regress"] = Field("epsilon", description="what the UNet predicts")
+    prediction: Literal["epsilon", "sample", "regress"] = Field("epsilon", description="what the UNet of the "
+                                                                "policies (models/langtomo/system2) predicts")
+    extra_targets: list[Literal["epsilon", "sample", "regress"]] = Field(
+        ["sample"], description="other targets also trained on the same data, for their EPE only "
+        "(models/langtomo/system2_<target>)")
     train_timesteps: int = Field(1000, ge=10, description="DDPM training timesteps")
     ddim_steps: int = Field(5, ge=1, description="DDIM sampling steps per call (paper 25)")
     # docs/design.md: (flow + W) / (2W) maps motion to [0, 1] with 0.5 still; ×2 − 1 puts it in DDIM's [−1, 1]
     flow_norm: float = Field(0.0, ge=0, description="pixels (at unet.resolution) mapped to 1; 0: the frame width W")
+    # DDPM's clip_sample_range: with a small flow_norm the motion exceeds 1 and clipping at 1 would cut it
+    clip: float = Field(1.0, ge=0, description="|x0| clipped to this in flow_norm units while sampling; 0: none")
     prev_corrupt: float = Field(0.5, ge=0, le=1, description="probability the previous flow is corrupted (§6.5.4)")
     prev_noise_max: float = Field(1.0, ge=0, description="corruption: Gaussian noise of std U(0, this), normalised")
     min_motion_px: float = Field(0.25, ge=0, description="pairs whose largest |flow| is below this are dropped")

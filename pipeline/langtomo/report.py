@@ -11,7 +11,9 @@ from pipeline.report import markdown_table
 
 def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
     s2, d = cfg.system2, m["data"]
-    rows = [[target, e["predicted"], e["zero_flow"], e["last_flow"], e["pairs"],
+    default = m["default_target"]
+    label = {default: f"{default} (the policies')", "pretrain_only": f"{default}, pre-training only (zero-shot)"}
+    rows = [[label.get(target, target), e["predicted"], e["zero_flow"], e["last_flow"], e["pairs"],
              "yes" if e["predicted"] < min(e["zero_flow"], e["last_flow"]) else "no"]
             for target, e in m["epe_by_target"].items()]
     train_rows = []
@@ -30,8 +32,10 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
                                else "") + ".\n",
         "## End-point error on held-out seeds\n",
         "EPE in pixels of the frames against the demos' flow, on evenly spaced "
-        "moving pairs of the test-split episodes, the previous flow given. `epsilon` is the default target (the "
-        "public code's); `sample` predicts the clean motion. The thesis reports no EPE: no thesis column.\n",
+        "moving pairs of the test-split episodes, the previous flow given. `epsilon` predicts the noise (the "
+        "public code's target), `sample` the clean motion, `regress` is one pass without diffusion; the row marked "
+        "the policies' drives LTM-S and LTM-H (`langtomo.system2.prediction`). The thesis reports no EPE: no "
+        "thesis column.\n",
         markdown_table(["target", "System 2", "zero flow", "last flow", "pairs", "below both"], rows),
         "## Training\n",
         f"LTM-S System 1: {d['system1_demos']} labelled demos ({', '.join(cfg.system1.cameras)}); BC-Scratch: "

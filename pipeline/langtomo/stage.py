@@ -4,6 +4,7 @@ demos: LTM-S's System 1 and BC-Scratch. Closed-loop success is stage eval_metawo
 
 from __future__ import annotations
 
+import copy
 import time
 from pathlib import Path
 from typing import Any
@@ -29,21 +30,24 @@ from pipeline.text import load_encoder
 from pipeline.train import fit
 from pipeline.train.device import resolve_device, set_deterministic
 
-PREDICTIONS = ("epsilon", "sample")  # both targets are trained and reported; the first drives the policies
-
 
 def system2_config(cfg: System2Config, prediction: str, text_dim: int) -> dict[str, Any]:
     return {"unet": cfg.unet.model_dump(mode="json"), "text_dim": text_dim, "prediction": prediction,
             "train_timesteps": cfg.train_timesteps, "ddim_steps": cfg.ddim_steps, "flow_norm": cfg.flow_norm,
+            "clip": cfg.clip,
             "use_image": cfg.use_image, "use_language": cfg.use_language, "use_prev_flow": cfg.use_prev_flow}
 
 
 def train_system2(cfg: System2Config, prediction: str, pretrain: DemoVideos | None, finetune: DemoVideos,
-                  text_dim: int, seed: int, ckpt_dir: Path, live_dir: Path, device: str) -> tuple[System2, dict]:
-    """Pre-training (when pretrain videos exist) then fine-tuning (unless cfg.pretrain_only), the shared loop."""
+                  text_dim: int, seed: int, ckpt_dir: Path, live_dir: Path, device: str
+                  ) -> tuple[System2, System2 | None, dict]:
+    """Pre-training (when pretrain videos exist) then fine-tuning (unless cfg.pretrain_only), the shared loop.
+    Returns (the model, the model as pre-training left it when fine-tuning followed — the zero-shot row —, the
+    losses)."""
     torch.manual_seed(seed)
     model = System2(system2_config(cfg, prediction, text_dim))
     losses: dict[str, Any] = {}
+    pretrained = None
     phases = [("pretrain", pretrain, cfg.pretrain)] if pretrain is not None and cfg.use_pretrain else []
     if not cfg.pretrain_only:
         phases.append(("finetune", finetune, cfg.finetune))
@@ -56,7 +60,9 @@ def train_system2(cfg: System2Config, prediction: str, pretrain: DemoVideos | No
                                   "after": list(losses)}, device=device)
         losses[phase] = {"first_loss": result.losses[0], "last_loss": result.losses[-1], "pairs": len(samples),
                          "seconds": round(result.seconds, 1)}  # moved to the timings by run_langtomo
-    return model.cpu(), losses
+        if phase == "pretrain" and len(phases) == 2:
+            pretrained = copy.deepcopy(model).cpu()
+    return model.cpu(), pretrained, losses
 
 
 def flow_epe(model: System2, videos: DemoVideos, count: int, seed: int) -> dict[str, float]:
@@ -100,7 +106,8 @@ def train_policy(kind: str, cfg: PolicyTrainConfig, videos: DemoVideos, sys1_ste
 def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: Path, flow_dir: Path,
                  model_dir: Path, reports_dir: Path, ckpt_dir: Path, *, device: str = "auto",
                  deterministic: bool = True) -> dict[str, Any]:
-    """Stage entry point: models/langtomo/{system2, system2_sample, system1, bc_scratch}."""
+    """Stage entry point: models/langtomo/{system2, system2_pretrain, system2_<extra target>, system1, bc_scratch,
+    system1_n<N>, bc_scratch_n<N>}."""
     start = time.perf_counter()
     set_deterministic(deterministic)
     check_replaceable(model_dir, "langtomo")
@@ -119,11 +126,15 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
     training: dict[str, Any] = {}
     epe: dict[str, Any] = {}
     models: dict[str, Any] = {}
-    for prediction in PREDICTIONS:
-        model, training[f"system2_{prediction}"] = train_system2(cfg.system2, prediction, pretrain, videos,
-                                                                 int(encoder.dim), seed, ckpt_dir, live, dev)
+    default = cfg.system2.prediction  # drives the policies; the extra targets are trained for their EPE
+    for prediction in [default] + [t for t in cfg.system2.extra_targets if t != default]:
+        model, pretrained, training[f"system2_{prediction}"] = train_system2(
+            cfg.system2, prediction, pretrain, videos, int(encoder.dim), seed, ckpt_dir, live, dev)
         epe[prediction] = flow_epe(model, held, cfg.system2.eval_pairs, seed)
         models[prediction] = model
+        if prediction == default and pretrained is not None:
+            epe["pretrain_only"] = flow_epe(pretrained, held, cfg.system2.eval_pairs, seed)
+            models["pretrain_only"] = pretrained
     models["system1"], training["system1"] = train_policy("ltm_s", p1, labelled, cfg.sys1_steps, int(encoder.dim),
                                                           seed, ckpt_dir, live, dev)
     models["bc"], training["bc_scratch"] = train_policy("bc", cfg.bc, bc_demos, cfg.sys1_steps, int(encoder.dim),
@@ -135,20 +146,23 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
             models[f"{name}_n{n}"], training[f"{name}_n{n}"] = train_policy(
                 kind, pcfg, few, cfg.sys1_steps, int(encoder.dim), seed, ckpt_dir / f"n{n}", live / f"n{n}", dev)
     with atomic_dir(model_dir, "langtomo") as tmp:
-        models["epsilon"].save_pretrained(tmp / "system2")
-        models["sample"].save_pretrained(tmp / "system2_sample")
+        models[default].save_pretrained(tmp / "system2")
+        if "pretrain_only" in models:
+            models["pretrain_only"].save_pretrained(tmp / "system2_pretrain")
+        for target in cfg.system2.extra_targets:
+            if target != default:
+                models[target].save_pretrained(tmp / f"system2_{target}")
         models["system1"].save_pretrained(tmp / "system1")
         models["bc"].save_pretrained(tmp / "bc_scratch")
         for n in cfg.demo_counts:
             models[f"system1_n{n}"].save_pretrained(tmp / f"system1_n{n}")
             models[f"bc_scratch_n{n}"].save_pretrained(tmp / f"bc_scratch_n{n}")
-    default = PREDICTIONS[0]
     # wall times vary run to run: they go to reports/timings/, the metrics stay byte-identical
     train_seconds = {k: sum(p.pop("seconds") for p in v.values()) if k.startswith("system2") else v.pop("seconds")
                      for k, v in training.items()}
     metrics = {
         "epe": {k: epe[default][k] for k in ("predicted", "zero_flow", "last_flow")},
-        "epe_by_target": epe, "k": videos.k, "training": training,
+        "epe_by_target": epe, "default_target": default, "k": videos.k, "training": training,
         "data": {"pretrain_videos": len(pretrain) if pretrain else 0, "finetune_videos": len(videos),
                  "held_out_videos": len(held), "system1_demos": len(labelled), "bc_demos": len(bc_demos),
                  "pretrain_tasks": list(demos.pretrain.tasks)},
