@@ -105,6 +105,34 @@ stages:
           x: step
           cache: false
 
+  boxes:
+    cmd: python -m pipeline boxes
+    deps:
+      - pipeline/__init__.py
+      - pipeline/__main__.py
+      - pipeline/commands/__init__.py
+      - pipeline/commands/boxes.py
+      - pipeline/config.py
+      - pipeline/errors.py
+      - pipeline/boxes
+      - pipeline/data/__init__.py
+      - pipeline/data/world.py
+      - pipeline/data/world_params.py
+      - pipeline/data/world_qa.py
+      - pipeline/io
+      - pipeline/report
+      - data/world
+      - data/demos
+    params:
+      - boxes
+    outs:
+      - data/boxes
+      - reports/boxes.md:
+          cache: false
+    metrics:
+      - reports/boxes.json:
+          cache: false
+
   concepts:
     cmd: python -m pipeline concepts
     deps:

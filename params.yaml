@@ -65,6 +65,16 @@ flow:
   # bf16: the raft estimator under bf16 autocast (1.2× faster)
   demos: {offset: 8, estimator: exact, bf16: true}
 
+boxes:
+  detector: colour            # colour (the classical shapes-world detector) | owlvit (paper: owlvit_dir)
+  owlvit_dir: models/pretrained/owlvit-base-patch32
+  frames: 8                   # uniformly spaced frames boxed per video (§4.5.3)
+  static_px: 5.0              # §4.5.4: box centre within 5 px of its mean = static
+  iou: 0.5
+  min_saturation: 45.0
+  min_area: 6
+  demos: true
+
 concepts:
   vocab: data/fixtures/concept_vocab.json   # dataset (A) and unseen labels, extra words and sentences
   prompt: "a video of {label}."

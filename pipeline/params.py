@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pipeline.boxes.params import BoxesConfig
 from pipeline.concepts.params import ConceptsConfig
 from pipeline.config import Deterministic, Device, Seed, StageParams, load_params
 from pipeline.data.demos_params import DemosConfig
@@ -23,6 +24,7 @@ class Params(StageParams):
     world: WorldConfig = WorldConfig()
     demos: DemosConfig = DemosConfig()
     flow: FlowConfig = FlowConfig()
+    boxes: BoxesConfig = BoxesConfig()
     concepts: ConceptsConfig = ConceptsConfig()
     itp: ITPConfig = ITPConfig()
     lss: LSSConfig = LSSConfig()

@@ -92,7 +92,7 @@ def repo(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.slow
 def test_repro_builds_every_stage_in_order(repo: Path) -> None:
-    for stage in ("world", "demos", "flow", "concepts", "itp", "lss", "langtomo", "metaworld"):
+    for stage in ("world", "demos", "flow", "boxes", "concepts", "itp", "lss", "langtomo", "metaworld"):
         assert json.loads((repo / "reports" / f"{stage}.json").read_text())
         assert (repo / "reports" / f"{stage}.md").read_text().strip()
     status = _run([sys.executable, "-m", "dvc", "repro"], repo)

@@ -76,6 +76,32 @@ CONCEPTS = pa.schema([
     ("descriptions", pa.list_(pa.string())),  # answer lines averaged into the description vector
 ])
 
+BOXES = pa.schema([                  # stage boxes: one row per box on an annotated frame
+    ("video_id", pa.string()),       # world video_id or demos episode_id
+    ("source", pa.string()),         # world | demos
+    ("split", pa.string()),
+    ("frame", pa.int32()),
+    ("category", pa.string()),       # world: "<colour> <shape>"; demos: the task object's name or "gripper"
+    ("x1", pa.float32()),
+    ("y1", pa.float32()),
+    ("x2", pa.float32()),
+    ("y2", pa.float32()),
+    ("score", pa.float32()),
+])
+
+BOX_VIDEOS = pa.schema([             # stage boxes: one row per video
+    ("video_id", pa.string()),
+    ("source", pa.string()),
+    ("split", pa.string()),
+    ("width", pa.int32()),
+    ("height", pa.int32()),
+    ("frames", pa.list_(pa.int32())),        # the annotated frames (uniformly spaced)
+    ("present", pa.list_(pa.string())),      # categories with a box on some annotated frame
+    ("absent", pa.list_(pa.string())),       # the source's categories never boxed: NegPred's negatives
+    ("static", pa.list_(pa.string())),       # static objects (§4.5.4), in the order of static_boxes
+    ("static_boxes", pa.list_(pa.list_(pa.float32(), 4))),  # their mean boxes
+])
+
 SCHEMAS: dict[str, pa.Schema] = {
     "videos": VIDEOS,
     "objects": OBJECTS,
@@ -84,4 +110,6 @@ SCHEMAS: dict[str, pa.Schema] = {
     "steps": STEPS,
     "flow_index": FLOW_INDEX,
     "concepts": CONCEPTS,
+    "boxes": BOXES,
+    "box_videos": BOX_VIDEOS,
 }
