@@ -17,7 +17,14 @@ from pipeline.data.demos import run_demos
 from pipeline.data.demos_params import DemosConfig
 from pipeline.errors import ConfigError
 from pipeline.flow.demo_flow import read_episodes, run_demo_flows
-from pipeline.langtomo.data import DemoVideos, action_samples, motion_samples, policy_batch_fn, system2_batch_fn
+from pipeline.langtomo.data import (
+    DemoVideos,
+    action_samples,
+    chunk_samples,
+    motion_samples,
+    policy_batch_fn,
+    system2_batch_fn,
+)
 from pipeline.langtomo.eval_params import EvalMetaWorldConfig
 from pipeline.langtomo.evaluate import run_eval_metaworld, start_seed
 from pipeline.langtomo.modeling_policy import ActionRegressor
@@ -52,6 +59,23 @@ def test_flow_normalisation_round_trip_and_scale():
     unit = model.to_unit(flow, 32 / 16)
     assert unit.shape == (1, 2, 16, 16) and torch.allclose(unit[:, 0], torch.ones(1, 16, 16))
     assert torch.allclose(model.from_unit(unit, 32), flow)
+
+
+def test_the_frame_through_cross_attention_instead_of_input_channels(tmp_path):
+    model = tiny_system2(image_conditioning="cross_attention", image_patch=4)  # Table 6.4 "CA instead of concat"
+    assert model.unet.config.in_channels == 4
+    image, text = torch.rand(2, 3, 32, 32), torch.randn(2, 384)
+    cond, tokens = model.condition(image, torch.zeros(2, 2, 16, 16), text)
+    assert cond.shape == (2, 2, 16, 16) and tokens.shape == (2, 1 + 16, 384)  # the text, then (16 / 4)² patches
+    with torch.no_grad():
+        model.image_positions.normal_()  # so a lost weight would show
+    a = model.predict(image, None, text, torch.Generator().manual_seed(1))
+    model.save_pretrained(tmp_path / "ca")
+    assert torch.equal(System2.from_pretrained(tmp_path / "ca").predict(image, None, text,
+                                                                        torch.Generator().manual_seed(1)), a)
+    other = image.clone()
+    other[:, :, :8] = 1 - other[:, :, :8]
+    assert not torch.equal(model.predict(other, None, text, torch.Generator().manual_seed(1)), a)  # it sees it
 
 
 def test_the_clip_param_sets_the_schedulers_clip_range_and_survives_a_save(tmp_path):
@@ -134,6 +158,16 @@ def test_policy_batches_and_the_action_regressor(tmp_path):
     assert out.shape == (5, 4) and out.abs().max() <= 1
     model.save_pretrained(tmp_path / "p")
     assert torch.equal(ActionRegressor.from_pretrained(tmp_path / "p")(batch["x"]), out.detach())
+    # the multi-action decoder: a_i … a_{i+2} from [x_i, x_i, ŷ], only where all three were recorded
+    chunks = chunk_samples(videos, 3)
+    assert len(chunks) == 20 - 2 and all(j == 0 for _, _, j in chunks)
+    batch = policy_batch_fn(videos, chunks, "same_freq", cfg, 3)(0, torch.Generator().manual_seed(0))
+    e, i, _ = chunks[int(torch.randint(0, len(chunks), (5,), generator=torch.Generator().manual_seed(0))[0])]
+    assert batch["action"].shape == (5, 12) and torch.equal(batch["x"][0, :3], batch["x"][0, 3:6])
+    assert torch.equal(batch["action"][0], torch.from_numpy(videos.actions[e][i:i + 3].reshape(-1)))
+    decoder = ActionRegressor({"in_chans": 8, "image_size": 32, "text_dim": 0, "patch_size": 8, "width": 24,
+                               "layers": 1, "heads": 2, "actions": 3})
+    assert decoder(batch["x"]).shape == (5, 12)
 
 
 def test_a_saved_simulator_state_restores_exactly():
@@ -186,7 +220,8 @@ def tiny_stages(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         "system2": {"unet": TINY_UNET, "ddim_steps": 2, "pretrain": train, "finetune": train, "eval_pairs": 4,
                     "prediction": "sample", "extra_targets": ["epsilon", "regress"]},
         "system1": {"vit": {"width": 24, "layers": 1, "heads": 2}, "train": train},
-        "bc": {"vit": {"width": 24, "layers": 1, "heads": 2}, "train": train}, "sys1_steps": 5, "demo_counts": [1]})
+        "bc": {"vit": {"width": 24, "layers": 1, "heads": 2}, "train": train}, "sys1_steps": 5, "demo_counts": [1],
+        "same_freq": True})
     metrics = run_langtomo(cfg, demos, 0, tmp / "demos", tmp / "flow", tmp / "models", tmp / "reports",
                            tmp / "ckpt", device="cpu")
     return {"tmp": tmp, "metrics": metrics, "cfg": cfg, "demos": demos}
@@ -198,7 +233,7 @@ def test_langtomo_stage_trains_both_phases_and_reports_epe(tiny_stages):
     assert set(m["training"]["system2_epsilon"]) == {"pretrain", "finetune"}
     assert m["data"]["pretrain_videos"] == 1 and m["data"]["finetune_videos"] == 2
     for name in ("system2", "system2_pretrain", "system2_epsilon", "system2_regress", "system1", "bc_scratch",
-                 "system1_n1", "bc_scratch_n1"):
+                 "system1_n1", "bc_scratch_n1", "system1_same_freq"):
         assert (tmp / "models" / name).is_dir()
     # langtomo.system2.prediction picks the policies' model; the extra targets are reported beside it
     assert json.loads((tmp / "models" / "system2" / "system2.json").read_text())["prediction"] == "sample"
@@ -212,7 +247,7 @@ def test_every_policy_row_runs_closed_loop_on_identical_starts(tiny_stages):
     tmp = tiny_stages["tmp"]
     cfg = EvalMetaWorldConfig(policies=["bc_scratch", "ltm_s", "ltm_h", "ltm_s_oracle", "ltm_h_zero_flow",
                                         "ltm_s_last_flow", "bc_scratch_n1", "ltm_s_n1", "ltm_h_controller",
-                                        "ltm_s_zero_shot"],
+                                        "ltm_s_zero_shot", "ltm_s_same_freq", "ltm_s_same_freq_zero_flow"],
                               seeds=1, max_steps=12, videos=1)
     m = run_eval_metaworld(cfg, ["handle-press-v3"], [1000], 32, 5, "exact", tmp / "models", tmp / "flow",
                            tmp / "eval", k=4)

@@ -157,17 +157,23 @@ def action_samples(videos: DemoVideos, sys1_steps: int) -> list[tuple[int, int, 
     return out
 
 
+def chunk_samples(videos: DemoVideos, sys1_steps: int) -> list[tuple[int, int, int]]:
+    """(episode, i, 0) with all of a_i … a_{i+sys1_steps−1} recorded: the multi-action decoder's targets."""
+    return [(e, i, 0) for e, acts in enumerate(videos.actions) for i in range(len(acts) - sys1_steps + 1)]
+
+
 def policy_batch_fn(videos: DemoVideos, samples: list[tuple[int, int, int]], kind: str,
-                    cfg: PolicyTrainConfig) -> BatchFn:
-    """kind "ltm_s": input [x_i, x_{i+j}, y_{i,i+k}] (the demo flow; zero motion past the last flow row);
-    "bc": input x_{i+j} with the instruction. Target a_{i+j}."""
+                    cfg: PolicyTrainConfig, sys1_steps: int = 1) -> BatchFn:
+    """kind "ltm_s": input [x_i, x_{i+j}, y_{i,i+k}] (the demo flow; zero motion past the last flow row), target
+    a_{i+j}; "same_freq": input [x_i, x_i, y_{i,i+k}], target a_i … a_{i+sys1_steps−1} (flattened); "bc": input
+    x_{i+j} with the instruction, target a_{i+j}."""
 
     def batch(step: int, g: torch.Generator) -> dict[str, torch.Tensor]:
         xs, texts, actions = [], [], []
         for s in torch.randint(0, len(samples), (cfg.train.batch_size,), generator=g).tolist():
             e, i, j = samples[s]
             current = frame_tensor(videos.rgb[e][i + j])
-            if kind == "ltm_s":
+            if kind in ("ltm_s", "same_freq"):
                 flows = videos.flow[e]
                 flow = flow_tensor(flows[i, 0]) if i < len(flows) else \
                     torch.zeros(2, *current.shape[1:])
@@ -175,7 +181,8 @@ def policy_batch_fn(videos: DemoVideos, samples: list[tuple[int, int, int]], kin
             else:
                 xs.append(current)
             texts.append(torch.from_numpy(videos.text[e]))
-            actions.append(torch.from_numpy(videos.actions[e][i + j]))
+            n = sys1_steps if kind == "same_freq" else 1
+            actions.append(torch.from_numpy(videos.actions[e][i + j:i + j + n].reshape(-1)))
         return {"x": torch.stack(xs), "text": torch.stack(texts), "action": torch.stack(actions)}
 
     return batch

@@ -20,10 +20,11 @@ BASE_POLICIES = ("expert", "random", "bc_scratch", "ltm_s", "ltm_h")
 FLOW_SOURCES = ("oracle", "zero_flow", "last_flow", "zero_shot")
 # bc_scratch / ltm_s [_n<N>: the models fitted on N labelled demos per task, langtomo.demo_counts]; ltm_s / ltm_h
 # [_<source>]
-POLICY_PATTERN = re.compile(r"(expert|random)|(bc_scratch)(?:_n(\d+))?|(ltm_s)(?:_n(\d+))?(?:_(\w+))?"
-                            r"|(ltm_h)(_controller)?(?:_(\w+))?")
-ALLOWED = "expert, random, bc_scratch[_n<N>], ltm_s[_n<N>][_<source>], ltm_h[_controller][_<source>]; source: " + \
-    ", ".join(FLOW_SOURCES)
+# ltm_s_same_freq: System 1 decoding all its actions once per System 2 call (Table 6.4 "Sys-1 & 2 same freq")
+POLICY_PATTERN = re.compile(r"(expert|random)|(bc_scratch)(?:_n(\d+))?|(ltm_s_same_freq)(?:_(\w+))?"
+                            r"|(ltm_s)(?:_n(\d+))?(?:_(\w+))?|(ltm_h)(_controller)?(?:_(\w+))?")
+ALLOWED = "expert, random, bc_scratch[_n<N>], ltm_s[_n<N>][_<source>], ltm_s_same_freq[_<source>], " \
+    "ltm_h[_controller][_<source>]; source: " + ", ".join(FLOW_SOURCES)
 
 
 @dataclass(frozen=True)
@@ -40,12 +41,13 @@ def parse_policy(name: str) -> PolicyName:
     m = POLICY_PATTERN.fullmatch(name)
     if m is None:
         raise ValueError(f"unknown policy {name}; allowed: {ALLOWED}")
-    simple, bc, bc_n, ltm_s, s_n, s_src, ltm_h, controller, h_src = m.groups()
-    source = s_src or h_src or "system2"
+    simple, bc, bc_n, same, same_src, ltm_s, s_n, s_src, ltm_h, controller, h_src = m.groups()
+    source = same_src or s_src or h_src or "system2"
     if source != "system2" and source not in FLOW_SOURCES:
         raise ValueError(f"unknown policy {name}: motion source {source!r}; allowed: {ALLOWED}")
     demos = bc_n or s_n
-    return PolicyName(simple or bc or ltm_s or ltm_h, int(demos) if demos else None, source, bool(controller))
+    return PolicyName(simple or bc or same or ltm_s or ltm_h, int(demos) if demos else None, source,
+                      bool(controller))
 
 
 class EvalMetaWorldConfig(Section):

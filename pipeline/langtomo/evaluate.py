@@ -36,6 +36,7 @@ from pipeline.langtomo.policies import (
     Expert,
     FlowFn,
     LastFlow,
+    LTMSSameFreq,
     OracleFlow,
     Random,
     System2Flow,
@@ -117,6 +118,8 @@ def make_policy(name: str, setup: Setup) -> Any:
               "last_flow": lambda: LastFlow(_between(setup), period)}[row.source]()
     if row.base == "ltm_s":
         return LTMS(_model("system1" + suffix), source, period, cfg.bf16)
+    if row.base == "ltm_s_same_freq":
+        return LTMSSameFreq(_model("system1_same_freq"), source, period, cfg.bf16)
     track = "controller" if row.controller else cfg.handcrafted.track
     return LTMH(cfg.handcrafted.model_copy(update={"track": track}), source, period)
 
@@ -218,14 +221,15 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
         row = parse_policy(name)
         suffix = "" if row.demos is None else f"_n{row.demos}"
         folders = {"bc_scratch": ["bc_scratch" + suffix], "ltm_s": ["system1" + suffix],
-                   "ltm_h": []}.get(row.base, [])
+                   "ltm_s_same_freq": ["system1_same_freq"], "ltm_h": []}.get(row.base, [])
         system2 = {"system2": "system2", "zero_shot": "system2_pretrain"}.get(row.source)
         folders += [system2] if row.base.startswith("ltm") and system2 else []
         for folder in folders:
             if not (Path(model_dir) / folder).is_dir():
                 hint = f"; add {row.demos} to langtomo.demo_counts" if row.demos is not None else \
+                    "; set langtomo.same_freq: true" if folder == "system1_same_freq" else \
                     "; it needs demos.pretrain videos and langtomo.system2.pretrain_only false" \
-                    if row.source == "zero_shot" else ""
+                    if folder == "system2_pretrain" else ""
                 raise ConfigError(f"eval_metaworld.policies: {name} needs {Path(model_dir) / folder}, which does "
                                   f"not exist; run `dvc repro langtomo`{hint}")
     encoder = load_encoder(text_spec)

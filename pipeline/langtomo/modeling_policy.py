@@ -20,8 +20,9 @@ FLOW_SCALE_PX = 4.0  # System 1's flow input in units of 4 px: demo motion over 
 
 
 class ActionRegressor(nn.Module):
-    """(B, in_chans, H, W) in [0, 1] (flow channels in FLOW_SCALE_PX units) [+ text (B, text_dim)] -> (B, 4) in
-    [−1, 1], MetaWorld's action range (tanh)."""
+    """(B, in_chans, H, W) in [0, 1] (flow channels in FLOW_SCALE_PX units) [+ text (B, text_dim)] -> (B, 4 ·
+    actions) in [−1, 1], MetaWorld's action range (tanh); actions > 1: the next actions in order (a multi-action
+    decoder, Table 6.4 "Sys-1 & 2 same freq")."""
 
     def __init__(self, config: dict[str, Any]) -> None:
         from timm.models.vision_transformer import VisionTransformer
@@ -33,7 +34,7 @@ class ActionRegressor(nn.Module):
                                      num_classes=0, embed_dim=c["width"], depth=c["layers"], num_heads=c["heads"],
                                      global_pool="avg", class_token=False)
         self.head = nn.Sequential(nn.Linear(c["width"] + c["text_dim"], c["width"]), nn.GELU(),
-                                  nn.Linear(c["width"], 4), nn.Tanh())
+                                  nn.Linear(c["width"], 4 * c.get("actions", 1)), nn.Tanh())
 
     def forward(self, x: torch.Tensor, text: torch.Tensor | None = None) -> torch.Tensor:
         h = self.vit(x)

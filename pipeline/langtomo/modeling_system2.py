@@ -11,24 +11,30 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F
+from safetensors.torch import load_file, save_file
 from torch import nn
 
 from pipeline.errors import ArtifactError
 
 CONFIG = "system2.json"
+IMAGE_TOKENS = "image_tokens.safetensors"  # image_conditioning cross_attention: the frame's patch embedding
+
+
+def image_in_channels(config: dict[str, Any]) -> bool:
+    return config.get("image_conditioning", "concat") == "concat"  # folders saved before the param: concat
 
 
 def build_unet(config: dict[str, Any]) -> nn.Module:
-    """in 7 = [noisy flow 2, image 3, previous flow 2], out 2; cross-attention in the mid block and the down / up
-    blocks of the `attention_levels` lowest resolutions (the reference has it in the mid block only: docs/design.md
-    §6 LangToMo)."""
+    """in 7 = [noisy flow 2, image 3, previous flow 2] (4 without the image, when it goes through cross-attention),
+    out 2; cross-attention in the mid block and the down / up blocks of the `attention_levels` lowest resolutions
+    (the reference has it in the mid block only: docs/design.md §6 LangToMo)."""
     from diffusers import UNet2DConditionModel
 
     u = config["unet"]
     levels = len(u["block_out_channels"])
     attn = [i >= levels - u["attention_levels"] for i in range(levels)]  # level 0 is the full resolution
     return UNet2DConditionModel(
-        sample_size=u["resolution"], in_channels=7, out_channels=2,
+        sample_size=u["resolution"], in_channels=7 if image_in_channels(config) else 4, out_channels=2,
         down_block_types=tuple("CrossAttnDownBlock2D" if a else "DownBlock2D" for a in attn),
         up_block_types=tuple("CrossAttnUpBlock2D" if a else "UpBlock2D" for a in reversed(attn)),
         block_out_channels=tuple(u["block_out_channels"]), layers_per_block=u["layers_per_block"],
@@ -51,6 +57,10 @@ class System2(nn.Module):
         self.train_scheduler = DDPMScheduler(num_train_timesteps=config["train_timesteps"], clip_sample=clip > 0,
                                              clip_sample_range=clip or 1.0, prediction_type=kind)
         self.sample_scheduler = DDIMScheduler.from_config(self.train_scheduler.config)
+        if not image_in_channels(self.config):  # Table 6.4 "CA": patch tokens of the frame, with positions
+            p, d = int(self.config["image_patch"]), int(self.config["text_dim"])
+            self.image_tokens = nn.Conv2d(3, d, p, stride=p)
+            self.image_positions = nn.Parameter(torch.zeros(1, (self.res // p) ** 2, d))
 
     @property
     def res(self) -> int:
@@ -76,7 +86,8 @@ class System2(nn.Module):
     def condition(self, images: torch.Tensor, prev_unit: torch.Tensor, text: torch.Tensor
                   ) -> tuple[torch.Tensor, torch.Tensor]:
         """([image in [−1, 1], previous flow] (B, 5, r, r), text (B, 1, D)); a condition switched off
-        (Table 6.4) is zeros."""
+        (Table 6.4) is zeros. With image_conditioning cross_attention: ([previous flow] (B, 2, r, r), [text, frame
+        patch tokens] (B, 1 + (r / patch)², D))."""
         if images.shape[-1] != self.res:
             images = F.interpolate(images, size=(self.res, self.res), mode="bilinear", antialias=True)
         images = images * 2 - 1
@@ -86,7 +97,10 @@ class System2(nn.Module):
             prev_unit = torch.zeros_like(prev_unit)
         if not self.config["use_language"]:
             text = torch.zeros_like(text)
-        return torch.cat([images, prev_unit], 1), text[:, None, :]
+        if image_in_channels(self.config):
+            return torch.cat([images, prev_unit], 1), text[:, None, :]
+        tokens = self.image_tokens(images).flatten(2).transpose(1, 2) + self.image_positions
+        return prev_unit, torch.cat([text[:, None, :], tokens], 1)
 
     def forward(self, noisy: torch.Tensor, timesteps: torch.Tensor, cond: torch.Tensor,
                 text: torch.Tensor) -> torch.Tensor:
@@ -145,6 +159,9 @@ class System2(nn.Module):
         (folder / CONFIG).write_text(json.dumps(self.config, indent=2, sort_keys=True) + "\n")
         self.unet.save_pretrained(folder / "unet", safe_serialization=True)
         self.train_scheduler.save_pretrained(folder / "scheduler")
+        if not image_in_channels(self.config):
+            save_file({k: v.detach().contiguous().cpu() for k, v in self.state_dict().items()
+                       if k.startswith("image_")}, str(folder / IMAGE_TOKENS))
 
     @classmethod
     def from_pretrained(cls, folder: str | Path) -> System2:
@@ -154,4 +171,14 @@ class System2(nn.Module):
         if not (folder / CONFIG).is_file() or not (folder / "unet").is_dir():
             raise ArtifactError(f"{folder}: no System 2 model ({CONFIG} and unet/); run `dvc repro langtomo`")
         unet = UNet2DConditionModel.from_pretrained(folder / "unet", low_cpu_mem_usage=False)  # no accelerate here
-        return cls(json.loads((folder / CONFIG).read_text()), unet)
+        model = cls(json.loads((folder / CONFIG).read_text()), unet)
+        if not image_in_channels(model.config):
+            if not (folder / IMAGE_TOKENS).is_file():
+                raise ArtifactError(f"{folder}: no {IMAGE_TOKENS} for its cross-attention image tokens; run "
+                                    "`dvc repro langtomo`")
+            state = load_file(str(folder / IMAGE_TOKENS))
+            if set(state) != {k for k in model.state_dict() if k.startswith("image_")}:
+                raise ArtifactError(f"{folder}/{IMAGE_TOKENS}: holds {sorted(state)}, not the image tokens' "
+                                    "weights; run `dvc repro langtomo`")
+            model.load_state_dict(state, strict=False)  # the UNet's weights came with it above
+        return model

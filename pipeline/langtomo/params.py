@@ -54,6 +54,12 @@ class System2Config(Section):
     use_image: bool = Field(True, description="Table 6.4 'Img': the current frame as a condition")
     use_language: bool = Field(True, description="Table 6.4 'Lang': the instruction embedding as a condition")
     use_prev_flow: bool = Field(True, description="Table 6.4 'Prev Flow': the previous motion as a condition")
+    # Table 6.4 "CA instead of concat": the frame as patch tokens beside the instruction in cross-attention, the
+    # UNet's input then [noisy flow, previous flow] (4 channels)
+    image_conditioning: Literal["concat", "cross_attention"] = Field(
+        "concat", description="how System 2 sees the frame: input channels, or cross-attention tokens")
+    image_patch: int = Field(4, ge=1, description="cross_attention: patch side of the frame's tokens at the UNet's "
+                             "resolution")
     pretrain: TrainConfig = Field(TrainConfig(steps=150, batch_size=16, lr=1e-3, weight_decay=0.0,
                                               schedule="cosine", warmup_steps=20, checkpoint_every=100,
                                               log_every=10), description="on the pretrain videos (0 steps: none)")
@@ -91,6 +97,9 @@ class LangToMoConfig(Section):
     system1: PolicyTrainConfig = PolicyTrainConfig()
     sys1_steps: int = Field(10, ge=1, description="System 1 control steps per System 2 call (§6.3): x_{i+j}, "
                             "j < this, is System 1's current frame")
+    # Table 6.4 "Sys-1 & 2 same freq": System 1 called once per System 2 call, decoding all sys1_steps actions
+    same_freq: bool = Field(False, description="also fit LTM-S's System 1 as a multi-action decoder on [x_i, ŷ] "
+                            "(models/langtomo/system1_same_freq, row ltm_s_same_freq)")
     bc: PolicyTrainConfig = PolicyTrainConfig()
     demo_counts: list[int] = Field([], description="also fit LTM-S's System 1 and BC-Scratch on N labelled demos "
                                    "per task for each N (rows ltm_s_n<N>, bc_scratch_n<N>: the scarce-label sweep)")

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from pipeline.data import metaworld as mw
+from pipeline.errors import ConfigError
 from pipeline.flow.exact import exact_flow
 from pipeline.langtomo.handcrafted import HandcraftedConfig, HandcraftedSystem1
 from pipeline.langtomo.modeling_policy import ActionRegressor, flow_tensor, frame_tensor, ltm_s_input
@@ -228,6 +229,35 @@ class LTMS:
         x = torch.cat([ltm_s_input(ep.history["x_i"], to_tensor(ep.rgb()), ep.history["y"]) for ep in eps])
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
             return self.model(x).float().numpy()
+
+
+class LTMSSameFreq:
+    """Table 6.4 "Sys-1 & 2 same freq": at each System 2 call, System 1 decodes the next `period` actions at once
+    from [x_i, x_i, ŷ] and plays them open loop until the next call."""
+
+    def __init__(self, model: ActionRegressor, source: Source, period: int, bf16: bool = False) -> None:
+        if model.config.get("actions", 1) != period:
+            raise ConfigError(f"ltm_s_same_freq: the model decodes {model.config.get('actions', 1)} actions a call, "
+                              f"langtomo.sys1_steps is {period}; rerun `dvc repro langtomo`")
+        self.model, self.source, self.period, self.bf16 = model, source, period, bf16
+
+    def reset(self, eps: list[Episode]) -> None:
+        pass
+
+    @torch.no_grad()
+    def act(self, eps: list[Episode]) -> np.ndarray:
+        for ep in eps:
+            if hasattr(self.source, "observe"):
+                self.source.observe(ep)
+        if eps[0].t % self.period == 0:
+            flows = self.source(eps)
+            x = torch.cat([ltm_s_input(to_tensor(ep.rgb()), to_tensor(ep.rgb()), flow_tensor(f)[None])
+                           for ep, f in zip(eps, flows, strict=True)])
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+                chunks = self.model(x).float().numpy().reshape(len(eps), self.period, 4)
+            for ep, flow, chunk in zip(eps, flows, chunks, strict=True):
+                ep.flow, ep.history["chunk"] = flow, chunk
+        return np.stack([ep.history["chunk"][ep.t % self.period] for ep in eps])
 
 
 class LTMH:

@@ -17,6 +17,7 @@ from pipeline.io import atomic_dir, check_replaceable
 from pipeline.langtomo.data import (
     DemoVideos,
     action_samples,
+    chunk_samples,
     motion_samples,
     policy_batch_fn,
     system2_batch_fn,
@@ -34,7 +35,7 @@ from pipeline.train.device import resolve_device, set_deterministic
 def system2_config(cfg: System2Config, prediction: str, text_dim: int) -> dict[str, Any]:
     return {"unet": cfg.unet.model_dump(mode="json"), "text_dim": text_dim, "prediction": prediction,
             "train_timesteps": cfg.train_timesteps, "ddim_steps": cfg.ddim_steps, "flow_norm": cfg.flow_norm,
-            "clip": cfg.clip,
+            "clip": cfg.clip, "image_conditioning": cfg.image_conditioning, "image_patch": cfg.image_patch,
             "use_image": cfg.use_image, "use_language": cfg.use_language, "use_prev_flow": cfg.use_prev_flow}
 
 
@@ -85,17 +86,21 @@ def flow_epe(model: System2, videos: DemoVideos, count: int, seed: int) -> dict[
 
 def train_policy(kind: str, cfg: PolicyTrainConfig, videos: DemoVideos, sys1_steps: int, text_dim: int, seed: int,
                  ckpt_dir: Path, live_dir: Path, device: str) -> tuple[ActionRegressor, dict]:
-    """LTM-S's System 1 (kind "ltm_s", 8 channels, no text) or BC-Scratch ("bc", 3 channels + instruction)."""
+    """LTM-S's System 1 (kind "ltm_s", 8 channels, no text), its multi-action decoder ("same_freq": all sys1_steps
+    actions from [x_i, x_i, ŷ]) or BC-Scratch ("bc", 3 channels + instruction)."""
     torch.manual_seed(seed)
     size = int(videos.rgb[0].shape[1])
-    model = ActionRegressor({"in_chans": 8 if kind == "ltm_s" else 3, "image_size": size,
-                             "text_dim": 0 if kind == "ltm_s" else text_dim, **cfg.vit.model_dump()})
-    samples = action_samples(videos, sys1_steps if kind == "ltm_s" else 1)
+    flow_input = kind in ("ltm_s", "same_freq")
+    model = ActionRegressor({"in_chans": 8 if flow_input else 3, "image_size": size,
+                             "text_dim": 0 if flow_input else text_dim, **cfg.vit.model_dump(),
+                             "actions": sys1_steps if kind == "same_freq" else 1})
+    samples = chunk_samples(videos, sys1_steps) if kind == "same_freq" else \
+        action_samples(videos, sys1_steps if kind == "ltm_s" else 1)
 
     def loss_fn(m: ActionRegressor, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         return {"loss": torch.nn.functional.mse_loss(m(b["x"], b["text"]), b["action"])}
 
-    result = fit(model, policy_batch_fn(videos, samples, kind, cfg), loss_fn, cfg.train, seed=seed,
+    result = fit(model, policy_batch_fn(videos, samples, kind, cfg, sys1_steps), loss_fn, cfg.train, seed=seed,
                  ckpt_dir=ckpt_dir / kind, live_dir=live_dir / kind, desc=kind,
                  fingerprint={"kind": kind, "policy": cfg.model_dump(mode="json"), "samples": len(samples),
                               "episodes": [e["episode_id"] for e in videos.episodes]}, device=device)
@@ -139,6 +144,9 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
                                                           seed, ckpt_dir, live, dev)
     models["bc"], training["bc_scratch"] = train_policy("bc", cfg.bc, bc_demos, cfg.sys1_steps, int(encoder.dim),
                                                         seed, ckpt_dir, live, dev)
+    if cfg.same_freq:  # Table 6.4 "Sys-1 & 2 same freq": the same demos and recipe as System 1
+        models["same_freq"], training["system1_same_freq"] = train_policy(
+            "same_freq", p1, labelled, cfg.sys1_steps, int(encoder.dim), seed, ckpt_dir, live, dev)
     for n in cfg.demo_counts:  # the scarce-label sweep: the same recipes on the first n demos of each task
         for kind, name, pcfg in (("ltm_s", "system1", p1), ("bc", "bc_scratch", cfg.bc)):
             few = DemoVideos.load(demos_dir, flow_dir, ("train",), encoder.encode, tasks=tasks,
@@ -154,6 +162,8 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
                 models[target].save_pretrained(tmp / f"system2_{target}")
         models["system1"].save_pretrained(tmp / "system1")
         models["bc"].save_pretrained(tmp / "bc_scratch")
+        if cfg.same_freq:
+            models["same_freq"].save_pretrained(tmp / "system1_same_freq")
         for n in cfg.demo_counts:
             models[f"system1_n{n}"].save_pretrained(tmp / f"system1_n{n}")
             models[f"bc_scratch_n{n}"].save_pretrained(tmp / f"bc_scratch_n{n}")
