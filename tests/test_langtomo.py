@@ -268,3 +268,23 @@ def test_a_row_whose_model_was_not_trained_is_refused_before_any_episode(tiny_st
         run_eval_metaworld(zero_shot, ["handle-press-v3"], [1000], 32, 5, "exact", tmp_path / "models",
                            tmp_path, tmp_path / "reports")
     assert not (tmp_path / "reports").exists()
+
+
+def test_the_report_compares_ltm_s_with_bc_scratch_at_each_n_and_against_zero_flow():
+    from pipeline.langtomo.metaworld_report import forecast_rows, metaworld_markdown, scarce_label_rows
+
+    def row(overall, tasks, cams):
+        return {"overall": overall, "episodes": 4, "tasks": tasks, "cameras": cams, "mean_steps": 100.0}
+
+    tasks = ["door-open-v3", "hammer-v3"]
+    m = {"protocol": {"tasks": tasks, "cameras": ["corner", "corner2"], "seeds": [1000], "max_steps": 500,
+                      "same_starts": True},
+         "policies": {"ltm_s_n3": row(0.5, {"door-open-v3": 1.0, "hammer-v3": 0.0}, {"corner": 1.0, "corner2": 0.0}),
+                      "bc_scratch_n3": row(0.25, {"door-open-v3": 0.5, "hammer-v3": 0.0},
+                                           {"corner": 0.5, "corner2": 0.0}),
+                      "ltm_s_n3_zero_flow": row(0.0, {"door-open-v3": 0.0, "hammer-v3": 0.0},
+                                                {"corner": 0.0, "corner2": 0.0})}}
+    assert scarce_label_rows(m) == [[3, "corner", 100.0, 50.0, 50.0], [3, "corner2", 0.0, 0.0, 0.0]]
+    assert forecast_rows(m) == [["ltm_s_n3", 50.0, 0.0, "", "door-open"]]
+    text = metaworld_markdown(m)
+    assert "## Scarce labels" in text and "## Does System 2's forecast matter?" in text

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from pipeline.langtomo.figures import sweep_points
 from pipeline.report import markdown_table
 
 SHORT = {"door-open-v3": "door-open", "door-close-v3": "door-close", "basketball-v3": "basketball",
@@ -23,6 +24,28 @@ THESIS_TABLE_6_1 = {
 }
 NAMES = {"expert": "expert (scripted, bound)", "random": "random (bound)", "bc_scratch": "BC-Scratch",
          "ltm_s": "LTM-S", "ltm_h": "LTM-H"}
+
+
+def scarce_label_rows(m: dict[str, Any]) -> list[list[Any]]:
+    """[N, camera, LTM-S %, BC-Scratch %, LTM-S − BC-Scratch points] of the `_n<N>` rows (System 2's motion)."""
+    points = sweep_points(m["policies"])
+    ltm, bc = dict(points.get("ltm_s", [])), dict(points.get("bc_scratch", []))
+    return [[n, c, 100 * ltm[n][c], 100 * bc[n][c], 100 * (ltm[n][c] - bc[n][c])]
+            for n in sorted(set(ltm) & set(bc)) for c in m["protocol"]["cameras"]]
+
+
+def forecast_rows(m: dict[str, Any]) -> list[list[Any]]:
+    """For each row with `_zero_flow` / `_oracle` siblings: [row, overall %, zero-flow %, oracle %, the tasks it
+    solves at least once where zero flow never does]."""
+    pol, out = m["policies"], []
+    for name, r in pol.items():
+        zero, oracle = pol.get(f"{name}_zero_flow"), pol.get(f"{name}_oracle")
+        if zero is None and oracle is None:
+            continue
+        wins = [SHORT.get(t, t) for t in m["protocol"]["tasks"] if zero and r["tasks"][t] > 0 and zero["tasks"][t] == 0]
+        out.append([name, 100 * r["overall"], "" if zero is None else 100 * zero["overall"],
+                    "" if oracle is None else 100 * oracle["overall"], ", ".join(wins) or "none"])
+    return out
 
 
 def metaworld_markdown(m: dict[str, Any]) -> str:
@@ -47,6 +70,17 @@ def metaworld_markdown(m: dict[str, Any]) -> str:
         markdown_table(thesis_headers, thesis),
         "## Per camera, and mean episode length\n",
         markdown_table(["policy", *p["cameras"], "mean steps"], cams),
+        *(["## Scarce labels: LTM-S against BC-Scratch fitted on N demos a task\n",
+           "Both fitted on the first N training demos of each task on the sweep's cameras (langtomo.sweep_cameras); "
+           "System 2 learned from every action-free video. Other cameras test viewpoint transfer. Figure: "
+           "`plots/metaworld/success_vs_demos.png`.\n",
+           markdown_table(["N", "camera", "LTM-S", "BC-Scratch", "LTM-S − BC (points)"], scarce)]
+          if (scarce := scarce_label_rows(m)) else []),
+        *(["## Does System 2's forecast matter?\n",
+           "The same System 1 fed System 2's forecast, no motion (`_zero_flow`) or the expert's own next frames "
+           "(`_oracle`): the gap to the oracle is System 2's, the gap to zero flow what its forecast adds.\n",
+           markdown_table(["row", "System 2 flow", "zero flow", "oracle flow", "tasks solved where zero flow never "
+                           "is"], forecast)] if (forecast := forecast_rows(m)) else []),
         "Tables 6.5 (human demonstrations) and 6.6 (iThor) are out of scope: neither data set exists here.\n",
         "Rollout videos with the flow System 1 follows drawn as arrows: `plots/metaworld/`.\n",
     ])
