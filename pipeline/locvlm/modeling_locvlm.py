@@ -1,0 +1,231 @@
+"""The V-LLM of LocVLM (§4.2.1): vision tower → adapter → causal LM, the visual tokens placed after BOS and before
+the prompt. Fixture scale: the `itp` image tower's patch tokens, a linear (B) or MLP (L) adapter and a small
+`transformers` Llama built from config; paper scale: a LLaVA-style checkpoint (`LlavaForConditionalGeneration`)
+from a local folder. Videos (§4.5.4): per-frame tokens pooled over time (N spatial tokens) and over space (n_f
+temporal tokens), concatenated, N + n_f tokens.
+
+A folder holds locvlm.json and either vision/ (ImageTower), adapter.safetensors, lm/ and tokenizer/ (fixture), or
+llava/ (a LLaVA checkpoint with its processor files)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from pipeline.errors import ArtifactError
+
+CONFIG = "locvlm.json"
+USER, ASSISTANT = "USER:", "ASSISTANT:"  # LLaVA v1's conversation roles
+IGNORE = -100
+
+
+def prompt_text(question: str) -> str:
+    """The text before the answer: `USER: <question> ASSISTANT:` (the answer follows after one space)."""
+    return f"{USER} {question} {ASSISTANT}"
+
+
+def adapter_module(kind: str, vision_width: int, lm_width: int) -> nn.Module:
+    """§4.2.1: a linear projection (LocVLM-B) or a two-layer GELU MLP (LocVLM-L, LLaVA-1.5's)."""
+    if kind == "linear":
+        return nn.Linear(vision_width, lm_width)
+    if kind == "mlp":
+        return nn.Sequential(nn.Linear(vision_width, lm_width), nn.GELU(), nn.Linear(lm_width, lm_width))
+    raise ArtifactError(f"unknown adapter {kind!r}; use linear or mlp")
+
+
+class TowerTokens(nn.Module):
+    """The itp ImageTower's patch tokens (B, N, width), CLS dropped: open_clip's VisionTransformer with
+    output_tokens."""
+
+    def __init__(self, tower: nn.Module) -> None:
+        super().__init__()
+        self.tower = tower
+        self.tower.visual.output_tokens = True
+
+    @property
+    def width(self) -> int:
+        return int(self.tower.visual.transformer.width)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        _, tokens = self.tower.visual(self.tower.prepare(images))
+        return tokens
+
+
+class LlavaTokens(nn.Module):
+    """A LLaVA checkpoint's vision tower: hidden states of `vision_feature_layer`, CLS dropped ("default")."""
+
+    def __init__(self, llava: nn.Module, image_processor: Any) -> None:
+        super().__init__()
+        self.vision = llava.model.vision_tower
+        self.layer = llava.config.vision_feature_layer
+        self.keep_cls = llava.config.vision_feature_select_strategy == "full"
+        size = image_processor.crop_size if getattr(image_processor, "crop_size", None) else image_processor.size
+        self.side = int(size["height"] if "height" in size else size["shortest_edge"])
+        self.register_buffer("mean", torch.tensor(image_processor.image_mean).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(image_processor.image_std).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        x = F.interpolate(images, size=(self.side, self.side), mode="bicubic", antialias=True, align_corners=False)
+        hidden = self.vision((x - self.mean) / self.std, output_hidden_states=True).hidden_states[self.layer]
+        return hidden if self.keep_cls else hidden[:, 1:]
+
+
+class LocVLM(nn.Module):
+    """images (B, 3, H, W) in [0, 1] or videos (B, T, 3, H, W) + text -> a causal LM's loss, likelihoods or
+    generations."""
+
+    def __init__(self, config: dict[str, Any], vision: nn.Module, adapter: nn.Module, lm: nn.Module,
+                 tokenizer: Any) -> None:
+        super().__init__()
+        self.config = dict(config)
+        self.vision, self.adapter, self.lm, self.tokenizer = vision, adapter, lm, tokenizer
+
+    # --- visual tokens --------------------------------------------------------------------------------------------
+
+    def visual_tokens(self, pixels: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> (B, N, d_lm); (B, T, 3, H, W) -> (B, N + T, d_lm), pooled before the adapter (§4.5.4)."""
+        if pixels.dim() == 4:
+            return self.adapter(self.vision(pixels))
+        b, t = pixels.shape[:2]
+        tokens = self.vision(pixels.flatten(0, 1)).unflatten(0, (b, t))  # (B, T, N, d)
+        return self.adapter(torch.cat([tokens.mean(1), tokens.mean(2)], 1))
+
+    # --- sequences ------------------------------------------------------------------------------------------------
+
+    def sequences(self, visual: torch.Tensor, questions: Sequence[str], answers: Sequence[str] | None = None
+                  ) -> dict[str, torch.Tensor]:
+        """inputs_embeds [BOS, visual, prompt (, answer, EOS)], attention mask and labels (the answer's tokens and
+        EOS only), right-padded. The answer's tokens are found by character offsets in the tokenised whole text, so
+        a word that tokenises differently after the prompt is labelled as it is actually tokenised."""
+        tok, embed = self.tokenizer, self.lm.get_input_embeddings()
+        rows, labels = [], []
+        for i, q in enumerate(questions):
+            head = prompt_text(q)
+            text = head if answers is None else f"{head} {answers[i]}"
+            enc = tok(text, add_special_tokens=False, return_offsets_mapping=True)
+            ids = enc["input_ids"] + ([] if answers is None else [tok.eos_token_id])
+            lab = [IGNORE if answers is None or start < len(head) else t
+                   for t, (start, _) in zip(enc["input_ids"], enc["offset_mapping"], strict=True)]
+            rows.append(ids)
+            labels.append(lab + ([] if answers is None else [tok.eos_token_id]))
+        n_vis, width = visual.shape[1], max(map(len, rows))
+        device = visual.device
+        ids = torch.full((len(rows), width), tok.pad_token_id, dtype=torch.long, device=device)
+        lab = torch.full((len(rows), 1 + n_vis + width), IGNORE, dtype=torch.long, device=device)
+        mask = torch.zeros(len(rows), 1 + n_vis + width, dtype=torch.long, device=device)
+        for i, (r, la) in enumerate(zip(rows, labels, strict=True)):
+            ids[i, :len(r)] = torch.tensor(r)
+            lab[i, 1 + n_vis:1 + n_vis + len(la)] = torch.tensor(la)
+            mask[i, :1 + n_vis + len(r)] = 1
+        bos = embed(torch.full((len(rows), 1), tok.bos_token_id, dtype=torch.long, device=device))
+        return {"inputs_embeds": torch.cat([bos, visual.to(bos.dtype), embed(ids)], 1), "attention_mask": mask,
+                "labels": lab}
+
+    def loss(self, pixels: torch.Tensor, questions: Sequence[str], answers: Sequence[str]) -> torch.Tensor:
+        """Next-token cross-entropy over the answers' tokens (teacher forcing)."""
+        seq = self.sequences(self.visual_tokens(pixels), questions, answers)
+        return self.lm(**seq).loss
+
+    @torch.no_grad()
+    def candidate_nll(self, pixels: torch.Tensor, question: str, candidates: Sequence[str]) -> torch.Tensor:
+        """Mean cross-entropy of each candidate answer's tokens after the prompt (M,) — lower is likelier (the
+        likelihood scoring of §5.2 / MVU, one batched pass)."""
+        visual = self.visual_tokens(pixels[:1]).expand(len(candidates), -1, -1)
+        seq = self.sequences(visual, [question] * len(candidates), list(candidates))
+        logits = self.lm(inputs_embeds=seq["inputs_embeds"], attention_mask=seq["attention_mask"]).logits
+        targets = seq["labels"][:, 1:]
+        nll = F.cross_entropy(logits[:, :-1].transpose(1, 2).float(), targets, ignore_index=IGNORE,
+                              reduction="none")
+        keep = (targets != IGNORE).float()
+        return (nll * keep).sum(1) / keep.sum(1)
+
+    @torch.no_grad()
+    def generate(self, pixels: torch.Tensor, questions: Sequence[str], max_new_tokens: int = 32,
+                 temperature: float = 0.0, seed: int = 0) -> list[str]:
+        """Answers, greedy at temperature 0, else sampled with torch's generator seeded by `seed` (reproducible)."""
+        visual = self.visual_tokens(pixels)
+        seq = [self.sequences(visual[i:i + 1], [q]) for i, q in enumerate(questions)]
+        width = max(s["inputs_embeds"].shape[1] for s in seq)
+        embeds, masks = [], []
+        for s in seq:  # left padding: every prompt ends where generation starts
+            pad = width - s["inputs_embeds"].shape[1]
+            embeds.append(F.pad(s["inputs_embeds"], (0, 0, pad, 0)))
+            masks.append(F.pad(s["attention_mask"], (pad, 0)))
+        torch.manual_seed(seed)
+        out = self.lm.generate(inputs_embeds=torch.cat(embeds), attention_mask=torch.cat(masks),
+                               max_new_tokens=max_new_tokens, do_sample=temperature > 0,
+                               temperature=temperature if temperature > 0 else None, top_p=None, top_k=None,
+                               pad_token_id=self.tokenizer.pad_token_id, eos_token_id=self.tokenizer.eos_token_id)
+        return [t.strip() for t in self.tokenizer.batch_decode(out, skip_special_tokens=True)]
+
+    # --- folders --------------------------------------------------------------------------------------------------
+
+    @classmethod
+    def build(cls, tower: nn.Module, tokenizer: Any, adapter: str, lm: dict[str, Any]) -> LocVLM:
+        """The fixture model: an itp tower, a fresh adapter and a Llama from `lm` (LlamaConfig fields)."""
+        from transformers import LlamaConfig, LlamaForCausalLM
+
+        vision = TowerTokens(tower)
+        cfg = LlamaConfig(**lm, vocab_size=len(tokenizer), bos_token_id=tokenizer.bos_token_id,
+                          eos_token_id=tokenizer.eos_token_id, pad_token_id=tokenizer.pad_token_id)
+        model = LlamaForCausalLM(cfg)
+        config = {"kind": "fixture", "adapter": adapter, "vision_width": vision.width, "lm": lm}
+        return cls(config, vision, adapter_module(adapter, vision.width, cfg.hidden_size), model, tokenizer)
+
+    @classmethod
+    def from_llava(cls, folder: str | Path) -> LocVLM:
+        """The paper preset: a LLaVA-style checkpoint (LlavaForConditionalGeneration + its processor) from a local
+        folder; its projector is the adapter, its language model the LM."""
+        from transformers import AutoProcessor, LlavaForConditionalGeneration
+
+        folder = Path(folder)
+        if not (folder / "config.json").is_file():
+            raise ArtifactError(f"{folder}: no LLaVA checkpoint (config.json); put a LLaVA-1.5 folder there "
+                                "(weights are never downloaded at run time)")
+        llava = LlavaForConditionalGeneration.from_pretrained(folder)
+        processor = AutoProcessor.from_pretrained(folder)
+        config = {"kind": "llava", "adapter": "llava", "source": str(folder)}
+        model = cls(config, LlavaTokens(llava, processor.image_processor), llava.model.multi_modal_projector, llava,
+                    processor.tokenizer)
+        model.processor = processor  # saved with the checkpoint
+        return model.eval()
+
+    def save_pretrained(self, folder: str | Path) -> None:
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / CONFIG).write_text(json.dumps(self.config, indent=2, sort_keys=True) + "\n")
+        if self.config["kind"] == "llava":
+            self.lm.save_pretrained(folder / "llava")
+            self.processor.save_pretrained(folder / "llava")
+            return
+        self.vision.tower.save_pretrained(folder / "vision")
+        save_file({k: v.detach().contiguous().cpu() for k, v in self.adapter.state_dict().items()},
+                  str(folder / "adapter.safetensors"))
+        self.lm.save_pretrained(folder / "lm")
+        self.tokenizer.save_pretrained(folder / "tokenizer")
+
+    @classmethod
+    def from_pretrained(cls, folder: str | Path) -> LocVLM:
+        from transformers import LlamaForCausalLM
+
+        from pipeline.itp.modeling_itp import ImageTower
+        from pipeline.locvlm.tokenizer import load_tokenizer
+
+        folder = Path(folder)
+        if not (folder / CONFIG).is_file():
+            raise ArtifactError(f"{folder}: no LocVLM model ({CONFIG}); run `dvc repro locvlm`")
+        config = json.loads((folder / CONFIG).read_text())
+        if config["kind"] == "llava":
+            return cls.from_llava(folder / "llava")
+        vision = TowerTokens(ImageTower.from_pretrained(folder / "vision"))
+        lm = LlamaForCausalLM.from_pretrained(folder / "lm")
+        adapter = adapter_module(config["adapter"], config["vision_width"], lm.config.hidden_size)
+        adapter.load_state_dict(load_file(str(folder / "adapter.safetensors")))
+        return cls(config, vision, adapter, lm, load_tokenizer(folder / "tokenizer")).eval()

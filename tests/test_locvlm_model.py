@@ -1,0 +1,97 @@
+"""LocVLM's V-LLM: the digit-splitting tokenizer, the fixture model (itp tower → adapter → Llama) with its answer
+labels, likelihoods, video pooling, seeded generation and folder round trip, and the paper preset built from a
+tiny random LLaVA folder."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from pipeline.errors import ArtifactError
+from pipeline.itp.modeling_itp import ImageTower
+from pipeline.locvlm.modeling_locvlm import IGNORE, LocVLM
+from pipeline.locvlm.templates import LOC_QUESTIONS, LOCPRED_TARGET, REPR
+from pipeline.locvlm.tokenizer import train_tokenizer
+
+CORPUS = [LOC_QUESTIONS[0].format(category=c, repr=REPR["box"]) + " " + LOCPRED_TARGET.format(loc=f"[{i}, 52, 13, 63]")
+          for i, c in enumerate(["red circle", "blue star", "green heart"] * 5)] + ["There is a red circle."]
+LM = {"hidden_size": 32, "intermediate_size": 64, "num_hidden_layers": 1, "num_attention_heads": 2,
+      "num_key_value_heads": 2, "max_position_embeddings": 256}
+
+
+@pytest.fixture(scope="module")
+def tokenizer():
+    return train_tokenizer(CORPUS, 300)
+
+
+def tiny_model(tokenizer, adapter: str = "linear") -> LocVLM:
+    torch.manual_seed(0)
+    tower = ImageTower({"kind": "vit", "image_size": 32, "patch_size": 8, "width": 16, "layers": 1, "heads": 2,
+                        "mlp_ratio": 2.0, "embed_dim": 24, "text": "minilm"})
+    return LocVLM.build(tower, tokenizer, adapter, LM)
+
+
+def test_the_tokenizer_splits_every_digit(tokenizer):
+    tokens = tokenizer.tokenize("[4, 52, 13, 63]")
+    assert [t for t in tokens if any(ch.isdigit() for ch in t)] == ["4", "5", "2", "1", "3", "6", "3"]
+    assert tokenizer("a")["input_ids"][0] == tokenizer.bos_token_id
+
+
+def test_only_the_answer_and_eos_are_labelled(tokenizer):
+    model = tiny_model(tokenizer)
+    visual = model.visual_tokens(torch.rand(2, 3, 32, 32))
+    assert visual.shape == (2, 16, 32)  # (32 / 8)² patch tokens at the LM's width
+    seq = model.sequences(visual, ["Where is it?", "Where?"], ["It is located at [1, 2, 3, 4]", "No"])
+    for i, answer in enumerate(["It is located at [1, 2, 3, 4]", "No"]):
+        labelled = seq["labels"][i][seq["labels"][i] != IGNORE].tolist()
+        assert labelled[-1] == tokenizer.eos_token_id
+        assert tokenizer.decode(labelled[:-1]).strip() == answer
+    assert seq["inputs_embeds"].shape[:2] == seq["attention_mask"].shape == seq["labels"].shape
+    assert model.loss(torch.rand(2, 3, 32, 32), ["Where is it?", "Where?"], ["[1, 2, 3, 4]", "No"]).item() > 0
+
+
+def test_likelihoods_video_pooling_seeded_generation_and_a_folder_round_trip(tokenizer, tmp_path):
+    model = tiny_model(tokenizer, "mlp").eval()
+    image = torch.rand(1, 3, 32, 32)
+    nll = model.candidate_nll(image, "What is it?", ["a red circle", "a blue star", "a green heart"])
+    assert nll.shape == (3,) and torch.isfinite(nll).all()
+    assert model.visual_tokens(torch.rand(2, 4, 3, 32, 32)).shape == (2, 16 + 4, 32)  # N spatial + n_f temporal
+    a = model.generate(image, ["Where is the red circle?"], max_new_tokens=6, temperature=0.2, seed=3)
+    assert a == model.generate(image, ["Where is the red circle?"], max_new_tokens=6, temperature=0.2, seed=3)
+    model.save_pretrained(tmp_path / "m")
+    again = LocVLM.from_pretrained(tmp_path / "m")
+    assert torch.allclose(again.candidate_nll(image, "What is it?", ["a red circle", "a blue star", "a green heart"]),
+                          nll, atol=1e-5)
+    assert again.generate(image, ["Where is the red circle?"], max_new_tokens=6, temperature=0.2, seed=3) == a
+    with pytest.raises(ArtifactError, match="no LocVLM model"):
+        LocVLM.from_pretrained(tmp_path / "nothing")
+
+
+def test_the_paper_preset_builds_from_a_tiny_random_llava_folder(tmp_path):
+    from transformers import (
+        CLIPImageProcessor,
+        CLIPVisionConfig,
+        LlamaConfig,
+        LlavaConfig,
+        LlavaForConditionalGeneration,
+        LlavaProcessor,
+    )
+
+    tokenizer = train_tokenizer(CORPUS, 300)  # its own: LLaVA's processor adds the <image> token
+    tokenizer.add_special_tokens({"additional_special_tokens": ["<image>"]})
+    cfg = LlavaConfig(vision_config=CLIPVisionConfig(hidden_size=16, intermediate_size=32, num_hidden_layers=2,
+                                                     num_attention_heads=2, image_size=32, patch_size=8),
+                      text_config=LlamaConfig(vocab_size=len(tokenizer), **LM), image_token_index=len(tokenizer) - 1)
+    torch.manual_seed(0)
+    LlavaForConditionalGeneration(cfg).save_pretrained(tmp_path / "llava")
+    images = CLIPImageProcessor(size={"shortest_edge": 32}, crop_size={"height": 32, "width": 32})
+    LlavaProcessor(image_processor=images, tokenizer=tokenizer, patch_size=8,
+                   vision_feature_select_strategy="default").save_pretrained(tmp_path / "llava")
+    model = LocVLM.from_llava(tmp_path / "llava")
+    assert model.visual_tokens(torch.rand(1, 3, 48, 48)).shape == (1, 16, 32)  # CLS dropped, projected
+    assert model.loss(torch.rand(1, 3, 32, 32), ["Where?"], ["[1, 2, 3, 4]"]).item() > 0
+    assert len(model.generate(torch.rand(1, 3, 32, 32), ["Where?"], max_new_tokens=3)) == 1
+    model.save_pretrained(tmp_path / "saved")
+    assert LocVLM.from_pretrained(tmp_path / "saved").config["kind"] == "llava"
+    with pytest.raises(ArtifactError, match="no LLaVA checkpoint"):
+        LocVLM.from_llava(tmp_path / "missing")
