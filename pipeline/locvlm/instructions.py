@@ -1,0 +1,172 @@
+"""LocVLM's instruction data from the boxes stage's tables (§4.2.3, §4.5.2): LocPred for objects present once,
+NegPred for absent categories with the same five questions, RevLoc, and the evaluation items of §4.3 — POPE-style
+presence questions under random / popular / adversarial negatives, and the spatial-reasoning triplets of §4.5.5."""
+
+from __future__ import annotations
+
+import random
+from collections import Counter, defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from pipeline.locvlm.codecs import encode_box, encode_point
+from pipeline.locvlm.templates import locpred, negpred, revloc, spatial_direct, spatial_in_context
+
+POPE_QUESTION = "Is there a {category} in the image?"  # POPE's question (Li et al., 2023)
+
+
+@dataclass(frozen=True)
+class Sample:
+    video_id: str
+    frame: int
+    task: str  # locpred | negpred | revloc
+    question: str
+    answer: str
+    box: tuple[float, float, float, float] | None = None  # the object's, for LocPred IoU
+
+
+def location_text(box: Sequence[float], width: int, height: int, codec: str, form: str, bins: int) -> str:
+    """A box, or its centre (the point form of §4.5.1), as the codec's text."""
+    if form == "point":
+        return encode_point(((box[0] + box[2]) / 2, (box[1] + box[3]) / 2), width, height, codec, bins)
+    return encode_box(box, width, height, codec, bins)
+
+
+def frame_boxes(rows: Iterable[dict[str, Any]]) -> dict[tuple[str, int], list[dict[str, Any]]]:
+    out: dict[tuple[str, int], list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        out[(r["video_id"], r["frame"])].append(r)
+    return out
+
+
+def localisation_samples(videos: Sequence[dict[str, Any]], boxes: dict[tuple[str, int], list[dict[str, Any]]],
+                         codec: str, form: str, bins: int, rng: random.Random, negatives: int = 1,
+                         revloc_on: bool = True) -> list[Sample]:
+    """Per annotated frame: LocPred and RevLoc for each category boxed exactly once on it (§4.2: single-instance
+    only, as the thesis filters COCO), NegPred for `negatives` categories drawn from the video's absent ones."""
+    out = []
+    for v in videos:
+        for f in v["frames"]:
+            rows = boxes.get((v["video_id"], f), [])
+            counts = Counter(r["category"] for r in rows)
+            for r in sorted(rows, key=lambda r: r["category"]):
+                if counts[r["category"]] != 1:
+                    continue
+                box = (r["x1"], r["y1"], r["x2"], r["y2"])
+                loc = location_text(box, v["width"], v["height"], codec, form, bins)
+                q, a = locpred(r["category"], loc, form, rng)
+                out.append(Sample(v["video_id"], f, "locpred", q, a, box))
+                if revloc_on:
+                    q, a = revloc(r["category"], loc, rng)
+                    out.append(Sample(v["video_id"], f, "revloc", q, a, box))
+            for category in rng.sample(list(v["absent"]), min(negatives, len(v["absent"]))):
+                q, a = negpred(category, form, rng)
+                out.append(Sample(v["video_id"], f, "negpred", q, a))
+    return out
+
+
+def pope_items(videos: Sequence[dict[str, Any]], boxes: dict[tuple[str, int], list[dict[str, Any]]],
+               setting: str, rng: random.Random, cooccur: dict[str, Counter] | None = None,
+               per_frame: int = 1) -> list[tuple[str, int, str, str]]:
+    """(video_id, frame, question, "yes" | "no"): per annotated frame `per_frame` present objects and as many
+    absent ones — drawn uniformly ("random"), the most frequent absent objects of the corpus ("popular"), or those
+    most often seen with the frame's objects ("adversarial", from `cooccur`), POPE's three settings."""
+    frequency = Counter(r["category"] for rows in boxes.values() for r in rows)
+    out = []
+    for v in videos:
+        for f in v["frames"]:
+            present = sorted({r["category"] for r in boxes.get((v["video_id"], f), [])})
+            absent = list(v["absent"])
+            if not present or not absent:
+                continue
+            if setting == "random":
+                negatives = rng.sample(absent, min(per_frame, len(absent)))
+            elif setting == "popular":
+                negatives = sorted(absent, key=lambda c: (-frequency[c], c))[:per_frame]
+            elif setting == "adversarial":
+                score = Counter()
+                for p in present:
+                    score.update((cooccur or {}).get(p, Counter()))
+                negatives = sorted(absent, key=lambda c: (-score[c], -frequency[c], c))[:per_frame]
+            else:
+                raise ValueError(f"unknown POPE setting {setting!r}; use random, popular or adversarial")
+            for c in rng.sample(present, min(per_frame, len(present))):
+                out.append((v["video_id"], f, POPE_QUESTION.format(category=c), "yes"))
+            out += [(v["video_id"], f, POPE_QUESTION.format(category=c), "no") for c in negatives]
+    return out
+
+
+def cooccurrence(boxes: dict[tuple[str, int], list[dict[str, Any]]]) -> dict[str, Counter]:
+    """How often each pair of categories is boxed on the same frame (POPE's adversarial negatives)."""
+    out: dict[str, Counter] = defaultdict(Counter)
+    for rows in boxes.values():
+        cats = sorted({r["category"] for r in rows})
+        for a in cats:
+            out[a].update(c for c in cats if c != a)
+    return out
+
+
+def pope_metrics(answers: Sequence[str], truth: Sequence[str]) -> dict[str, float]:
+    """POPE's accuracy, precision, recall, F1 and yes-ratio; an answer counts as "yes" when it starts with yes."""
+    said = ["yes" if a.strip().lower().startswith("yes") else "no" for a in answers]
+    tp = sum(s == t == "yes" for s, t in zip(said, truth, strict=True))
+    fp = sum(s == "yes" and t == "no" for s, t in zip(said, truth, strict=True))
+    fn = sum(s == "no" and t == "yes" for s, t in zip(said, truth, strict=True))
+    precision, recall = tp / max(tp + fp, 1), tp / max(tp + fn, 1)
+    return {"accuracy": sum(s == t for s, t in zip(said, truth, strict=True)) / max(len(truth), 1),
+            "precision": precision, "recall": recall,
+            "f1": 2 * precision * recall / max(precision + recall, 1e-12), "yes_ratio": said.count("yes") / max(
+                len(said), 1)}
+
+
+@dataclass(frozen=True)
+class SpatialItem:
+    video_id: str
+    frame: int
+    prompt: str
+    target: str  # the keyword a correct answer contains: left | right (or above | below)
+    in_context: bool
+
+
+def spatial_items(videos: Sequence[dict[str, Any]], boxes: dict[tuple[str, int], list[dict[str, Any]]],
+                  axis: str = "x", centre_band: float = 0.2) -> list[SpatialItem]:
+    """§4.5.5 on annotated frames with exactly three distinct single-instance objects, every centre outside the
+    central `centre_band` of the frame along `axis`, and the objects on both sides: a direct question per
+    opposite-side pair and one in-context question per frame. The target of "Which side of A is B located?"
+    is the side B is on relative to A; in context, the examples' convention (the answer names the side of the
+    question's first object) is kept: the query "Which side of obj_3 is obj_1 located?" is answered with the side
+    of obj_3, which is obj_2's side."""
+    lo_word, hi_word = ("left", "right") if axis == "x" else ("above", "below")
+    out = []
+    for v in videos:
+        size = v["width"] if axis == "x" else v["height"]
+        for f in v["frames"]:
+            rows = boxes.get((v["video_id"], f), [])
+            counts = Counter(r["category"] for r in rows)
+            if len(rows) != 3 or any(n != 1 for n in counts.values()):
+                continue
+            centre = {r["category"]: ((r["x1"] + r["x2"]) / 2 if axis == "x" else (r["y1"] + r["y2"]) / 2)
+                      for r in rows}
+            if any(abs(c / size - 0.5) < centre_band / 2 for c in centre.values()):
+                continue
+            side = {k: lo_word if c < size / 2 else hi_word for k, c in centre.items()}
+            if len(set(side.values())) < 2:
+                continue
+            names = sorted(centre)
+            for a in names:
+                for b in names:
+                    if a != b and side[a] != side[b]:
+                        out.append(SpatialItem(v["video_id"], f, spatial_direct(a, b), side[b], False))
+            obj1 = next(n for n in names if list(side.values()).count(side[n]) == 1)  # alone on its side
+            obj2, obj3 = [n for n in names if n != obj1]
+            out.append(SpatialItem(v["video_id"], f, spatial_in_context(obj1, obj2, obj3, side[obj1]),
+                                   side[obj2], True))
+    return out
+
+
+def keyword_correct(answer: str, target: str) -> bool:
+    """§4.5.5: correct when the target keyword is in the answer and the opposite one is not."""
+    words = set(answer.lower().replace(".", " ").replace(",", " ").split())
+    opposite = {"left": "right", "right": "left", "above": "below", "below": "above"}[target]
+    return target in words and opposite not in words

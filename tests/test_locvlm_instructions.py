@@ -1,0 +1,117 @@
+"""LocVLM's instruction data and evaluation items: the templates rendered against the thesis's text, LocPred only
+for single-instance objects, NegPred from absent categories, POPE's three negative settings and metrics by hand,
+and the spatial-reasoning triplets of §4.5.5."""
+
+from __future__ import annotations
+
+import random
+from collections import Counter
+
+import pytest
+
+from pipeline.locvlm.codecs import decode_box
+from pipeline.locvlm.instructions import (
+    cooccurrence,
+    frame_boxes,
+    keyword_correct,
+    localisation_samples,
+    pope_items,
+    pope_metrics,
+    spatial_items,
+)
+from pipeline.locvlm.templates import (
+    LOC_QUESTIONS,
+    PSEUDO_CAPTION_PROMPT,
+    REVLOC_QUESTIONS,
+    locpred,
+    negpred,
+    revloc,
+    spatial_in_context,
+)
+
+
+def test_every_template_renders_as_the_thesis_writes_it():
+    rng = random.Random(0)
+    seen = {locpred("dog", "[4, 52, 13, 63]", "box", rng)[0] for _ in range(200)}
+    assert seen == {
+        "Where is the object described dog located in image in terms of (x1,y1,x2,y2) bbox?",
+        "What is the location of object described dog in terms of (x1,y1,x2,y2) bbox?",
+        "Localize the object described dog in terms of (x1,y1,x2,y2) bbox?",
+        "Provide a (x1,y1,x2,y2) bbox for the the object described dog?",
+        "Generate a (x1,y1,x2,y2) bbox for the the object described dog?"}
+    assert locpred("dog", "[9, 58]", "point", rng)[1] == "It is located at [9, 58]"
+    assert "(cx,cy) point" in locpred("dog", "[9, 58]", "point", rng)[0]
+    q, a = negpred("cat", "box", rng)
+    assert q in {t.format(category="cat", repr="(x1,y1,x2,y2) bbox") for t in LOC_QUESTIONS}
+    assert a == "There is no such object in the image"
+    assert {revloc("dog", "[1, 2, 3, 4]", rng)[0] for _ in range(100)} == {
+        "Describe the object located at [1, 2, 3, 4]?", "Provide a caption for object at [1, 2, 3, 4]?",
+        "What is at location [1, 2, 3, 4] in image?"}
+    assert revloc("dog", "[1, 2, 3, 4]", rng)[1] == "There is a dog."
+    assert len(REVLOC_QUESTIONS) == 3
+    assert PSEUDO_CAPTION_PROMPT.format(category="dog") == (
+        "Describe the dog in this image using one short sentence, referring to its visual features and spatial "
+        "position relative to other objects in image.")
+    assert spatial_in_context("cup", "dog", "cat", "left") == (
+        "Q: Which side of cup is dog located? A: The cup is located to the left of dog. "
+        "Q: Which side of dog is cup located? A: The dog is located to the right of cup. "
+        "Q: Which side of cat is cup located?")
+
+
+def _box(video, frame, category, x1, y1, x2, y2):
+    return {"video_id": video, "frame": frame, "category": category, "x1": x1, "y1": y1, "x2": x2, "y2": y2}
+
+
+VIDEOS = [{"video_id": "v0", "width": 64, "height": 64, "frames": [0], "present": ["red circle", "blue star"],
+           "absent": ["green heart", "yellow cross"]},
+          {"video_id": "v1", "width": 64, "height": 64, "frames": [0], "present": ["red circle", "green heart"],
+           "absent": ["blue star", "yellow cross"]}]
+ROWS = [_box("v0", 0, "red circle", 2, 2, 10, 10), _box("v0", 0, "blue star", 40, 40, 50, 50),
+        _box("v0", 0, "blue star", 52, 2, 60, 8),  # a second star: not single-instance, no LocPred for it
+        _box("v1", 0, "red circle", 2, 30, 10, 38), _box("v1", 0, "green heart", 50, 30, 60, 40)]
+
+
+def test_localisation_samples_keep_single_instance_objects_and_parse_back():
+    samples = localisation_samples(VIDEOS, frame_boxes(ROWS), "ivb", "box", 224, random.Random(0))
+    tasks = Counter((s.video_id, s.task) for s in samples)
+    assert tasks == {("v0", "locpred"): 1, ("v0", "revloc"): 1, ("v0", "negpred"): 1, ("v1", "locpred"): 2,
+                     ("v1", "revloc"): 2, ("v1", "negpred"): 1}
+    for s in samples:
+        if s.task == "locpred":
+            got = decode_box(s.answer, 64, 64, "ivb")
+            assert max(abs(g - b) for g, b in zip(got, s.box, strict=True)) <= 64 / 224 / 2 + 1e-9
+        if s.task == "negpred":
+            assert "star" not in s.question or s.video_id == "v1"  # negatives come from the absent list
+
+
+def test_pope_settings_and_metrics_by_hand():
+    boxes = frame_boxes(ROWS)
+    co = cooccurrence(boxes)
+    assert co["red circle"] == Counter({"blue star": 1, "green heart": 1})
+    rng = random.Random(0)
+    for setting in ("random", "popular", "adversarial"):
+        items = pope_items(VIDEOS, boxes, setting, rng, co)
+        assert [a for *_, a in items].count("yes") == [a for *_, a in items].count("no") == 2
+    popular = pope_items(VIDEOS, boxes, "popular", rng, co)
+    assert ("v1", 0, "Is there a blue star in the image?", "no") in popular  # the corpus's most frequent absent
+    m = pope_metrics(["Yes, there is.", "no", "yes", "No."], ["yes", "yes", "no", "no"])
+    assert m == {"accuracy": 0.5, "precision": 0.5, "recall": 0.5, "f1": 0.5, "yes_ratio": 0.5}
+    with pytest.raises(ValueError, match="unknown POPE setting"):
+        pope_items(VIDEOS, boxes, "hard", rng)
+
+
+def test_spatial_triplets_follow_the_thesis_rules():
+    rows = [_box("v", 0, "red circle", 2, 2, 10, 10), _box("v", 0, "blue star", 44, 40, 52, 48),
+            _box("v", 0, "green heart", 50, 2, 60, 12)]
+    video = [{"video_id": "v", "width": 64, "height": 64, "frames": [0]}]
+    items = spatial_items(video, frame_boxes(rows))
+    direct = {i.prompt: i.target for i in items if not i.in_context}
+    assert direct["Which side of red circle is blue star located?"] == "right"
+    assert direct["Which side of green heart is red circle located?"] == "left"
+    assert len(direct) == 4  # the two opposite-side pairs, both ways
+    (icl,) = [i for i in items if i.in_context]
+    assert icl.prompt.startswith("Q: Which side of red circle is blue star located? A: The red circle is located "
+                                 "to the left of blue star.") and icl.target == "right"
+    central = rows[:2] + [_box("v", 0, "green heart", 28, 2, 36, 12)]  # a centre in the central 20 %
+    assert spatial_items(video, frame_boxes(central)) == []
+    assert keyword_correct("It is to the left.", "left") and not keyword_correct("left or right", "left")
