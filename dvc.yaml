@@ -246,6 +246,47 @@ stages:
     metrics:
       - reports/lss.json:
           cache: false
+  locvlm:
+    cmd: python -m pipeline locvlm
+    deps:
+      - pipeline/__init__.py
+      - pipeline/__main__.py
+      - pipeline/commands/__init__.py
+      - pipeline/commands/locvlm.py
+      - pipeline/config.py
+      - pipeline/errors.py
+      - pipeline/boxes
+      - pipeline/data/__init__.py
+      - pipeline/data/world.py
+      - pipeline/data/world_params.py
+      - pipeline/data/world_qa.py
+      - pipeline/io
+      - pipeline/itp/__init__.py
+      - pipeline/itp/data.py
+      - pipeline/itp/modeling_itp.py
+      - pipeline/locvlm
+      - pipeline/report
+      - pipeline/train
+      - data/world
+      - data/boxes
+      - models/itp
+    params:
+      - seed
+      - device
+      - deterministic
+      - locvlm
+    outs:
+      - models/locvlm
+      - reports/locvlm.md:
+          cache: false
+      - reports/plots/locvlm:  # examples.png: LocPred answers drawn on held-out frames
+          cache: false
+      - reports/train/locvlm:  # one dvclive folder of losses per training phase and arm
+          cache: false
+    metrics:
+      - reports/locvlm.json:
+          cache: false
+
   langtomo:
     cmd: python -m pipeline langtomo
     deps:

@@ -118,6 +118,27 @@ lss:
          plus_words, plus_sentences, transductive]
   eval: {frames: 4, crops: 3, crop_fraction: 0.875, probe_steps: 300, probe_lr: 0.001}
 
+locvlm:
+  codec: ivb                  # nfp | ivb | diga (§4.5.1, Table 4.1)
+  bins: 224                   # B 224, L 336
+  form: box                   # box | point (Table 4.10)
+  adapter: linear             # B: linear, L: mlp
+  vocab_size: 512
+  lm: {hidden_size: 96, intermediate_size: 192, num_hidden_layers: 2, num_attention_heads: 4, num_key_value_heads: 4,
+       max_position_embeddings: 256}
+  lm_pretrain: {steps: 300, batch_size: 16, lr: 0.002, weight_decay: 0.0, schedule: cosine, warmup_steps: 30,
+                checkpoint_every: 100, log_every: 10}
+  stage1: {steps: 150, batch_size: 16, lr: 0.002, weight_decay: 0.0, schedule: cosine, warmup_steps: 15,
+           checkpoint_every: 100, log_every: 10}
+  stage2: {steps: 400, batch_size: 16, lr: 0.001, weight_decay: 0.0, schedule: cosine, warmup_steps: 120,
+           checkpoint_every: 100, log_every: 10}
+  objectives: [locpred, negpred, revloc]
+  negatives: 1
+  eval_frames: 2
+  max_new_tokens: 24
+  temperature: 0.2
+  pretrained: ""              # paper: a local LLaVA checkpoint folder
+
 langtomo:
   system2:
     unet: {resolution: 32, block_out_channels: [16, 32], layers_per_block: 1, attention_head_dim: 8,

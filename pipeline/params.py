@@ -14,6 +14,7 @@ from pipeline.flow.params import FlowConfig
 from pipeline.itp.params import ITPConfig
 from pipeline.langtomo.eval_params import EvalMetaWorldConfig
 from pipeline.langtomo.params import LangToMoConfig
+from pipeline.locvlm.params import LocVLMConfig
 from pipeline.lss.params import LSSConfig
 
 
@@ -28,6 +29,7 @@ class Params(StageParams):
     concepts: ConceptsConfig = ConceptsConfig()
     itp: ITPConfig = ITPConfig()
     lss: LSSConfig = LSSConfig()
+    locvlm: LocVLMConfig = LocVLMConfig()
     langtomo: LangToMoConfig = LangToMoConfig()
     eval_metaworld: EvalMetaWorldConfig = EvalMetaWorldConfig()
 

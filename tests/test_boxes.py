@@ -17,6 +17,7 @@ from pipeline.boxes.detect import (
     OwlViTDetector,
     box_iou,
     classify_shape,
+    demo_category,
     precision_recall,
     segmentation_boxes,
     static_box,
@@ -70,8 +71,11 @@ def test_segmentation_boxes_of_the_task_object_and_the_gripper():
     seg[10:12, 10:16] = 2
     assert segmentation_boxes(seg, "door_link") == [Detection("door", (3, 2, 9, 5), 1.0),
                                                     Detection("gripper", (10, 10, 16, 12), 1.0)]
+    assert [d.category for d in segmentation_boxes(seg, "drawer_link")] == ["drawer", "gripper"]
+    assert demo_category("leverbody") == "lever" and demo_category("RoundNut") == "nut"
+    assert demo_category("WindowHandle_link2") == "window handle"
     with pytest.raises(ArtifactError, match="no category name; add it to pipeline.boxes.detect.DEMO_OBJECTS"):
-        segmentation_boxes(seg, "mystery_body")
+        segmentation_boxes(seg, "_42")
 
 
 def test_the_static_object_filter_on_synthetic_tracks():

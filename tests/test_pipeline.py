@@ -41,6 +41,13 @@ CI_SIZES = {  # overrides of params.yaml: sizes only; every other setting (augme
                  "bc": {"vit": {"width": 24, "layers": 1, "heads": 2},
                         "train": {"steps": 2, "batch_size": 4, "checkpoint_every": 2, "log_every": 1}}},
     "eval_metaworld": {"seeds": 1, "max_steps": 12, "batch_episodes": 2},
+    "boxes": {"frames": 2},
+    "locvlm": {"vocab_size": 300, "eval_frames": 1, "max_new_tokens": 8,
+               "lm": {"hidden_size": 32, "intermediate_size": 64, "num_hidden_layers": 1, "num_attention_heads": 2,
+                      "num_key_value_heads": 2},
+               "lm_pretrain": {"steps": 4, "batch_size": 4, "checkpoint_every": 2, "log_every": 1},
+               "stage1": {"steps": 2, "batch_size": 4, "checkpoint_every": 2, "log_every": 1},
+               "stage2": {"steps": 4, "batch_size": 4, "checkpoint_every": 2, "log_every": 1}},
 }
 SKIP = {".venv", ".git", "data", "models", "reports", "results", "dvclive", ".pytest_cache", ".ruff_cache"}
 ROOT = Path(__file__).resolve().parents[1]
@@ -92,7 +99,7 @@ def repo(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.slow
 def test_repro_builds_every_stage_in_order(repo: Path) -> None:
-    for stage in ("world", "demos", "flow", "boxes", "concepts", "itp", "lss", "langtomo", "metaworld"):
+    for stage in ("world", "demos", "flow", "boxes", "concepts", "itp", "lss", "locvlm", "langtomo", "metaworld"):
         assert json.loads((repo / "reports" / f"{stage}.json").read_text())
         assert (repo / "reports" / f"{stage}.md").read_text().strip()
     status = _run([sys.executable, "-m", "dvc", "repro"], repo)

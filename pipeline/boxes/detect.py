@@ -4,6 +4,7 @@ threshold 0.5 falling back to 0.1, then 0.05), and boxes from MuJoCo segmentatio
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -116,15 +117,22 @@ class ColourShapeDetector:
 
 # the task object's MuJoCo body (episodes.parquet object_name) in words; segmentation id 1 is it, 2 the gripper
 DEMO_OBJECTS = {"RoundNut": "nut", "bsktball": "ball", "button": "button", "door_link": "door",
-                "faucet_link2": "faucet", "hammerbody": "hammer", "handle_link": "handle", "obj": "block"}
+                "faucet_link2": "faucet", "hammerbody": "hammer", "handle_link": "handle", "obj": "block",
+                "cmbutton": "coffee button", "windowb_a": "window"}
 GRIPPER = "gripper"
 
 
 def demo_category(object_name: str) -> str:
-    if object_name not in DEMO_OBJECTS:
+    """The task object's name in words: DEMO_OBJECTS for the evaluation tasks' bodies, else the body name without
+    its MuJoCo suffixes ("drawer_link" → "drawer", "leverbody" → "lever"); a name with no letters is refused."""
+    if object_name in DEMO_OBJECTS:
+        return DEMO_OBJECTS[object_name]
+    words = re.sub(r"(_?link\d*|_?body|_?geom|_?\d+)+$", "", object_name)
+    words = re.sub(r"(?<=[a-z])(?=[A-Z])", " ", words).replace("_", " ").strip().lower()
+    if not re.search(r"[a-z]", words):
         raise ArtifactError(f"demos object {object_name!r} has no category name; add it to "
                             "pipeline.boxes.detect.DEMO_OBJECTS")
-    return DEMO_OBJECTS[object_name]
+    return words
 
 
 def segmentation_boxes(seg: np.ndarray, object_name: str) -> list[Detection]:

@@ -133,6 +133,9 @@ class LocVLM(nn.Module):
         seq = self.sequences(self.visual_tokens(pixels), questions, answers)
         return self.lm(**seq).loss
 
+    def forward(self, pixels: torch.Tensor, questions: Sequence[str], answers: Sequence[str]) -> torch.Tensor:
+        return self.loss(pixels, questions, answers)  # what the shared loop calls (DDP wraps forward)
+
     @torch.no_grad()
     def candidate_nll(self, pixels: torch.Tensor, question: str, candidates: Sequence[str]) -> torch.Tensor:
         """Mean cross-entropy of each candidate answer's tokens after the prompt (M,) — lower is likelier (the

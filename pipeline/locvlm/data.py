@@ -1,0 +1,107 @@
+"""LocVLM's fixture data on the shapes world: the LM pre-training corpus, stage 1's frame captions, the ordinary
+image QA both arms share, and the batches (frames from data/world, texts built here)."""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipeline.itp.data import WorldVideos, scene_caption, to_float
+from pipeline.locvlm.instructions import POPE_QUESTION, Sample
+from pipeline.locvlm.modeling_locvlm import prompt_text
+
+CAPTION_QUESTION = "Describe the image briefly."  # stage 1's prompt, as LLaVA's caption pre-training
+
+
+@dataclass(frozen=True)
+class Item:
+    """One training or evaluation text pair on one frame: world video index, frame, question, answer."""
+
+    video: int
+    frame: int
+    question: str
+    answer: str
+    task: str
+
+
+def caption_items(world: WorldVideos, frames: dict[str, list[int]]) -> list[Item]:
+    """Stage 1: every annotated frame described by the objects visible in it (the world's exact objects)."""
+    return [Item(i, f, CAPTION_QUESTION, scene_caption(world.objects[i][f]) + ".", "caption")
+            for i, vid in enumerate(world.ids) for f in frames.get(vid, [])]
+
+
+def qa_items(world: WorldVideos, qa: Sequence[dict[str, Any]], frames: dict[str, list[int]],
+             absent: dict[str, list[str]], rng: random.Random) -> list[Item]:
+    """Ordinary image QA, the baseline instruction data of both arms: the world's static, spatial and presence
+    questions on each annotated frame whose objects all stay visible, answered with the right candidate; and a
+    yes / no presence question per frame (one present object, one absent), as VQA data carries."""
+    index = {vid: i for i, vid in enumerate(world.ids)}
+    by_video: dict[str, list[dict[str, Any]]] = {}
+    for q in qa:
+        if q["qtype"] in ("static", "spatial", "presence") and q["video_id"] in index:
+            by_video.setdefault(q["video_id"], []).append(q)
+    out = []
+    for vid, fs in frames.items():
+        if vid not in index:
+            continue
+        i = index[vid]
+        for f in fs:
+            for q in by_video.get(vid, []):
+                out.append(Item(i, f, q["question"], q["candidates"][q["answer_idx"]] + ".", "qa"))
+            names = [f"{o['color']} {o['category']}" for o in world.objects[i][f]]
+            if names:
+                out.append(Item(i, f, POPE_QUESTION.format(category=rng.choice(names)), "Yes.", "qa"))
+            if absent.get(vid):
+                out.append(Item(i, f, POPE_QUESTION.format(category=rng.choice(absent[vid])), "No.", "qa"))
+    return out
+
+
+def sample_items(world: WorldVideos, samples: Sequence[Sample]) -> list[Item]:
+    index = {vid: i for i, vid in enumerate(world.ids)}
+    return [Item(index[s.video_id], s.frame, s.question, s.answer, s.task) for s in samples if s.video_id in index]
+
+
+def text_corpus(items: Sequence[Item], world: WorldVideos) -> list[str]:
+    """LM pre-training text (fixture only): every training question and answer as one conversation, and the
+    videos' captions."""
+    return [f"{prompt_text(it.question)} {it.answer}" for it in items] + [c + "." for c in world.captions]
+
+
+def pixels(world: WorldVideos, items: Sequence[Item]) -> torch.Tensor:
+    """(B, 3, H, W) in [0, 1]."""
+    return to_float(np.stack([world.frames[it.video, it.frame] for it in items]))
+
+
+def item_batch_fn(world: WorldVideos, items: Sequence[Item], batch_size: int,
+                  extra: Sequence[Item] = (), extra_size: int = 0) -> Callable[[int, torch.Generator], dict]:
+    """Random items from the step's generator; `extra` (the localisation arm's objectives) are drawn from a
+    second generator seeded by the step, so both arms see identical baseline items at every step."""
+
+    def batch(step: int, g: torch.Generator) -> dict[str, Any]:
+        picked = [items[i] for i in torch.randint(0, len(items), (batch_size,), generator=g).tolist()]
+        if extra and extra_size:
+            g2 = torch.Generator().manual_seed(1_000_003 * (step + 1))
+            picked += [extra[i] for i in torch.randint(0, len(extra), (extra_size,), generator=g2).tolist()]
+        return {"pixels": pixels(world, picked), "questions": [it.question for it in picked],
+                "answers": [it.answer for it in picked]}
+
+    return batch
+
+
+def text_batch_fn(texts: Sequence[str], tokenizer: Any, batch_size: int, max_length: int
+                  ) -> Callable[[int, torch.Generator], dict]:
+    """LM pre-training batches: padded token ids with the pads out of the loss."""
+
+    def batch(step: int, g: torch.Generator) -> dict[str, torch.Tensor]:
+        picked = [texts[i] for i in torch.randint(0, len(texts), (batch_size,), generator=g).tolist()]
+        enc = tokenizer([t + tokenizer.eos_token for t in picked], padding=True, truncation=True,
+                        max_length=max_length, return_tensors="pt")
+        labels = enc["input_ids"].masked_fill(enc["attention_mask"] == 0, -100)
+        return {"input_ids": enc["input_ids"], "attention_mask": enc["attention_mask"], "labels": labels}
+
+    return batch

@@ -1,0 +1,59 @@
+"""Params of stage `locvlm`: localisation instruction tuning of a visual LLM (thesis §4.2, §4.5)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from pipeline.config import Deterministic, Device, Section, Seed, StageParams
+from pipeline.train.params import TrainConfig
+
+
+class LMConfig(Section):
+    """The fixture's causal LM: a `transformers` Llama from config (paper: LLaVA's LLaMA from `pretrained`)."""
+
+    hidden_size: int = Field(96, ge=8, description="token width")
+    intermediate_size: int = Field(192, ge=8, description="MLP width")
+    num_hidden_layers: int = Field(2, ge=1, description="decoder blocks")
+    num_attention_heads: int = Field(4, ge=1, description="attention heads")
+    num_key_value_heads: int = Field(4, ge=1, description="key / value heads")
+    max_position_embeddings: int = Field(256, ge=32, description="longest sequence, visual tokens included")
+
+
+def _train(steps: int, lr: float, warmup: int) -> TrainConfig:
+    return TrainConfig(steps=steps, batch_size=16, lr=lr, weight_decay=0.0, schedule="cosine", warmup_steps=warmup,
+                       checkpoint_every=100, log_every=10)
+
+
+class LocVLMConfig(Section):
+    """Vision tower (the itp stage's) → adapter → LM; LM pre-training on the fixture corpus, stage 1 (adapter on
+    captions), stage 2 (adapter + LM on instruction data), for the baseline arm and the localisation arm."""
+
+    codec: Literal["nfp", "ivb", "diga"] = Field("ivb", description="coordinates as text (§4.5.1; Table 4.1)")
+    bins: int = Field(224, ge=14, description="IVB bins / DIGA space (B 224, L 336)")
+    form: Literal["box", "point"] = Field("box", description="locations as boxes or centre points (Table 4.10)")
+    adapter: Literal["linear", "mlp"] = Field("linear", description="B: linear, L: MLP (§4.2.1)")
+    vocab_size: int = Field(512, ge=300, description="BPE vocabulary of the fixture tokenizer")
+    lm: LMConfig = LMConfig()
+    lm_pretrain: TrainConfig = Field(_train(300, 2e-3, 30), description="LM pre-training on the fixture corpus "
+                                     "(fixture only: no pretrained LLM exists here)")
+    stage1: TrainConfig = Field(_train(150, 2e-3, 15), description="adapter only, on frame captions")
+    stage2: TrainConfig = Field(_train(400, 1e-3, 120), description="adapter + LM on instruction data (paper: "
+                                "10 epochs, batch 64, lr 2e-5, warm-up 0.3, cosine)")
+    objectives: list[Literal["locpred", "negpred", "revloc"]] = Field(
+        ["locpred", "negpred", "revloc"], description="the localisation arm's objectives (Table 4.10 top)")
+    negatives: int = Field(1, ge=0, description="NegPred questions per annotated frame")
+    eval_frames: int = Field(2, ge=1, description="annotated frames a test video contributes to the evaluation")
+    max_new_tokens: int = Field(24, ge=1, description="generation length")
+    temperature: float = Field(0.2, ge=0, description="sampling temperature of the reproducibility check")
+    pretrained: str = Field("", description="paper scale: a local LLaVA checkpoint folder; empty: the fixture LM")
+
+
+class LocVLMParams(StageParams):
+    """What stage `locvlm` reads from params.yaml."""
+
+    seed: Seed = 0
+    device: Device = "auto"
+    deterministic: Deterministic = True
+    locvlm: LocVLMConfig = LocVLMConfig()

@@ -1,0 +1,111 @@
+"""reports/locvlm.md (the two arms side by side, the thesis's rows in labelled columns) and the page of
+localisation examples drawn on held-out frames."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from pipeline.io import atomic_path
+from pipeline.report import markdown_table
+
+# Table 4.3 (left / right and above / below accuracy %, LLaVA against LocVLM-B, COCO-Spatial-27K)
+THESIS_TABLE_4_3 = {"direct": {"LLaVA": (55.1, 58.9), "LocVLM-B": (69.5, 65.4)},
+                    "in_context": {"LLaVA": (55.1, 58.2), "LocVLM-B": (76.5, 74.1)}}
+# Table 4.8 (POPE on COCO): accuracy, precision, recall, F1, yes % of LLaVA and LocVLM-B
+THESIS_TABLE_4_8 = {"random": {"LLaVA": (50.4, 50.2, 99.1, 66.6, 98.8), "LocVLM-B": (87.9, 83.6, 93.9, 88.5, 56.2)},
+                    "popular": {"LLaVA": (49.9, 49.9, 99.3, 66.4, 99.4), "LocVLM-B": (86.0, 79.7, 93.9, 86.3, 58.9)},
+                    "adversarial": {"LLaVA": (49.7, 49.9, 99.1, 66.3, 99.4),
+                                    "LocVLM-B": (78.8, 76.6, 93.7, 84.3, 61.7)}}
+POPE_KEYS = ("accuracy", "precision", "recall", "f1", "yes_ratio")
+
+
+def _pct(v: float | None) -> Any:
+    return "" if v is None else 100 * v
+
+
+def locvlm_markdown(m: dict[str, Any]) -> str:
+    arms, d = m["arms"], m["data"]
+    train = [[k, v["first_loss"], v["last_loss"], 100 * v["fall"]] for k, v in m["training"].items()]
+    loc = [[arm, a["locpred"]["items"], _pct(a["locpred"]["parse_rate"]), _pct(a["locpred"]["template_rate"]),
+            a["locpred"]["mean_iou"], _pct(a["negpred"]["rejects"])] for arm, a in arms.items()]
+    spatial = []
+    for kind in ("direct", "in_context"):
+        for arm, a in arms.items():
+            s = a["spatial"][kind]
+            spatial.append([kind, arm, s["items"], _pct(s.get("accuracy")), _pct(s.get("likelihood_accuracy")),
+                            *THESIS_TABLE_4_3[kind]["LLaVA" if arm == "baseline" else "LocVLM-B"][:1]])
+    pope = []
+    for setting in ("random", "popular", "adversarial"):
+        for arm, a in arms.items():
+            p = a["pope"][setting]
+            thesis = THESIS_TABLE_4_8[setting]["LLaVA" if arm == "baseline" else "LocVLM-B"]
+            pope.append([setting, arm, p["items"], *[_pct(p["generation"][k]) for k in POPE_KEYS],
+                         _pct(p["likelihood"]["f1"]), thesis[3]])
+    mech = m["mechanics"]
+    return "\n".join([
+        "# locvlm: localisation instruction tuning of a visual LLM (thesis chapter 4)\n",
+        f"Vision tower (stage itp, frozen) → {m['adapter']} adapter → a small Llama with a digit-splitting "
+        f"BPE ({d['vocab']} tokens). Coordinates as `{m['codec']}` {m['form']}es ({m['bins']} bins). Both arms share "
+        "the LM pre-training (fixture only) and stage 1 (adapter on captions); in stage 2 the baseline arm trains "
+        "on captions and ordinary QA, the LocVLM arm on the same items at every step plus "
+        f"{', '.join(m['objectives'])} ({d['localisation_items']} items). Held-out: {d['test_videos']} test "
+        "videos of the shapes world. The thesis's figures come from COCO at paper scale: they are in their own "
+        "columns and are not this run's.\n",
+        "## Mechanics (fixture acceptance)\n",
+        f"Smallest training-loss fall: {100 * mech['min_loss_fall']:.1f} % (first / last 5 steps); LocPred answers "
+        f"parsed by `decode_box`: {100 * mech['locpred_parse_rate']:.1f} %; sampling at temperature "
+        f"{mech['temperature']} reproducible with a seed: {'yes' if mech['sampling_reproducible'] else 'NO'}.\n",
+        markdown_table(["phase", "first loss", "last loss", "fall %"], train),
+        "## Localisation (LocPred, NegPred)\n",
+        markdown_table(["arm", "LocPred items", "parsed %", "templated %", "mean IoU", "NegPred rejected %"], loc),
+        "## Spatial reasoning, left / right (§4.5.5)\n",
+        "Accuracy % by keyword match of a greedy answer, and by likelihood over the answers `left.` / `right.`; "
+        "thesis: Table 4.3 (LLaVA for the baseline arm, LocVLM-B for ours).\n",
+        markdown_table(["setting", "arm", "items", "generation", "likelihood", "thesis"], spatial),
+        "## Object hallucination, POPE-style\n",
+        "\"Is there a {object} in the image?\" for present objects and as many absent ones (random, the most frequent "
+        "absent — popular —, the most co-occurring — adversarial); generation's metrics, likelihood's F1, and the "
+        "thesis's F1 (Table 4.8).\n",
+        markdown_table(["negatives", "arm", "items", "accuracy", "precision", "recall", "F1", "yes %",
+                        "likelihood F1", "thesis F1"], pope),
+        "Not built yet: region description METEOR, video QA and the video stage (Table 4.11), pseudo-caption "
+        "self-training, novel-category and absent-action hallucination, Tables 4.1 / 4.10 as experiments.\n",
+        "Examples: `plots/locvlm/examples.png`.\n",
+    ])
+
+
+def write_examples(path: Path, world: Any, test: dict[str, Any], arm: dict[str, Any], cfg: Any) -> Path:
+    """LocPred examples on held-out frames: the true box (green) and the decoded answer (red), question below."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pipeline.locvlm.codecs import decode_box
+
+    size = world.frames.shape[2]
+    items = list(zip(test["locpred"], test["locpred_boxes"], strict=True))[:8]
+    answers = [e["answer"] for e in arm["examples"]]
+    fig, axes = plt.subplots(2, 4, figsize=(10, 5.6), squeeze=False)
+    for ax, (it, box), answer in zip(axes.flat, items, answers, strict=False):
+        ax.imshow(world.frames[it.video, it.frame])
+        ax.add_patch(plt.Rectangle(box[:2], box[2] - box[0], box[3] - box[1], fill=False, color="lime", lw=1.5))
+        try:
+            x1, y1, x2, y2 = decode_box(answer, size, size, cfg.codec, cfg.bins)
+            ax.add_patch(plt.Rectangle((x1, y1), x2 - x1, y2 - y1, fill=False, color="red", lw=1.5, ls="--"))
+        except ValueError:
+            pass
+        ax.set_title(it.question.split(" in terms")[0].replace("Where is the object described ", "")[:38],
+                     fontsize=7)
+        ax.set_xlabel(answer[:40], fontsize=6)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    for ax in list(axes.flat)[len(items):]:
+        ax.axis("off")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=100, metadata={"Software": None})
+    plt.close(fig)
+    return path

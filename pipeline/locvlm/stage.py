@@ -1,0 +1,230 @@
+"""Stage `locvlm`: a visual LLM on the shapes world (§4.2), the baseline arm (captions + ordinary QA) against the
+LocVLM arm (the same data with LocPred / NegPred / RevLoc added, identical baseline items at every step), both from
+one LM pre-training (fixture only) and one stage-1 adapter; scored on held-out videos by generation and by
+likelihood over the candidate answers: LocPred parsing and IoU, NegPred, spatial reasoning direct and in context
+(§4.5.5) and POPE-style hallucination under three negative settings."""
+
+from __future__ import annotations
+
+import copy
+import random
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipeline.boxes.detect import box_iou
+from pipeline.boxes.stage import read_boxes
+from pipeline.errors import ArtifactError
+from pipeline.io import atomic_dir, check_replaceable, read_table
+from pipeline.itp.data import WorldVideos
+from pipeline.itp.modeling_itp import ImageTower
+from pipeline.locvlm.codecs import decode_box
+from pipeline.locvlm.data import (
+    Item,
+    caption_items,
+    item_batch_fn,
+    pixels,
+    qa_items,
+    sample_items,
+    text_batch_fn,
+    text_corpus,
+)
+from pipeline.locvlm.instructions import (
+    cooccurrence,
+    frame_boxes,
+    keyword_correct,
+    localisation_samples,
+    pope_items,
+    pope_metrics,
+    spatial_items,
+)
+from pipeline.locvlm.modeling_locvlm import LocVLM
+from pipeline.locvlm.params import LocVLMConfig
+from pipeline.locvlm.report import locvlm_markdown, write_examples
+from pipeline.locvlm.tokenizer import train_tokenizer
+from pipeline.report import write_report
+from pipeline.train import fit
+from pipeline.train.device import resolve_device, set_deterministic
+
+ARMS = ("baseline", "locvlm")
+LOCATED = "It is located at"
+
+
+def _frames(videos: list[dict[str, Any]], split: str, limit: int = 0) -> dict[str, list[int]]:
+    return {v["video_id"]: (v["frames"][:limit] if limit else v["frames"]) for v in videos
+            if v["source"] == "world" and v["split"] == split}
+
+
+def _fit(model: torch.nn.Module, batch_fn: Any, train: Any, seed: int, name: str, ckpt_dir: Path, live: Path,
+         fingerprint: Any, device: str, lm_only: bool = False) -> dict[str, Any]:
+    loss_fn = (lambda m, b: {"loss": m(**b).loss}) if lm_only else \
+        (lambda m, b: {"loss": m(b["pixels"], b["questions"], b["answers"])})
+    result = fit(model, batch_fn, loss_fn, train, seed=seed, ckpt_dir=ckpt_dir / name, live_dir=live / name,
+                 desc=f"locvlm {name}", fingerprint=fingerprint, device=device)
+    first, last = float(np.mean(result.losses[:5])), float(np.mean(result.losses[-5:]))
+    return {"first_loss": first, "last_loss": last, "fall": 1 - last / first, "seconds": round(result.seconds, 1)}
+
+
+def _trainable(model: LocVLM, adapter: bool, lm: bool) -> None:
+    for p in model.vision.parameters():
+        p.requires_grad_(False)  # the vision tower stays frozen in every stage (§4.2.1)
+    for p in model.adapter.parameters():
+        p.requires_grad_(adapter)
+    for p in model.lm.parameters():
+        p.requires_grad_(lm)
+
+
+def generate_all(model: LocVLM, world: WorldVideos, items: list[Item], cfg: LocVLMConfig, batch: int = 32
+                 ) -> list[str]:
+    out = []
+    for i in range(0, len(items), batch):
+        chunk = items[i:i + batch]
+        out += model.generate(pixels(world, chunk), [it.question for it in chunk], cfg.max_new_tokens)
+    return out
+
+
+def likelihood_pick(model: LocVLM, world: WorldVideos, item: Item, candidates: list[str]) -> str:
+    """The candidate answer of lowest mean token cross-entropy (§5.2's scoring, used for every closed question)."""
+    nll = model.candidate_nll(pixels(world, [item]), item.question, candidates)
+    return candidates[int(nll.argmin())]
+
+
+def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVLMConfig) -> dict[str, Any]:
+    """Held-out scores of one arm, by generation and by likelihood."""
+    model.eval()
+    size = world.frames.shape[2]
+    loc = test["locpred"]
+    answers = generate_all(model, world, loc, cfg)
+    ious, parsed, templated = [], 0, 0
+    for a, box in zip(answers, test["locpred_boxes"], strict=True):
+        templated += a.startswith(LOCATED)
+        try:
+            got = decode_box(a, size, size, cfg.codec, cfg.bins) if cfg.form == "box" else None
+        except ValueError:
+            got = None
+        if got is not None:
+            parsed += 1
+            ious.append(box_iou(got, box))
+        elif cfg.form == "box":
+            ious.append(0.0)
+    neg = generate_all(model, world, test["negpred"], cfg)
+    spatial: dict[str, Any] = {}
+    for kind in ("direct", "in_context"):
+        items = [s for s in test["spatial"] if s[1].in_context == (kind == "in_context")]
+        if not items:
+            spatial[kind] = {"items": 0}
+            continue
+        targets = [s.target for _, s in items]
+        gen = generate_all(model, world, [it for it, _ in items], cfg)
+        picks = [likelihood_pick(model, world, it, ["left.", "right."]).rstrip(".") for it, _ in items]
+        spatial[kind] = {"items": len(items),
+                         "accuracy": float(np.mean([keyword_correct(g, t) for g, t in zip(gen, targets, strict=True)])),
+                         "likelihood_accuracy": float(np.mean([p == t for p, t in zip(picks, targets, strict=True)]))}
+    pope = {}
+    for setting, items in test["pope"].items():
+        gen = generate_all(model, world, [it for it, _ in items], cfg)
+        lik = [likelihood_pick(model, world, it, ["Yes.", "No."]) for it, _ in items]
+        truth = [t for _, t in items]
+        pope[setting] = {"generation": pope_metrics(gen, truth), "likelihood": pope_metrics(lik, truth),
+                         "items": len(items)}
+    return {"locpred": {"items": len(loc), "parse_rate": parsed / max(len(loc), 1),
+                        "template_rate": templated / max(len(loc), 1),
+                        "mean_iou": float(np.mean(ious)) if ious else None},
+            "negpred": {"items": len(neg), "rejects": float(np.mean([a.startswith("There is no such object")
+                                                                     for a in neg])) if neg else None},
+            "spatial": spatial, "pope": pope,
+            "examples": [{"question": it.question, "answer": a, "video": world.ids[it.video], "frame": it.frame}
+                         for it, a in list(zip(loc, answers, strict=True))[:8]]}
+
+
+def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, tower_dir: Path, model_dir: Path,
+               reports_dir: Path, ckpt_dir: Path, *, device: str = "auto", deterministic: bool = True
+               ) -> dict[str, Any]:
+    """Stage entry point: models/locvlm/{baseline, locvlm} and reports/locvlm.{json,md}."""
+    start = time.perf_counter()
+    set_deterministic(deterministic)
+    check_replaceable(model_dir, "locvlm")
+    if cfg.pretrained:
+        raise ArtifactError("locvlm.pretrained: the paper preset's training on LLaVA is not wired into the stage yet; "
+                            "LocVLM.from_llava builds the model — leave it empty for the fixture")
+    dev = str(resolve_device(device))
+    rng = random.Random(seed)
+    rows, videos = read_boxes(boxes_dir)
+    boxes = frame_boxes(r for r in rows if r["source"] == "world")
+    world_videos = [v for v in videos if v["source"] == "world"]
+    train_w, test_w = WorldVideos.load(world_dir, ("train",)), WorldVideos.load(world_dir, ("test",))
+    qa = read_table(Path(world_dir) / "qa.parquet", "qa").to_pylist()
+    absent = {v["video_id"]: v["absent"] for v in world_videos}
+    train_frames = _frames(world_videos, "train")
+    base_items = caption_items(train_w, train_frames) + qa_items(train_w, qa, train_frames, absent, rng)
+    loc_samples = localisation_samples([v for v in world_videos if v["split"] == "train"], boxes, cfg.codec,
+                                       cfg.form, cfg.bins, rng, cfg.negatives)
+    loc_items = sample_items(train_w, [s for s in loc_samples if s.task in cfg.objectives])
+    if not loc_items:
+        raise ArtifactError(f"{boxes_dir}: no localisation samples on training videos; rerun `dvc repro boxes`")
+    tokenizer = train_tokenizer(text_corpus(base_items + loc_items, train_w), cfg.vocab_size)
+    torch.manual_seed(seed)
+    model = LocVLM.build(ImageTower.from_pretrained(tower_dir), tokenizer, cfg.adapter, cfg.lm.model_dump())
+    live, training = reports_dir / "train" / "locvlm", {}
+    texts = text_corpus(base_items + loc_items, train_w)
+    training["lm_pretrain"] = _fit(model.lm, text_batch_fn(texts, tokenizer, cfg.lm_pretrain.batch_size,
+                                                           cfg.lm.max_position_embeddings),
+                                   cfg.lm_pretrain, seed, "lm_pretrain", ckpt_dir, live, {"texts": len(texts)}, dev,
+                                   lm_only=True)
+    _trainable(model, adapter=True, lm=False)
+    captions = [it for it in base_items if it.task == "caption"]
+    training["stage1"] = _fit(model, item_batch_fn(train_w, captions, cfg.stage1.batch_size), cfg.stage1, seed,
+                              "stage1", ckpt_dir, live, {"items": len(captions)}, dev)
+    test_frames = _frames(world_videos, "test", cfg.eval_frames)
+    test_videos = [v for v in world_videos if v["split"] == "test"]
+    for v in test_videos:
+        v["frames"] = test_frames[v["video_id"]]
+    held = localisation_samples(test_videos, boxes, cfg.codec, cfg.form, cfg.bins, random.Random(seed + 1), 1)
+    co = cooccurrence(boxes)
+    index = {vid: i for i, vid in enumerate(test_w.ids)}
+    test = {"locpred": sample_items(test_w, [s for s in held if s.task == "locpred"]),
+            "locpred_boxes": [s.box for s in held if s.task == "locpred"],
+            "negpred": sample_items(test_w, [s for s in held if s.task == "negpred"]),
+            "spatial": [(Item(index[s.video_id], s.frame, s.prompt, "", "spatial"), s)
+                        for s in spatial_items(test_videos, boxes)],
+            "pope": {setting: [(Item(index[v], f, q, "", "pope"), a) for v, f, q, a in
+                               pope_items(test_videos, boxes, setting, random.Random(seed + 2), co)]
+                     for setting in ("random", "popular", "adversarial")}}
+    arms, models = {}, {}
+    for arm in ARMS:
+        m = copy.deepcopy(model)
+        _trainable(m, adapter=True, lm=True)
+        extra = loc_items if arm == "locvlm" else []
+        batch_fn = item_batch_fn(train_w, base_items, cfg.stage2.batch_size, extra,
+                                 cfg.stage2.batch_size if extra else 0)
+        training[f"stage2_{arm}"] = _fit(m, batch_fn, cfg.stage2, seed, f"stage2_{arm}", ckpt_dir, live,
+                                         {"arm": arm, "base": len(base_items), "extra": len(extra)}, dev)
+        m.cpu()
+        arms[arm] = evaluate(m, test_w, test, cfg)
+        models[arm] = m
+    probe = test["locpred"][:4]
+    again = [models["locvlm"].generate(pixels(test_w, probe), [it.question for it in probe], cfg.max_new_tokens,
+                                       cfg.temperature, seed) for _ in range(2)]
+    with atomic_dir(model_dir, "locvlm") as tmp:
+        for arm, m in models.items():
+            m.save_pretrained(tmp / arm)
+    seconds = {k: v.pop("seconds") for k, v in training.items()}
+    metrics = {"codec": cfg.codec, "form": cfg.form, "adapter": cfg.adapter, "bins": cfg.bins,
+               "objectives": list(cfg.objectives),
+               "data": {"baseline_items": len(base_items), "localisation_items": len(loc_items),
+                        "train_videos": len(train_w), "test_videos": len(test_w), "vocab": len(tokenizer)},
+               "training": training, "arms": arms,
+               "mechanics": {"min_loss_fall": min(v["fall"] for v in training.values()),
+                             "locpred_parse_rate": arms["locvlm"]["locpred"]["parse_rate"],
+                             "sampling_reproducible": again[0] == again[1], "temperature": cfg.temperature}}
+    write_examples(reports_dir / "plots" / "locvlm" / "examples.png", test_w, test, arms["locvlm"], cfg)
+    total = time.perf_counter() - start
+    write_report(reports_dir, "locvlm", metrics, locvlm_markdown(metrics),
+                 timings={"seconds": round(total, 2), "train_seconds": seconds})
+    mech = metrics["mechanics"]
+    print(f"locvlm: LocPred parse {mech['locpred_parse_rate']:.2f}, smallest loss fall {mech['min_loss_fall']:.2f}, "
+          f"reproducible {mech['sampling_reproducible']}; {total:.0f} s -> {model_dir}")
+    return metrics

@@ -1,0 +1,64 @@
+"""Stage locvlm on a tiny world: both arms trained with the shared loop, scored on held-out videos; its report and
+examples page; bad input refused."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from pipeline.boxes.params import BoxesConfig
+from pipeline.boxes.stage import run_boxes
+from pipeline.data.world import run_world
+from pipeline.data.world_params import WorldConfig
+from pipeline.errors import ArtifactError
+from pipeline.itp.modeling_itp import ImageTower
+from pipeline.locvlm.modeling_locvlm import LocVLM
+from pipeline.locvlm.params import LocVLMConfig
+from pipeline.locvlm.stage import run_locvlm
+
+TRAIN = {"batch_size": 4, "lr": 2e-3, "schedule": "cosine", "warmup_steps": 2, "checkpoint_every": 5,
+         "log_every": 2}
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("locvlm")
+    run_world(WorldConfig(num_videos=12, num_frames=6, val_fraction=0.1, test_fraction=0.25), 0, root / "world",
+              root / "reports")
+    run_boxes(BoxesConfig(frames=2, demos=False), root / "world", None, root / "boxes", root / "reports")
+    torch.manual_seed(0)
+    ImageTower({"kind": "vit", "image_size": 32, "patch_size": 8, "width": 16, "layers": 1, "heads": 2,
+                "mlp_ratio": 2.0, "embed_dim": 24, "text": "minilm"}).save_pretrained(root / "itp")
+    cfg = LocVLMConfig.model_validate({
+        "vocab_size": 300, "eval_frames": 1, "max_new_tokens": 12,
+        "lm": {"hidden_size": 32, "intermediate_size": 64, "num_hidden_layers": 1, "num_attention_heads": 2,
+               "num_key_value_heads": 2},
+        "lm_pretrain": {**TRAIN, "steps": 10}, "stage1": {**TRAIN, "steps": 6}, "stage2": {**TRAIN, "steps": 10}})
+    metrics = run_locvlm(cfg, 0, root / "world", root / "boxes", root / "itp", root / "models", root / "reports",
+                         root / "ckpt", device="cpu")
+    return root, cfg, metrics
+
+
+def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
+    root, cfg, m = tiny
+    assert set(m["training"]) == {"lm_pretrain", "stage1", "stage2_baseline", "stage2_locvlm"}
+    assert all(v["last_loss"] < v["first_loss"] for v in m["training"].values())
+    for arm in ("baseline", "locvlm"):
+        a = m["arms"][arm]
+        assert a["locpred"]["items"] > 0 and 0 <= a["locpred"]["parse_rate"] <= 1
+        assert set(a["pope"]) == {"random", "popular", "adversarial"}
+        for p in a["pope"].values():
+            assert p["items"] > 0 and 0 <= p["generation"]["yes_ratio"] <= 1
+        assert LocVLM.from_pretrained(root / "models" / arm).config["adapter"] == "linear"
+    assert m["mechanics"]["sampling_reproducible"] is True
+    text = (root / "reports" / "locvlm.md").read_text()
+    assert "## Spatial reasoning" in text and "thesis" in text
+    assert (root / "reports" / "plots" / "locvlm" / "examples.png").stat().st_size > 0
+
+
+def test_missing_boxes_are_refused_before_training(tiny, tmp_path):
+    root, cfg, _ = tiny
+    with pytest.raises(ArtifactError, match="videos.parquet: file not found"):
+        run_locvlm(cfg, 0, root / "world", tmp_path / "no-boxes", root / "itp", tmp_path / "models",
+                   tmp_path / "reports", tmp_path / "ckpt", device="cpu")
+    assert not (tmp_path / "models").exists()
