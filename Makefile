@@ -40,6 +40,7 @@ test: setup
 bench: setup
 	$(PY) bench/flow.py
 	$(PY) bench/langtomo.py
+	$(PY) bench/locvlm.py
 
 # every model of the pipeline trained and evaluated a few steps on `DEVICE` (auto: CUDA when present)
 device-smoke: setup
