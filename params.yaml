@@ -126,15 +126,15 @@ locvlm:
   vocab_size: 512
   lm: {hidden_size: 96, intermediate_size: 192, num_hidden_layers: 2, num_attention_heads: 4, num_key_value_heads: 4,
        max_position_embeddings: 256}
-  lm_pretrain: {steps: 300, batch_size: 16, lr: 0.002, weight_decay: 0.0, schedule: cosine, warmup_steps: 30,
+  lm_pretrain: {steps: 200, batch_size: 16, lr: 0.002, weight_decay: 0.0, schedule: cosine, warmup_steps: 30,
                 checkpoint_every: 100, log_every: 10}
-  stage1: {steps: 150, batch_size: 16, lr: 0.002, weight_decay: 0.0, schedule: cosine, warmup_steps: 15,
+  stage1: {steps: 100, batch_size: 16, lr: 0.002, weight_decay: 0.0, schedule: cosine, warmup_steps: 15,
            checkpoint_every: 100, log_every: 10}
-  stage2: {steps: 400, batch_size: 16, lr: 0.001, weight_decay: 0.0, schedule: cosine, warmup_steps: 120,
+  stage2: {steps: 300, batch_size: 16, lr: 0.001, weight_decay: 0.0, schedule: cosine, warmup_steps: 90,
            checkpoint_every: 100, log_every: 10}
   objectives: [locpred, negpred, revloc]
   negatives: 1
-  eval_frames: 2
+  eval_frames: 1
   max_new_tokens: 24
   temperature: 0.2
   pretrained: ""              # paper: a local LLaVA checkpoint folder

@@ -36,15 +36,15 @@ class LocVLMConfig(Section):
     adapter: Literal["linear", "mlp"] = Field("linear", description="B: linear, L: MLP (§4.2.1)")
     vocab_size: int = Field(512, ge=300, description="BPE vocabulary of the fixture tokenizer")
     lm: LMConfig = LMConfig()
-    lm_pretrain: TrainConfig = Field(_train(300, 2e-3, 30), description="LM pre-training on the fixture corpus "
+    lm_pretrain: TrainConfig = Field(_train(200, 2e-3, 30), description="LM pre-training on the fixture corpus "
                                      "(fixture only: no pretrained LLM exists here)")
-    stage1: TrainConfig = Field(_train(150, 2e-3, 15), description="adapter only, on frame captions")
-    stage2: TrainConfig = Field(_train(400, 1e-3, 120), description="adapter + LM on instruction data (paper: "
+    stage1: TrainConfig = Field(_train(100, 2e-3, 15), description="adapter only, on frame captions")
+    stage2: TrainConfig = Field(_train(300, 1e-3, 90), description="adapter + LM on instruction data (paper: "
                                 "10 epochs, batch 64, lr 2e-5, warm-up 0.3, cosine)")
     objectives: list[Literal["locpred", "negpred", "revloc"]] = Field(
         ["locpred", "negpred", "revloc"], description="the localisation arm's objectives (Table 4.10 top)")
     negatives: int = Field(1, ge=0, description="NegPred questions per annotated frame")
-    eval_frames: int = Field(2, ge=1, description="annotated frames a test video contributes to the evaluation")
+    eval_frames: int = Field(1, ge=1, description="annotated frames a test video contributes to the evaluation")
     max_new_tokens: int = Field(24, ge=1, description="generation length")
     temperature: float = Field(0.2, ge=0, description="sampling temperature of the reproducibility check")
     pretrained: str = Field("", description="paper scale: a local LLaVA checkpoint folder; empty: the fixture LM")
