@@ -46,9 +46,27 @@ def tier_args(tier: Path, params: Path = Path("params.yaml"), stages: list[str] 
     return " ".join(f"-S {shlex.quote(f'++{k}={json.dumps(v)}')}" for k, v in items.items())
 
 
-def _ours(path: Path, stages: list[str] | None) -> bool:
-    """Whether a report file or folder belongs to the stages that ran (all when stages is None)."""
-    return stages is None or path.stem in stages
+def _owned(stages: list[str] | None, dvc_yaml: Path = Path("dvc.yaml")) -> set[str] | None:
+    """The report names of `stages`: each stage's own, and those its dvc.yaml outs and metrics put under reports/
+    (eval_metaworld writes metaworld.*); None: every report."""
+    if stages is None:
+        return None
+    import yaml
+
+    names = set(stages)
+    body = yaml.safe_load(dvc_yaml.read_text()).get("stages", {}) if dvc_yaml.is_file() else {}
+    for stage in stages:
+        for entry in body.get(stage, {}).get("outs", []) + body.get(stage, {}).get("metrics", []):
+            parts = Path(next(iter(entry)) if isinstance(entry, dict) else entry).parts
+            if parts[:1] == ("reports",) and len(parts) >= 2:
+                names.add(Path(parts[2] if parts[1] in ("plots", "train", "timings") and len(parts) > 2
+                               else parts[1]).stem)
+    return names
+
+
+def _ours(path: Path, owned: set[str] | None) -> bool:
+    """Whether a report file or folder belongs to the stages that ran (all when owned is None)."""
+    return owned is None or path.stem in owned
 
 
 def keep_results(tier: str, reports_dir: Path, dest: Path, stages: list[str] | None = None) -> list[Path]:
@@ -58,14 +76,15 @@ def keep_results(tier: str, reports_dir: Path, dest: Path, stages: list[str] | N
     # checked before copying, so the kept results themselves never count
     dirty = bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)params.yaml",
                       ":(exclude)dvc.lock", ":(exclude)reports", f":(exclude){dest}"))
-    files = sorted(p for p in reports_dir.glob("*") if p.suffix in {".json", ".md"} and _ours(p, stages))
+    owned = _owned(stages)
+    files = sorted(p for p in reports_dir.glob("*") if p.suffix in {".json", ".md"} and _ours(p, owned))
     if not files:
         raise LangvideoError(f"{reports_dir}: no reports to keep; run the pipeline first (make {tier})")
     dest.mkdir(parents=True, exist_ok=True)
     kept = [Path(shutil.copy2(p, dest / p.name)) for p in files]
     for sub in ("plots", "timings", "train"):  # figures, wall times and speeds, training curves
         for item in sorted((reports_dir / sub).glob("*")) if (reports_dir / sub).is_dir() else []:
-            if not _ours(item, stages):
+            if not _ours(item, owned):
                 continue
             if item.is_dir():
                 shutil.copytree(item, dest / sub / item.name, dirs_exist_ok=True)

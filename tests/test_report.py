@@ -80,3 +80,18 @@ def test_keep_results_of_one_stage_group_says_which_tier_each_stage_ran_at(repo:
     assert prov["stages"]["flow"]["command"] == "make quality" and prov["stages"]["lss"]["command"].endswith('lss"')
     assert json.loads((dest / "flow.json").read_text()) == {"epe": 0.1}  # the full run's flow report stays
     assert json.loads((dest / "lss.json").read_text()) == {"zero_shot": 0.5}
+
+
+def test_a_stage_group_keeps_the_reports_its_stages_declare_under_other_names(repo: Path) -> None:
+    (repo / "dvc.yaml").write_text("stages:\n  eval_metaworld:\n    cmd: x\n    outs:\n      - reports/metaworld.md:\n"
+                                   "          cache: false\n      - reports/plots/metaworld\n    metrics:\n"
+                                   "      - reports/eval_metaworld.json\n  flow: {cmd: x}\n")
+    (repo / "reports" / "metaworld.md").write_text("# table\n")
+    (repo / "reports" / "eval_metaworld.json").write_text("{}")
+    (repo / "reports" / "plots" / "metaworld").mkdir()
+    (repo / "reports" / "plots" / "metaworld" / "v.mp4").write_bytes(b"mp4")
+    dest = repo / "results" / "quality"
+    keep_results("quality", repo / "reports", dest, stages=["eval_metaworld"])
+    assert (dest / "metaworld.md").is_file() and (dest / "eval_metaworld.json").is_file()
+    assert (dest / "plots" / "metaworld" / "v.mp4").is_file()
+    assert not (dest / "flow.json").exists()  # another stage's report stays out
