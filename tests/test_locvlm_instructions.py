@@ -13,6 +13,7 @@ from pipeline.locvlm.codecs import decode_box
 from pipeline.locvlm.instructions import (
     cooccurrence,
     frame_boxes,
+    keyword_counts,
     keyword_correct,
     localisation_samples,
     pope_items,
@@ -115,3 +116,10 @@ def test_spatial_triplets_follow_the_thesis_rules():
     central = rows[:2] + [_box("v", 0, "green heart", 28, 2, 36, 12)]  # a centre in the central 20 %
     assert spatial_items(video, frame_boxes(central)) == []
     assert keyword_correct("It is to the left.", "left") and not keyword_correct("left or right", "left")
+
+
+def test_left_right_keyword_counts_of_table_4_13_by_hand():
+    texts = ["The cup is to the left of the dog.", "Turn right.", "the right side, the right one", "leftover"]
+    assert keyword_counts(texts) == {
+        "left": {"texts": 1, "the {} ": 1, "{} side": 0, "to the {}": 1},
+        "right": {"texts": 2, "the {} ": 2, "{} side": 1, "to the {}": 0}}

@@ -170,3 +170,19 @@ def keyword_correct(answer: str, target: str) -> bool:
     words = set(answer.lower().replace(".", " ").replace(",", " ").split())
     opposite = {"left": "right", "right": "left", "above": "below", "below": "above"}[target]
     return target in words and opposite not in words
+
+
+KEYWORD_TEMPLATES = ("the {} ", "{} side", "to the {}")  # Table 4.13's phrases
+
+
+def keyword_counts(texts: Sequence[str]) -> dict[str, dict[str, int]]:
+    """Table 4.13 / §4.5.6: texts containing `left` / `right` as words, and each phrase's occurrences, per word."""
+    lowered = [" " + t.lower().replace(".", " ").replace(",", " ").replace("?", " ") + " " for t in texts]
+    out: dict[str, dict[str, int]] = {}
+    for word in ("left", "right"):
+        row = {"texts": sum(f" {word} " in t for t in lowered)}
+        for template in KEYWORD_TEMPLATES:
+            phrase = template.format(word)
+            row[template] = sum(t.count(" " + phrase.strip() + " ") for t in lowered)
+        out[word] = row
+    return out

@@ -69,8 +69,14 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         "thesis's F1 (Table 4.8).\n",
         markdown_table(["negatives", "arm", "items", "accuracy", "precision", "recall", "F1", "yes %",
                         "likelihood F1", "thesis F1"], pope),
+        "## Left / right in the training corpus (Table 4.13)\n",
+        "Training items (question and answer) holding the word, and each phrase's count, per arm; the thesis counts "
+        "LLaVA-Instruct-80K: `the {}` 171 left / 1314 right, `{} side` 75 / 110, `to the {}` 80 / 93.\n",
+        markdown_table(["arm", "word", "items with it", "the {}", "{} side", "to the {}"],
+                       [[arm, w, c["texts"], c["the {} "], c["{} side"], c["to the {}"]]
+                        for arm, k in m["keywords"].items() for w, c in k.items()]),
         "Not built yet: region description METEOR, video QA and the video stage (Table 4.11), pseudo-caption "
-        "self-training, novel-category and absent-action hallucination, Tables 4.1 / 4.10 as experiments.\n",
+        "self-training, novel-category and absent-action hallucination.\n",
         "Examples: `plots/locvlm/examples.png`.\n",
     ])
 

@@ -36,6 +36,7 @@ from pipeline.locvlm.instructions import (
     cooccurrence,
     frame_boxes,
     keyword_correct,
+    keyword_counts,
     localisation_samples,
     pope_items,
     pope_metrics,
@@ -217,6 +218,8 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
                "data": {"baseline_items": len(base_items), "localisation_items": len(loc_items),
                         "train_videos": len(train_w), "test_videos": len(test_w), "vocab": len(tokenizer)},
                "training": training, "arms": arms,
+               "keywords": {arm: keyword_counts([f"{it.question} {it.answer}" for it in items])
+                            for arm, items in (("baseline", base_items), ("locvlm", base_items + loc_items))},
                "mechanics": {"min_loss_fall": min(v["fall"] for v in training.values()),
                              "locpred_parse_rate": arms["locvlm"]["locpred"]["parse_rate"],
                              "sampling_reproducible": again[0] == again[1], "temperature": cfg.temperature}}
