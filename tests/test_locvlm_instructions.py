@@ -13,8 +13,8 @@ from pipeline.locvlm.codecs import decode_box
 from pipeline.locvlm.instructions import (
     cooccurrence,
     frame_boxes,
-    keyword_counts,
     keyword_correct,
+    keyword_counts,
     localisation_samples,
     pope_items,
     pope_metrics,

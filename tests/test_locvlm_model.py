@@ -95,3 +95,24 @@ def test_the_paper_preset_builds_from_a_tiny_random_llava_folder(tmp_path):
     assert LocVLM.from_pretrained(tmp_path / "saved").config["kind"] == "llava"
     with pytest.raises(ArtifactError, match="no LLaVA checkpoint"):
         LocVLM.from_llava(tmp_path / "missing")
+
+
+def test_torchrun_two_processes_run_locvlm_steps_and_end_identical(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from locvlm_tiny import tiny_model
+    from safetensors.torch import load_file
+
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(root)}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
+           str(root / "tests" / "locvlm_tiny.py"), "--out", str(tmp_path)]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    w0, w1 = (load_file(tmp_path / f"rank{r}.safetensors") for r in (0, 1))
+    start = tiny_model().state_dict()
+    assert all(torch.allclose(w0[k], w1[k], atol=1e-6) for k in w0)
+    assert not torch.allclose(w0["adapter.weight"], start["adapter.weight"])  # it trained
