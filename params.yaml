@@ -137,6 +137,10 @@ locvlm:
   eval_frames: 1
   max_new_tokens: 24
   temperature: 0.2
+  video:                      # Vid-B / Vid-B+ from the LocVLM arm (§4.2.5); 0 steps: none
+    frames: 4                 # thesis 8
+    train: {steps: 80, batch_size: 8, lr: 0.001, weight_decay: 0.0, schedule: cosine, warmup_steps: 10,
+            checkpoint_every: 100, log_every: 10}
   pretrained: ""              # paper: a local LLaVA checkpoint folder
 
 langtomo:

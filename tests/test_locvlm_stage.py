@@ -33,7 +33,8 @@ def tiny(tmp_path_factory):
         "vocab_size": 300, "eval_frames": 1, "max_new_tokens": 12,
         "lm": {"hidden_size": 32, "intermediate_size": 64, "num_hidden_layers": 1, "num_attention_heads": 2,
                "num_key_value_heads": 2},
-        "lm_pretrain": {**TRAIN, "steps": 10}, "stage1": {**TRAIN, "steps": 6}, "stage2": {**TRAIN, "steps": 10}})
+        "lm_pretrain": {**TRAIN, "steps": 10}, "stage1": {**TRAIN, "steps": 6}, "stage2": {**TRAIN, "steps": 10},
+        "video": {"frames": 2, "train": {**TRAIN, "steps": 4}}})
     metrics = run_locvlm(cfg, 0, root / "world", root / "boxes", root / "itp", root / "models", root / "reports",
                          root / "ckpt", device="cpu")
     return root, cfg, metrics
@@ -41,18 +42,20 @@ def tiny(tmp_path_factory):
 
 def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
     root, cfg, m = tiny
-    assert set(m["training"]) == {"lm_pretrain", "stage1", "stage2_baseline", "stage2_locvlm"}
+    assert set(m["training"]) == {"lm_pretrain", "stage1", "stage2_baseline", "stage2_locvlm", "vid_b", "vid_b_plus"}
+    assert set(m["video"]) == {"image_model", "vid_b", "vid_b_plus", "data"} and m["video"]["vid_b"]["items"] > 0
     assert all(v["last_loss"] < v["first_loss"] for v in m["training"].values())
+    for arm in ("baseline", "locvlm", "vid_b", "vid_b_plus"):
+        assert LocVLM.from_pretrained(root / "models" / arm).config["adapter"] == "linear"
     for arm in ("baseline", "locvlm"):
         a = m["arms"][arm]
         assert a["locpred"]["items"] > 0 and 0 <= a["locpred"]["parse_rate"] <= 1
         assert set(a["pope"]) == {"random", "popular", "adversarial"}
         for p in a["pope"].values():
             assert p["items"] > 0 and 0 <= p["generation"]["yes_ratio"] <= 1
-        assert LocVLM.from_pretrained(root / "models" / arm).config["adapter"] == "linear"
     assert m["mechanics"]["sampling_reproducible"] is True
     text = (root / "reports" / "locvlm.md").read_text()
-    assert "## Spatial reasoning" in text and "thesis" in text
+    assert "## Spatial reasoning" in text and "## Video stage" in text and "thesis" in text
     assert (root / "reports" / "plots" / "locvlm" / "examples.png").stat().st_size > 0
 
 

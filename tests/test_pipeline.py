@@ -47,7 +47,8 @@ CI_SIZES = {  # overrides of params.yaml: sizes only; every other setting (augme
                       "num_key_value_heads": 2},
                "lm_pretrain": {"steps": 4, "batch_size": 4, "checkpoint_every": 2, "log_every": 1},
                "stage1": {"steps": 2, "batch_size": 4, "checkpoint_every": 2, "log_every": 1},
-               "stage2": {"steps": 4, "batch_size": 4, "checkpoint_every": 2, "log_every": 1}},
+               "stage2": {"steps": 4, "batch_size": 4, "checkpoint_every": 2, "log_every": 1},
+               "video": {"frames": 2, "train": {"steps": 2, "batch_size": 2, "checkpoint_every": 2, "log_every": 1}}},
 }
 SKIP = {".venv", ".git", "data", "models", "reports", "results", "dvclive", ".pytest_cache", ".ruff_cache"}
 ROOT = Path(__file__).resolve().parents[1]

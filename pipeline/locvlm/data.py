@@ -105,3 +105,50 @@ def text_batch_fn(texts: Sequence[str], tokenizer: Any, batch_size: int, max_len
         return {"input_ids": enc["input_ids"], "attention_mask": enc["attention_mask"], "labels": labels}
 
     return batch
+
+
+# --- videos (§4.5.4) ----------------------------------------------------------------------------------------------
+
+def video_qa_items(world: WorldVideos, qa: Sequence[dict[str, Any]]) -> list[Item]:
+    """Every world QA item of these videos (motion included) with its answer; frame −1: the whole video."""
+    index = {vid: i for i, vid in enumerate(world.ids)}
+    return [Item(index[q["video_id"]], -1, q["question"], q["candidates"][q["answer_idx"]] + ".", q["qtype"])
+            for q in qa if q["video_id"] in index]
+
+
+def video_location_items(world: WorldVideos, videos: Sequence[dict[str, Any]], codec: str, form: str, bins: int,
+                         rng: random.Random, negatives: int = 1) -> list[Item]:
+    """LocPred and RevLoc of each video's static objects at their mean box, NegPred of absent categories (§4.5.4)."""
+    from pipeline.locvlm.instructions import location_text
+    from pipeline.locvlm.templates import locpred, negpred, revloc
+
+    index = {vid: i for i, vid in enumerate(world.ids)}
+    out = []
+    for v in videos:
+        if v["video_id"] not in index:
+            continue
+        i = index[v["video_id"]]
+        for category, box in zip(v["static"], v["static_boxes"], strict=True):
+            loc = location_text(box, v["width"], v["height"], codec, form, bins)
+            out.append(Item(i, -1, *locpred(category, loc, form, rng), "locpred"))
+            out.append(Item(i, -1, *revloc(category, loc, rng), "revloc"))
+        for category in rng.sample(list(v["absent"]), min(negatives, len(v["absent"]))):
+            out.append(Item(i, -1, *negpred(category, form, rng), "negpred"))
+    return out
+
+
+def video_pixels(world: WorldVideos, items: Sequence[Item], frames: int) -> torch.Tensor:
+    """(B, n_f, 3, H, W) in [0, 1]: n_f uniformly spaced frames of each item's video."""
+    t = world.frames.shape[1]
+    idx = np.unique(np.round(np.linspace(0, t - 1, min(frames, t))).astype(int))
+    return to_float(np.stack([world.frames[it.video][idx] for it in items]))
+
+
+def video_batch_fn(world: WorldVideos, items: Sequence[Item], batch_size: int, frames: int
+                   ) -> Callable[[int, torch.Generator], dict]:
+    def batch(step: int, g: torch.Generator) -> dict[str, Any]:
+        picked = [items[i] for i in torch.randint(0, len(items), (batch_size,), generator=g).tolist()]
+        return {"pixels": video_pixels(world, picked, frames), "questions": [it.question for it in picked],
+                "answers": [it.answer for it in picked]}
+
+    return batch

@@ -26,6 +26,16 @@ def _train(steps: int, lr: float, warmup: int) -> TrainConfig:
                        checkpoint_every=100, log_every=10)
 
 
+class VideoConfig(Section):
+    """The video stage (§4.2.5, §4.5.4) from the LocVLM arm: Vid-B trains the adapter alone on video QA, Vid-B+ the
+    adapter and LM on video QA plus LocPred / NegPred / RevLoc of the videos' static objects."""
+
+    frames: int = Field(4, ge=1, description="uniformly spaced frames a video (thesis 8)")
+    train: TrainConfig = Field(TrainConfig(steps=80, batch_size=8, lr=1e-3, weight_decay=0.0, schedule="cosine",
+                                           warmup_steps=10, checkpoint_every=100, log_every=10),
+                               description="each of Vid-B and Vid-B+ (0 steps: no video stage)")
+
+
 class LocVLMConfig(Section):
     """Vision tower (the itp stage's) → adapter → LM; LM pre-training on the fixture corpus, stage 1 (adapter on
     captions), stage 2 (adapter + LM on instruction data), for the baseline arm and the localisation arm."""
@@ -47,6 +57,7 @@ class LocVLMConfig(Section):
     eval_frames: int = Field(1, ge=1, description="annotated frames a test video contributes to the evaluation")
     max_new_tokens: int = Field(24, ge=1, description="generation length")
     temperature: float = Field(0.2, ge=0, description="sampling temperature of the reproducibility check")
+    video: VideoConfig = VideoConfig()
     pretrained: str = Field("", description="paper scale: a local LLaVA checkpoint folder; empty: the fixture LM")
 
 

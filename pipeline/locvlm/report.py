@@ -69,14 +69,23 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         "thesis's F1 (Table 4.8).\n",
         markdown_table(["negatives", "arm", "items", "accuracy", "precision", "recall", "F1", "yes %",
                         "likelihood F1", "thesis F1"], pope),
+        *(["## Video stage (Table 4.11 analog)\n",
+           f"The LocVLM arm on {m['video']['data']['frames']} uniform frames a video (spatio-temporal pooling, "
+           "§4.5.4): as trained on images, Vid-B (adapter on the world's video QA), Vid-B+ (adapter + LM on video QA "
+           f"plus LocPred / NegPred / RevLoc of static objects, {m['video']['data']['static_object_items']} items). "
+           "Held-out 5-way video QA accuracy % by likelihood; thesis: ActivityNet-QA top-1 (Table 4.11, "
+           "37.4 without the video objectives, 38.2 with all three).\n",
+           markdown_table(["model", "items", "accuracy", *sorted(m["video"]["image_model"]["by_type"])],
+                          [[name, v["items"], _pct(v["accuracy"]), *[_pct(x) for _, x in sorted(v["by_type"].items())]]
+                           for name, v in m["video"].items() if name != "data"])] if m.get("video") else []),
         "## Left / right in the training corpus (Table 4.13)\n",
         "Training items (question and answer) holding the word, and each phrase's count, per arm; the thesis counts "
         "LLaVA-Instruct-80K: `the {}` 171 left / 1314 right, `{} side` 75 / 110, `to the {}` 80 / 93.\n",
         markdown_table(["arm", "word", "items with it", "the {}", "{} side", "to the {}"],
                        [[arm, w, c["texts"], c["the {} "], c["{} side"], c["to the {}"]]
                         for arm, k in m["keywords"].items() for w, c in k.items()]),
-        "Not built yet: region description METEOR, video QA and the video stage (Table 4.11), pseudo-caption "
-        "self-training, novel-category and absent-action hallucination.\n",
+        "Not built yet: region description METEOR, pseudo-caption self-training, novel-category and absent-action "
+        "hallucination.\n",
         "Examples: `plots/locvlm/examples.png`.\n",
     ])
 

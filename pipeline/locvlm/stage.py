@@ -31,6 +31,10 @@ from pipeline.locvlm.data import (
     sample_items,
     text_batch_fn,
     text_corpus,
+    video_batch_fn,
+    video_location_items,
+    video_pixels,
+    video_qa_items,
 )
 from pipeline.locvlm.instructions import (
     cooccurrence,
@@ -141,10 +145,25 @@ def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVL
                          for it, a in list(zip(loc, answers, strict=True))[:8]]}
 
 
+def video_qa_accuracy(model: LocVLM, world: WorldVideos, qa: list[dict[str, Any]], frames: int) -> dict[str, Any]:
+    """Held-out video QA (the world's 5-way items) by likelihood over the candidates, overall and per question type."""
+    model.eval()
+    index = {vid: i for i, vid in enumerate(world.ids)}
+    right: dict[str, list[bool]] = {}
+    for q in qa:
+        item = Item(index[q["video_id"]], -1, q["question"], "", q["qtype"])
+        nll = model.candidate_nll(video_pixels(world, [item], frames), q["question"],
+                                  [c + "." for c in q["candidates"]])
+        right.setdefault(q["qtype"], []).append(int(nll.argmin()) == q["answer_idx"])
+    every = [r for rs in right.values() for r in rs]
+    return {"items": len(every), "accuracy": float(np.mean(every)) if every else None,
+            "by_type": {k: float(np.mean(v)) for k, v in sorted(right.items())}}
+
+
 def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, tower_dir: Path, model_dir: Path,
                reports_dir: Path, ckpt_dir: Path, *, device: str = "auto", deterministic: bool = True
                ) -> dict[str, Any]:
-    """Stage entry point: models/locvlm/{baseline, locvlm} and reports/locvlm.{json,md}."""
+    """Stage entry point: models/locvlm/{baseline, locvlm, vid_b, vid_b_plus} and reports/locvlm.{json,md}."""
     start = time.perf_counter()
     set_deterministic(deterministic)
     check_replaceable(model_dir, "locvlm")
@@ -206,6 +225,23 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
         m.cpu()
         arms[arm] = evaluate(m, test_w, test, cfg)
         models[arm] = m
+    video: dict[str, Any] = {}
+    if cfg.video.train.steps:  # §4.2.5: Vid-B (adapter on video QA), Vid-B+ (adapter + LM, + static-object IFT)
+        n_f, test_ids = cfg.video.frames, set(test_w.ids)
+        vqa = video_qa_items(train_w, qa)
+        vloc = video_location_items(train_w, [v for v in world_videos if v["split"] == "train"], cfg.codec,
+                                    cfg.form, cfg.bins, random.Random(seed + 3), cfg.negatives)
+        held_qa = [q for q in qa if q["video_id"] in test_ids]
+        video["image_model"] = video_qa_accuracy(models["locvlm"], test_w, held_qa, n_f)
+        for name, items, lm in (("vid_b", vqa, False), ("vid_b_plus", vqa + vloc, True)):
+            m = copy.deepcopy(models["locvlm"])
+            _trainable(m, adapter=True, lm=lm)
+            training[name] = _fit(m, video_batch_fn(train_w, items, cfg.video.train.batch_size, n_f), cfg.video.train,
+                                  seed, name, ckpt_dir, live, {"video": name, "items": len(items), "frames": n_f}, dev)
+            m.cpu()
+            video[name] = video_qa_accuracy(m, test_w, held_qa, n_f)
+            models[name] = m
+        video["data"] = {"video_qa_items": len(vqa), "static_object_items": len(vloc), "frames": n_f}
     probe = test["locpred"][:4]
     again = [models["locvlm"].generate(pixels(test_w, probe), [it.question for it in probe], cfg.max_new_tokens,
                                        cfg.temperature, seed) for _ in range(2)]
@@ -217,7 +253,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
                "objectives": list(cfg.objectives),
                "data": {"baseline_items": len(base_items), "localisation_items": len(loc_items),
                         "train_videos": len(train_w), "test_videos": len(test_w), "vocab": len(tokenizer)},
-               "training": training, "arms": arms,
+               "training": training, "arms": arms, "video": video,
                "keywords": {arm: keyword_counts([f"{it.question} {it.answer}" for it in items])
                             for arm, items in (("baseline", base_items), ("locvlm", base_items + loc_items))},
                "mechanics": {"min_loss_fall": min(v["fall"] for v in training.values()),
