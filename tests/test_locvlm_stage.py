@@ -54,6 +54,7 @@ def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
         for p in a["pope"].values():
             assert p["items"] > 0 and 0 <= p["generation"]["yes_ratio"] <= 1
     assert m["mechanics"]["sampling_reproducible"] is True
+    assert m["pseudo_captions"]["objects"] > 0 and m["data"]["localisation_items"] > 0
     text = (root / "reports" / "locvlm.md").read_text()
     assert "## Spatial reasoning" in text and "## Video stage" in text and "thesis" in text
     assert (root / "reports" / "plots" / "locvlm" / "examples.png").stat().st_size > 0

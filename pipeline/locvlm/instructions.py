@@ -24,6 +24,7 @@ class Sample:
     question: str
     answer: str
     box: tuple[float, float, float, float] | None = None  # the object's, for LocPred IoU
+    category: str = ""  # the object's label (LocPred / RevLoc) or the absent one (NegPred)
 
 
 def location_text(box: Sequence[float], width: int, height: int, codec: str, form: str, bins: int) -> str:
@@ -56,13 +57,13 @@ def localisation_samples(videos: Sequence[dict[str, Any]], boxes: dict[tuple[str
                 box = (r["x1"], r["y1"], r["x2"], r["y2"])
                 loc = location_text(box, v["width"], v["height"], codec, form, bins)
                 q, a = locpred(r["category"], loc, form, rng)
-                out.append(Sample(v["video_id"], f, "locpred", q, a, box))
+                out.append(Sample(v["video_id"], f, "locpred", q, a, box, r["category"]))
                 if revloc_on:
                     q, a = revloc(r["category"], loc, rng)
-                    out.append(Sample(v["video_id"], f, "revloc", q, a, box))
+                    out.append(Sample(v["video_id"], f, "revloc", q, a, box, r["category"]))
             for category in rng.sample(list(v["absent"]), min(negatives, len(v["absent"]))):
                 q, a = negpred(category, form, rng)
-                out.append(Sample(v["video_id"], f, "negpred", q, a))
+                out.append(Sample(v["video_id"], f, "negpred", q, a, None, category))
     return out
 
 

@@ -57,6 +57,9 @@ class LocVLMConfig(Section):
     eval_frames: int = Field(1, ge=1, description="annotated frames a test video contributes to the evaluation")
     max_new_tokens: int = Field(24, ge=1, description="generation length")
     temperature: float = Field(0.2, ge=0, description="sampling temperature of the reproducibility check")
+    pseudo_captions: int = Field(200, ge=0, description="§4.2.4 self-training: single-instance objects the "
+                                 "stage-1 model describes, whose descriptions join LocPred / RevLoc in place of "
+                                 "the label (0: no pseudo-data, Table 4.10's 'PD' off)")
     video: VideoConfig = VideoConfig()
     pretrained: str = Field("", description="paper scale: a local LLaVA checkpoint folder; empty: the fixture LM")
 

@@ -78,14 +78,21 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
            markdown_table(["model", "items", "accuracy", *sorted(m["video"]["image_model"]["by_type"])],
                           [[name, v["items"], _pct(v["accuracy"]), *[_pct(x) for _, x in sorted(v["by_type"].items())]]
                            for name, v in m["video"].items() if name != "data"])] if m.get("video") else []),
+        *(["## Pseudo-captions (self-training, §4.2.4)\n",
+           f"The stage-1 model described {m['pseudo_captions']['described']} of "
+           f"{m['pseudo_captions']['objects']} single-instance training objects with §4.5.3's prompt; each "
+           "description joins LocPred / RevLoc in place of the label (Table 4.10's PD; `-S locvlm.pseudo_captions=0` "
+           "turns it off). First examples:\n",
+           markdown_table(["object", "description"], [[e["category"], e["description"]]
+                                                      for e in m["pseudo_captions"]["examples"]])]
+          if m.get("pseudo_captions") else []),
         "## Left / right in the training corpus (Table 4.13)\n",
         "Training items (question and answer) holding the word, and each phrase's count, per arm; the thesis counts "
         "LLaVA-Instruct-80K: `the {}` 171 left / 1314 right, `{} side` 75 / 110, `to the {}` 80 / 93.\n",
         markdown_table(["arm", "word", "items with it", "the {}", "{} side", "to the {}"],
                        [[arm, w, c["texts"], c["the {} "], c["{} side"], c["to the {}"]]
                         for arm, k in m["keywords"].items() for w, c in k.items()]),
-        "Not built yet: region description METEOR, pseudo-caption self-training, novel-category and absent-action "
-        "hallucination.\n",
+        "Not built yet: region description METEOR, novel-category and absent-action hallucination.\n",
         "Examples: `plots/locvlm/examples.png`.\n",
     ])
 

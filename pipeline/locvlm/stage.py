@@ -37,6 +37,7 @@ from pipeline.locvlm.data import (
     video_qa_items,
 )
 from pipeline.locvlm.instructions import (
+    Sample,
     cooccurrence,
     frame_boxes,
     keyword_correct,
@@ -49,6 +50,7 @@ from pipeline.locvlm.instructions import (
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.params import LocVLMConfig
 from pipeline.locvlm.report import locvlm_markdown, write_examples
+from pipeline.locvlm.templates import PSEUDO_CAPTION_PROMPT, locpred, revloc
 from pipeline.locvlm.tokenizer import train_tokenizer
 from pipeline.report import write_report
 from pipeline.train import fit
@@ -198,6 +200,23 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     captions = [it for it in base_items if it.task == "caption"]
     training["stage1"] = _fit(model, item_batch_fn(train_w, captions, cfg.stage1.batch_size), cfg.stage1, seed,
                               "stage1", ckpt_dir, live, {"items": len(captions)}, dev)
+    pseudo: dict[str, Any] = {}
+    if cfg.pseudo_captions:  # §4.2.4: the stage-1 model describes each single-instance object (§4.5.3's prompt)
+        model.cpu().eval()
+        objects = [s for s in loc_samples if s.task == "locpred"][:cfg.pseudo_captions]
+        prompts = [Item(it.video, it.frame, PSEUDO_CAPTION_PROMPT.format(category=s.category), "", "pseudo")
+                   for it, s in zip(sample_items(train_w, objects), objects, strict=True)]
+        said = generate_all(model, train_w, prompts, cfg)
+        described = [(s, d.strip().rstrip(".")) for s, d in zip(objects, said, strict=True) if d.strip()]
+        prd = random.Random(seed + 4)
+        extra = []
+        for s, d in described:  # the objectives with the description in place of the category label
+            loc = s.answer.removeprefix(LOCATED).strip()
+            extra += [Sample(s.video_id, s.frame, "locpred", *locpred(d, loc, cfg.form, prd), s.box, d),
+                      Sample(s.video_id, s.frame, "revloc", *revloc(d, loc, prd), s.box, d)]
+        loc_items += sample_items(train_w, [x for x in extra if x.task in cfg.objectives])
+        pseudo = {"objects": len(objects), "described": len(described),
+                  "examples": [{"category": s.category, "description": d} for s, d in described[:5]]}
     test_frames = _frames(world_videos, "test", cfg.eval_frames)
     test_videos = [v for v in world_videos if v["split"] == "test"]
     for v in test_videos:
@@ -253,7 +272,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
                "objectives": list(cfg.objectives),
                "data": {"baseline_items": len(base_items), "localisation_items": len(loc_items),
                         "train_videos": len(train_w), "test_videos": len(test_w), "vocab": len(tokenizer)},
-               "training": training, "arms": arms, "video": video,
+               "training": training, "arms": arms, "video": video, "pseudo_captions": pseudo,
                "keywords": {arm: keyword_counts([f"{it.question} {it.answer}" for it in items])
                             for arm, items in (("baseline", base_items), ("locvlm", base_items + loc_items))},
                "mechanics": {"min_loss_fall": min(v["fall"] for v in training.values()),
