@@ -123,3 +123,14 @@ def test_left_right_keyword_counts_of_table_4_13_by_hand():
     assert keyword_counts(texts) == {
         "left": {"texts": 1, "the {} ": 1, "{} side": 0, "to the {}": 1},
         "right": {"texts": 2, "the {} ": 2, "{} side": 1, "to the {}": 0}}
+
+
+def test_meteor_with_and_without_wordnet_synonyms():
+    from pipeline.locvlm.meteor import load_synonyms, meteor
+
+    wordnet = load_synonyms()  # Debian's wordnet-base, installed by make setup
+    assert wordnet is not None and "ball" in {w for s in wordnet.synsets("globe") for w in s.words}
+    # 4 of 5 words exact in one chunk: F 0.8 × (1 − 0.5 · (1/4)³); with "globe" ~ "ball", all 5: 1 − 0.5 · (1/5)³
+    assert meteor(["There is a red ball."], ["There is a red globe."], None) == pytest.approx(0.8 * (1 - 0.5 / 64))
+    assert meteor(["There is a red ball."], ["There is a red globe."], wordnet) == pytest.approx(1 - 0.5 / 125)
+    assert load_synonyms("/nonexistent") is None

@@ -28,7 +28,9 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
     arms, d = m["arms"], m["data"]
     train = [[k, v["first_loss"], v["last_loss"], 100 * v["fall"]] for k, v in m["training"].items()]
     loc = [[arm, a["locpred"]["items"], _pct(a["locpred"]["parse_rate"]), _pct(a["locpred"]["template_rate"]),
-            a["locpred"]["mean_iou"], _pct(a["negpred"]["rejects"])] for arm, a in arms.items()]
+            a["locpred"]["mean_iou"], _pct(a["negpred"]["rejects"]), _pct(a["region_description"]["meteor"])]
+           for arm, a in arms.items()]
+    synonyms = any(a["region_description"]["wordnet"] for a in arms.values())
     spatial = []
     for kind in ("direct", "in_context"):
         for arm, a in arms.items():
@@ -58,7 +60,13 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         f"{mech['temperature']} reproducible with a seed: {'yes' if mech['sampling_reproducible'] else 'NO'}.\n",
         markdown_table(["phase", "first loss", "last loss", "fall %"], train),
         "## Localisation (LocPred, NegPred)\n",
-        markdown_table(["arm", "LocPred items", "parsed %", "templated %", "mean IoU", "NegPred rejected %"], loc),
+        "Region description (§4.3.6): RevLoc's answers on held-out objects against \"There is a {label}.\", "
+        "METEOR ×100 "
+        + ("(nltk, with WordNet 3.0 synonyms from /usr/share/wordnet)" if synonyms else
+           "(nltk, exact and stem matching only: no WordNet database here)")
+        + "; thesis Table 4.9: LocVLM-B 11.0–26.2 on the RefCOCO splits, LLaVA 4.2–13.5.\n",
+        markdown_table(["arm", "LocPred items", "parsed %", "templated %", "mean IoU", "NegPred rejected %",
+                        "region METEOR"], loc),
         "## Spatial reasoning, left / right (§4.5.5)\n",
         "Accuracy % by keyword match of a greedy answer, and by likelihood over the answers `left.` / `right.`; "
         "thesis: Table 4.3 (LLaVA for the baseline arm, LocVLM-B for ours).\n",
@@ -92,7 +100,7 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         markdown_table(["arm", "word", "items with it", "the {}", "{} side", "to the {}"],
                        [[arm, w, c["texts"], c["the {} "], c["{} side"], c["to the {}"]]
                         for arm, k in m["keywords"].items() for w, c in k.items()]),
-        "Not built yet: region description METEOR, novel-category and absent-action hallucination.\n",
+        "Not built yet: novel-category and absent-action hallucination (Table 4.7's Hal-ADE / Hal-Act analogs).\n",
         "Examples: `plots/locvlm/examples.png`.\n",
     ])
 

@@ -47,6 +47,7 @@ from pipeline.locvlm.instructions import (
     pope_metrics,
     spatial_items,
 )
+from pipeline.locvlm.meteor import WordNetSynonyms, load_synonyms, meteor
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.params import LocVLMConfig
 from pipeline.locvlm.report import locvlm_markdown, write_examples
@@ -99,9 +100,13 @@ def likelihood_pick(model: LocVLM, world: WorldVideos, item: Item, candidates: l
     return candidates[int(nll.argmin())]
 
 
-def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVLMConfig) -> dict[str, Any]:
+def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVLMConfig,
+             wordnet: WordNetSynonyms | None = None) -> dict[str, Any]:
     """Held-out scores of one arm, by generation and by likelihood."""
     model.eval()
+    described = generate_all(model, world, test["revloc"], cfg)  # region description (§4.3.6): RevLoc's answers
+    region = {"items": len(described), "wordnet": wordnet is not None,
+              "meteor": meteor([it.answer for it in test["revloc"]], described, wordnet) if described else None}
     size = world.frames.shape[2]
     loc = test["locpred"]
     answers = generate_all(model, world, loc, cfg)
@@ -142,7 +147,7 @@ def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVL
                         "mean_iou": float(np.mean(ious)) if ious else None},
             "negpred": {"items": len(neg), "rejects": float(np.mean([a.startswith("There is no such object")
                                                                      for a in neg])) if neg else None},
-            "spatial": spatial, "pope": pope,
+            "spatial": spatial, "pope": pope, "region_description": region,
             "examples": [{"question": it.question, "answer": a, "video": world.ids[it.video], "frame": it.frame}
                          for it, a in list(zip(loc, answers, strict=True))[:8]]}
 
@@ -227,12 +232,13 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     test = {"locpred": sample_items(test_w, [s for s in held if s.task == "locpred"]),
             "locpred_boxes": [s.box for s in held if s.task == "locpred"],
             "negpred": sample_items(test_w, [s for s in held if s.task == "negpred"]),
+            "revloc": sample_items(test_w, [s for s in held if s.task == "revloc"]),
             "spatial": [(Item(index[s.video_id], s.frame, s.prompt, "", "spatial"), s)
                         for s in spatial_items(test_videos, boxes)],
             "pope": {setting: [(Item(index[v], f, q, "", "pope"), a) for v, f, q, a in
                                pope_items(test_videos, boxes, setting, random.Random(seed + 2), co)]
                      for setting in ("random", "popular", "adversarial")}}
-    arms, models = {}, {}
+    arms, models, wordnet = {}, {}, load_synonyms()
     for arm in ARMS:
         m = copy.deepcopy(model)
         _trainable(m, adapter=True, lm=True)
@@ -242,7 +248,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
         training[f"stage2_{arm}"] = _fit(m, batch_fn, cfg.stage2, seed, f"stage2_{arm}", ckpt_dir, live,
                                          {"arm": arm, "base": len(base_items), "extra": len(extra)}, dev)
         m.cpu()
-        arms[arm] = evaluate(m, test_w, test, cfg)
+        arms[arm] = evaluate(m, test_w, test, cfg, wordnet)
         models[arm] = m
     video: dict[str, Any] = {}
     if cfg.video.train.steps:  # §4.2.5: Vid-B (adapter on video QA), Vid-B+ (adapter + LM, + static-object IFT)
