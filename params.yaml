@@ -134,6 +134,7 @@ locvlm:
            checkpoint_every: 100, log_every: 10}
   objectives: [locpred, negpred, revloc]
   negatives: 1
+  novel_shapes: [heart]       # kept out of stage 2: the Hal-ADE analog (Table 4.7) asks about them
   eval_frames: 1
   max_new_tokens: 24
   temperature: 0.2

@@ -11,11 +11,14 @@ import pytest
 
 from pipeline.locvlm.codecs import decode_box
 from pipeline.locvlm.instructions import (
+    action_items,
     cooccurrence,
     frame_boxes,
     keyword_correct,
     keyword_counts,
     localisation_samples,
+    mentions,
+    novel_pope_items,
     pope_items,
     pope_metrics,
     spatial_items,
@@ -134,3 +137,15 @@ def test_meteor_with_and_without_wordnet_synonyms():
     assert meteor(["There is a red ball."], ["There is a red globe."], None) == pytest.approx(0.8 * (1 - 0.5 / 64))
     assert meteor(["There is a red ball."], ["There is a red globe."], wordnet) == pytest.approx(1 - 0.5 / 125)
     assert load_synonyms("/nonexistent") is None
+
+
+def test_novel_category_and_absent_action_items():
+    assert mentions("Is there a green heart?", ["heart"]) and not mentions("hearts", ["heart"])
+    videos = [{**VIDEOS[1], "absent": ["blue heart", "yellow cross"]}]
+    items = novel_pope_items(videos, frame_boxes(ROWS), ["heart"], random.Random(0))
+    assert items == [("v1", 0, "Is there a green heart in the image?", "yes"),
+                     ("v1", 0, "Is there a blue heart in the image?", "no")]
+    verbs = {"move left": "moves to the left", "grow": "grows"}
+    acts = action_items(["grow", "swap"], verbs, random.Random(0))  # swap is not a one-object motion: skipped
+    assert acts == [(0, "Is there an object that grows in the video?", "yes"),
+                    (0, "Is there an object that moves to the left in the video?", "no")]

@@ -43,14 +43,16 @@ def tiny(tmp_path_factory):
 def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
     root, cfg, m = tiny
     assert set(m["training"]) == {"lm_pretrain", "stage1", "stage2_baseline", "stage2_locvlm", "vid_b", "vid_b_plus"}
-    assert set(m["video"]) == {"image_model", "vid_b", "vid_b_plus", "data"} and m["video"]["vid_b"]["items"] > 0
+    assert set(m["video"]) == {"image_model", "vid_b", "vid_b_plus", "data", "absent_actions"}
+    assert m["video"]["vid_b"]["items"] > 0 and m["video"]["absent_actions"]["vid_b_plus"]["items"] > 0
+    assert m["data"]["stage2_baseline_items"] < m["data"]["baseline_items"]  # the novel shape left stage 2
     assert all(v["last_loss"] < v["first_loss"] for v in m["training"].values())
     for arm in ("baseline", "locvlm", "vid_b", "vid_b_plus"):
         assert LocVLM.from_pretrained(root / "models" / arm).config["adapter"] == "linear"
     for arm in ("baseline", "locvlm"):
         a = m["arms"][arm]
         assert a["locpred"]["items"] > 0 and 0 <= a["locpred"]["parse_rate"] <= 1
-        assert set(a["pope"]) == {"random", "popular", "adversarial"}
+        assert set(a["pope"]) == {"random", "popular", "adversarial", "novel"}
         for p in a["pope"].values():
             assert p["items"] > 0 and 0 <= p["generation"]["yes_ratio"] <= 1
     assert m["mechanics"]["sampling_reproducible"] is True

@@ -187,3 +187,41 @@ def keyword_counts(texts: Sequence[str]) -> dict[str, dict[str, int]]:
             row[template] = sum(t.count(" " + phrase.strip() + " ") for t in lowered)
         out[word] = row
     return out
+
+
+def mentions(text: str, words: Sequence[str]) -> bool:
+    """Whether `text` has any of `words` as a whole word (case-insensitive)."""
+    tokens = set(text.lower().replace(".", " ").replace(",", " ").replace("?", " ").split())
+    return any(w.lower() in tokens for w in words)
+
+
+def novel_pope_items(videos: Sequence[dict[str, Any]], boxes: dict[tuple[str, int], list[dict[str, Any]]],
+                     novel: Sequence[str], rng: random.Random) -> list[tuple[str, int, str, str]]:
+    """Table 4.7's Hal-ADE analog: presence questions only about objects whose name has a novel word (a shape
+    kept out of instruction tuning): the present ones "yes", as many absent ones "no"."""
+    out = []
+    for v in videos:
+        for f in v["frames"]:
+            rows = boxes.get((v["video_id"], f), [])
+            present = sorted({r["category"] for r in rows if mentions(r["category"], novel)})
+            absent = [c for c in v["absent"] if mentions(c, novel)]
+            out += [(v["video_id"], f, POPE_QUESTION.format(category=c), "yes") for c in present]
+            out += [(v["video_id"], f, POPE_QUESTION.format(category=c), "no")
+                    for c in rng.sample(absent, min(len(present), len(absent)))]
+    return out
+
+
+ACTION_QUESTION = "Is there an object that {verb} in the video?"  # Table 4.7's Hal-Act analog
+
+
+def action_items(motions: Sequence[str], verbs: dict[str, str], rng: random.Random) -> list[tuple[int, str, str]]:
+    """(video index, question, "yes" | "no"): per video, its own motion and one motion absent from it, among the
+    motions one object alone shows (moves, grows, shrinks, rotates: `verbs`' keys)."""
+    out = []
+    for i, motion in enumerate(motions):
+        if motion not in verbs:
+            continue
+        other = rng.choice(sorted(m for m in verbs if m != motion))
+        out += [(i, ACTION_QUESTION.format(verb=verbs[motion]), "yes"),
+                (i, ACTION_QUESTION.format(verb=verbs[other]), "no")]
+    return out

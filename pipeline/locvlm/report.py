@@ -18,6 +18,9 @@ THESIS_TABLE_4_8 = {"random": {"LLaVA": (50.4, 50.2, 99.1, 66.6, 98.8), "LocVLM-
                     "adversarial": {"LLaVA": (49.7, 49.9, 99.1, 66.3, 99.4),
                                     "LocVLM-B": (78.8, 76.6, 93.7, 84.3, 61.7)}}
 POPE_KEYS = ("accuracy", "precision", "recall", "f1", "yes_ratio")
+# Table 4.7 (accuracy %): Hal-ADE (categories unseen in instruction tuning) and Hal-Act (absent actions)
+THESIS_HAL_ADE = {"LLaVA": 53.8, "LocVLM-B": 75.2}
+THESIS_HAL_ACT = {"image_model": None, "vid_b": 68.7, "vid_b_plus": 72.4, "Video-ChatGPT": 50.6}
 
 
 def _pct(v: float | None) -> Any:
@@ -38,12 +41,15 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
             spatial.append([kind, arm, s["items"], _pct(s.get("accuracy")), _pct(s.get("likelihood_accuracy")),
                             *THESIS_TABLE_4_3[kind]["LLaVA" if arm == "baseline" else "LocVLM-B"][:1]])
     pope = []
-    for setting in ("random", "popular", "adversarial"):
+    for setting in ("random", "popular", "adversarial", "novel"):
         for arm, a in arms.items():
+            if setting not in a["pope"]:
+                continue
             p = a["pope"][setting]
-            thesis = THESIS_TABLE_4_8[setting]["LLaVA" if arm == "baseline" else "LocVLM-B"]
+            who = "LLaVA" if arm == "baseline" else "LocVLM-B"
+            thesis = THESIS_HAL_ADE[who] if setting == "novel" else THESIS_TABLE_4_8[setting][who][3]
             pope.append([setting, arm, p["items"], *[_pct(p["generation"][k]) for k in POPE_KEYS],
-                         _pct(p["likelihood"]["f1"]), thesis[3]])
+                         _pct(p["likelihood"]["accuracy"]), _pct(p["likelihood"]["f1"]), thesis])
     mech = m["mechanics"]
     return "\n".join([
         "# locvlm: localisation instruction tuning of a visual LLM (thesis chapter 4)\n",
@@ -73,10 +79,12 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         markdown_table(["setting", "arm", "items", "generation", "likelihood", "thesis"], spatial),
         "## Object hallucination, POPE-style\n",
         "\"Is there a {object} in the image?\" for present objects and as many absent ones (random, the most frequent "
-        "absent — popular —, the most co-occurring — adversarial); generation's metrics, likelihood's F1, and the "
-        "thesis's F1 (Table 4.8).\n",
+        "absent — popular —, the most co-occurring — adversarial); `novel`: only objects of the shapes kept out of "
+        f"stage 2 ({', '.join(d.get('novel_shapes', [])) or 'none'}; the Hal-ADE analog). Generation's metrics, "
+        "likelihood's accuracy and F1; thesis: F1 of Table 4.8 for POPE's settings, Hal-ADE accuracy of Table 4.7 "
+        "for novel.\n",
         markdown_table(["negatives", "arm", "items", "accuracy", "precision", "recall", "F1", "yes %",
-                        "likelihood F1", "thesis F1"], pope),
+                        "likelihood acc.", "likelihood F1", "thesis"], pope),
         *(["## Video stage (Table 4.11 analog)\n",
            f"The LocVLM arm on {m['video']['data']['frames']} uniform frames a video (spatio-temporal pooling, "
            "§4.5.4): as trained on images, Vid-B (adapter on the world's video QA), Vid-B+ (adapter + LM on video QA "
@@ -85,7 +93,13 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
            "37.4 without the video objectives, 38.2 with all three).\n",
            markdown_table(["model", "items", "accuracy", *sorted(m["video"]["image_model"]["by_type"])],
                           [[name, v["items"], _pct(v["accuracy"]), *[_pct(x) for _, x in sorted(v["by_type"].items())]]
-                           for name, v in m["video"].items() if name != "data"])] if m.get("video") else []),
+                           for name, v in m["video"].items() if name not in ("data", "absent_actions")]),
+           "Absent actions (the Hal-Act analog): \"Is there an object that <verb> in the video?\" for the video's "
+           "motion and one it lacks; thesis: Hal-Act accuracy of Table 4.7 (Video-ChatGPT 50.6).\n",
+           markdown_table(["model", "items", "accuracy", "yes %", "likelihood acc.", "thesis"],
+                          [[name, v["items"], _pct(v["generation"]["accuracy"]), _pct(v["generation"]["yes_ratio"]),
+                            _pct(v["likelihood"]["accuracy"]), THESIS_HAL_ACT.get(name) or ""]
+                           for name, v in m["video"]["absent_actions"].items()])] if m.get("video") else []),
         *(["## Pseudo-captions (self-training, §4.2.4)\n",
            f"The stage-1 model described {m['pseudo_captions']['described']} of "
            f"{m['pseudo_captions']['objects']} single-instance training objects with §4.5.3's prompt; each "
@@ -100,7 +114,6 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         markdown_table(["arm", "word", "items with it", "the {}", "{} side", "to the {}"],
                        [[arm, w, c["texts"], c["the {} "], c["{} side"], c["to the {}"]]
                         for arm, k in m["keywords"].items() for w, c in k.items()]),
-        "Not built yet: novel-category and absent-action hallucination (Table 4.7's Hal-ADE / Hal-Act analogs).\n",
         "Examples: `plots/locvlm/examples.png`.\n",
     ])
 

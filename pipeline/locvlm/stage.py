@@ -17,6 +17,7 @@ import torch
 
 from pipeline.boxes.detect import box_iou
 from pipeline.boxes.stage import read_boxes
+from pipeline.data.world_qa import CAPTION_VERBS
 from pipeline.errors import ArtifactError
 from pipeline.io import atomic_dir, check_replaceable, read_table
 from pipeline.itp.data import WorldVideos
@@ -38,11 +39,14 @@ from pipeline.locvlm.data import (
 )
 from pipeline.locvlm.instructions import (
     Sample,
+    action_items,
     cooccurrence,
     frame_boxes,
     keyword_correct,
     keyword_counts,
     localisation_samples,
+    mentions,
+    novel_pope_items,
     pope_items,
     pope_metrics,
     spatial_items,
@@ -167,6 +171,27 @@ def video_qa_accuracy(model: LocVLM, world: WorldVideos, qa: list[dict[str, Any]
             "by_type": {k: float(np.mean(v)) for k, v in sorted(right.items())}}
 
 
+ACTION_VERBS = {m: CAPTION_VERBS[m] for m in ("move left", "move right", "move up", "move down", "grow", "shrink",
+                                              "rotate")}  # motions one object alone shows
+
+
+def absent_action_scores(model: LocVLM, world: WorldVideos, actions: list[tuple[int, str, str]], frames: int,
+                         cfg: LocVLMConfig) -> dict[str, Any]:
+    """Table 4.7's Hal-Act analog: "Is there an object that <verb> in the video?" for the video's motion and one
+    absent from it, by generation and by likelihood (POPE's metrics)."""
+    model.eval()
+    items = [Item(i, -1, q, "", "action") for i, q, _ in actions]
+    truth = [a for *_, a in actions]
+    gen, lik = [], []
+    for k in range(0, len(items), 16):
+        chunk = items[k:k + 16]
+        gen += model.generate(video_pixels(world, chunk, frames), [it.question for it in chunk], cfg.max_new_tokens)
+    for it in items:
+        nll = model.candidate_nll(video_pixels(world, [it], frames), it.question, ["Yes.", "No."])
+        lik.append(["Yes.", "No."][int(nll.argmin())])
+    return {"items": len(items), "generation": pope_metrics(gen, truth), "likelihood": pope_metrics(lik, truth)}
+
+
 def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, tower_dir: Path, model_dir: Path,
                reports_dir: Path, ckpt_dir: Path, *, device: str = "auto", deterministic: bool = True
                ) -> dict[str, Any]:
@@ -238,15 +263,22 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
             "pope": {setting: [(Item(index[v], f, q, "", "pope"), a) for v, f, q, a in
                                pope_items(test_videos, boxes, setting, random.Random(seed + 2), co)]
                      for setting in ("random", "popular", "adversarial")}}
+    if cfg.novel_shapes:
+        test["pope"]["novel"] = [(Item(index[v], f, q, "", "pope"), a) for v, f, q, a in
+                                 novel_pope_items(test_videos, boxes, cfg.novel_shapes, random.Random(seed + 5))]
+    # instruction tuning never mentions the novel shapes (Hal-ADE analog); the LM corpus and stage 1 do
+    novel = list(cfg.novel_shapes)
+    ift_base = [it for it in base_items if not mentions(f"{it.question} {it.answer}", novel)]
+    ift_loc = [it for it in loc_items if not mentions(f"{it.question} {it.answer}", novel)]
     arms, models, wordnet = {}, {}, load_synonyms()
     for arm in ARMS:
         m = copy.deepcopy(model)
         _trainable(m, adapter=True, lm=True)
-        extra = loc_items if arm == "locvlm" else []
-        batch_fn = item_batch_fn(train_w, base_items, cfg.stage2.batch_size, extra,
+        extra = ift_loc if arm == "locvlm" else []
+        batch_fn = item_batch_fn(train_w, ift_base, cfg.stage2.batch_size, extra,
                                  cfg.stage2.batch_size if extra else 0)
         training[f"stage2_{arm}"] = _fit(m, batch_fn, cfg.stage2, seed, f"stage2_{arm}", ckpt_dir, live,
-                                         {"arm": arm, "base": len(base_items), "extra": len(extra)}, dev)
+                                         {"arm": arm, "base": len(ift_base), "extra": len(extra)}, dev)
         m.cpu()
         arms[arm] = evaluate(m, test_w, test, cfg, wordnet)
         models[arm] = m
@@ -266,7 +298,12 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
             m.cpu()
             video[name] = video_qa_accuracy(m, test_w, held_qa, n_f)
             models[name] = m
-        video["data"] = {"video_qa_items": len(vqa), "static_object_items": len(vloc), "frames": n_f}
+        actions = action_items(test_w.motions, ACTION_VERBS, random.Random(seed + 6))
+        video["absent_actions"] = {name: absent_action_scores(models[key], test_w, actions, n_f, cfg)
+                                   for name, key in (("image_model", "locvlm"), ("vid_b", "vid_b"),
+                                                     ("vid_b_plus", "vid_b_plus"))}
+        video["data"] = {"video_qa_items": len(vqa), "static_object_items": len(vloc), "frames": n_f,
+                         "action_items": len(actions)}
     probe = test["locpred"][:4]
     again = [models["locvlm"].generate(pixels(test_w, probe), [it.question for it in probe], cfg.max_new_tokens,
                                        cfg.temperature, seed) for _ in range(2)]
@@ -277,6 +314,8 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     metrics = {"codec": cfg.codec, "form": cfg.form, "adapter": cfg.adapter, "bins": cfg.bins,
                "objectives": list(cfg.objectives),
                "data": {"baseline_items": len(base_items), "localisation_items": len(loc_items),
+                        "stage2_baseline_items": len(ift_base), "stage2_localisation_items": len(ift_loc),
+                        "novel_shapes": novel,
                         "train_videos": len(train_w), "test_videos": len(test_w), "vocab": len(tokenizer)},
                "training": training, "arms": arms, "video": video, "pseudo_captions": pseudo,
                "keywords": {arm: keyword_counts([f"{it.question} {it.answer}" for it in items])
