@@ -22,7 +22,7 @@ from pipeline.errors import ArtifactError
 from pipeline.io import atomic_dir, check_replaceable, read_table
 from pipeline.itp.data import WorldVideos
 from pipeline.itp.modeling_itp import ImageTower
-from pipeline.locvlm.codecs import decode_box
+from pipeline.locvlm.codecs import decode_box, decode_point
 from pipeline.locvlm.data import (
     Item,
     caption_items,
@@ -114,18 +114,20 @@ def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVL
     size = world.frames.shape[2]
     loc = test["locpred"]
     answers = generate_all(model, world, loc, cfg)
-    ious, parsed, templated = [], 0, 0
+    ious, errors, parsed, templated = [], [], 0, 0
     for a, box in zip(answers, test["locpred_boxes"], strict=True):
         templated += a.startswith(LOCATED)
         try:
-            got = decode_box(a, size, size, cfg.codec, cfg.bins) if cfg.form == "box" else None
+            got = decode_box(a, size, size, cfg.codec, cfg.bins) if cfg.form == "box" else \
+                decode_point(a, size, size, cfg.codec, cfg.bins)
         except ValueError:
-            got = None
-        if got is not None:
-            parsed += 1
+            ious.append(0.0)  # an unparsable answer locates nothing
+            continue
+        parsed += 1
+        if cfg.form == "box":
             ious.append(box_iou(got, box))
-        elif cfg.form == "box":
-            ious.append(0.0)
+        else:  # the point form: distance of the decoded centre to the box's
+            errors.append(float(np.hypot(got[0] - (box[0] + box[2]) / 2, got[1] - (box[1] + box[3]) / 2)))
     neg = generate_all(model, world, test["negpred"], cfg)
     spatial: dict[str, Any] = {}
     for kind in ("direct", "in_context"):
@@ -148,7 +150,8 @@ def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVL
                          "items": len(items)}
     return {"locpred": {"items": len(loc), "parse_rate": parsed / max(len(loc), 1),
                         "template_rate": templated / max(len(loc), 1),
-                        "mean_iou": float(np.mean(ious)) if ious else None},
+                        "mean_iou": float(np.mean(ious)) if ious and cfg.form == "box" else None,
+                        "mean_centre_error_px": float(np.mean(errors)) if errors else None},
             "negpred": {"items": len(neg), "rejects": float(np.mean([a.startswith("There is no such object")
                                                                      for a in neg])) if neg else None},
             "spatial": spatial, "pope": pope, "region_description": region,
