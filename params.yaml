@@ -135,6 +135,7 @@ locvlm:
   objectives: [locpred, negpred, revloc]
   negatives: 1
   novel_shapes: [heart]       # kept out of stage 2: the Hal-ADE analog (Table 4.7) asks about them
+  seeds: 1                    # stage-2 seeds of both arms (quality: 3, for 95 % intervals)
   eval_frames: 1
   max_new_tokens: 24
   temperature: 0.2

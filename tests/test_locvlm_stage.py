@@ -30,7 +30,7 @@ def tiny(tmp_path_factory):
     ImageTower({"kind": "vit", "image_size": 32, "patch_size": 8, "width": 16, "layers": 1, "heads": 2,
                 "mlp_ratio": 2.0, "embed_dim": 24, "text": "minilm"}).save_pretrained(root / "itp")
     cfg = LocVLMConfig.model_validate({
-        "vocab_size": 300, "eval_frames": 1, "max_new_tokens": 12,
+        "vocab_size": 300, "eval_frames": 1, "max_new_tokens": 12, "seeds": 2,
         "lm": {"hidden_size": 32, "intermediate_size": 64, "num_hidden_layers": 1, "num_attention_heads": 2,
                "num_key_value_heads": 2},
         "lm_pretrain": {**TRAIN, "steps": 10}, "stage1": {**TRAIN, "steps": 6}, "stage2": {**TRAIN, "steps": 10},
@@ -56,6 +56,9 @@ def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
         for p in a["pope"].values():
             assert p["items"] > 0 and 0 <= p["generation"]["yes_ratio"] <= 1
     assert m["mechanics"]["sampling_reproducible"] is True
+    iou = m["over_seeds"]["locvlm_locpred_iou"]
+    assert m["over_seeds"]["seeds"] == 2 and len(iou["values"]) == 2 and iou["ci95"] is not None
+    assert "## Over stage-2 seeds" in (root / "reports" / "locvlm.md").read_text()
     assert m["pseudo_captions"]["objects"] > 0 and m["data"]["localisation_items"] > 0
     text = (root / "reports" / "locvlm.md").read_text()
     assert "## Spatial reasoning" in text and "## Video stage" in text and "thesis" in text

@@ -56,6 +56,7 @@ class LocVLMConfig(Section):
     negatives: int = Field(1, ge=0, description="NegPred questions per annotated frame")
     novel_shapes: list[str] = Field(["heart"], description="shapes kept out of stage 2 (the LM and stage 1 still "
                                     "see them): Table 4.7's Hal-ADE analog asks about them")
+    seeds: int = Field(1, ge=1, description="stage-2 seeds of both arms (the quality tier's 95 % intervals)")
     eval_frames: int = Field(1, ge=1, description="annotated frames a test video contributes to the evaluation")
     max_new_tokens: int = Field(24, ge=1, description="generation length")
     temperature: float = Field(0.2, ge=0, description="sampling temperature of the reproducibility check")

@@ -108,6 +108,12 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
            markdown_table(["object", "description"], [[e["category"], e["description"]]
                                                       for e in m["pseudo_captions"]["examples"]])]
           if m.get("pseudo_captions") else []),
+        *(["## Over stage-2 seeds (the claims, mean ± 95 % interval)\n",
+           markdown_table(["quantity", "mean", "± 95 %", "per seed"],
+                          [[k, v["mean"], "" if v["ci95"] is None else v["ci95"],
+                            ", ".join(f"{x:.3f}" for x in v["values"])]
+                           for k, v in m["over_seeds"].items() if isinstance(v, dict)])]
+          if m.get("over_seeds", {}).get("seeds", 1) > 1 else []),
         "## Left / right in the training corpus (Table 4.13)\n",
         "Training items (question and answer) holding the word, and each phrase's count, per arm; the thesis counts "
         "LLaVA-Instruct-80K: `the {}` 171 left / 1314 right, `{} side` 75 / 110, `to the {}` 80 / 93.\n",

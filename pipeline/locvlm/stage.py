@@ -195,6 +195,37 @@ def absent_action_scores(model: LocVLM, world: WorldVideos, actions: list[tuple[
     return {"items": len(items), "generation": pope_metrics(gen, truth), "likelihood": pope_metrics(lik, truth)}
 
 
+def _interval(values: list[float]) -> dict[str, Any]:
+    """Mean and 95 % t-interval half-width (None for one value)."""
+    from scipy import stats
+
+    v = np.asarray(values, float)
+    half = float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else None
+    return {"mean": float(v.mean()), "ci95": half, "values": v.tolist()}
+
+
+def over_seeds(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
+    """The claims of Tables 4.3 / 4.8 over stage-2 seeds: LocVLM − baseline spatial accuracy (direct, in context),
+    LocPred IoU and POPE F1 per arm, each as mean ± 95 % interval."""
+    def get(scores: dict[str, Any], *path: str) -> float | None:
+        for p in path:
+            scores = scores.get(p) if isinstance(scores, dict) else None
+        return scores  # type: ignore[return-value]
+
+    out: dict[str, Any] = {"seeds": len(per_seed)}
+    for kind in ("direct", "in_context"):
+        diffs = [get(s, "locvlm", "spatial", kind, "accuracy") - get(s, "baseline", "spatial", kind, "accuracy")
+                 for s in per_seed if get(s, "locvlm", "spatial", kind, "accuracy") is not None]
+        out[f"spatial_{kind}_difference"] = _interval(diffs) if diffs else None
+    for arm in ARMS:
+        ious = [get(s, arm, "locpred", "mean_iou") for s in per_seed]
+        out[f"{arm}_locpred_iou"] = _interval(ious) if None not in ious else None
+        for setting in ("random", "popular", "adversarial", "novel"):
+            f1 = [get(s, arm, "pope", setting, "generation", "f1") for s in per_seed]
+            out[f"{arm}_pope_{setting}_f1"] = _interval(f1) if None not in f1 else None
+    return out
+
+
 def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, tower_dir: Path, model_dir: Path,
                reports_dir: Path, ckpt_dir: Path, *, device: str = "auto", deterministic: bool = True
                ) -> dict[str, Any]:
@@ -273,18 +304,23 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     novel = list(cfg.novel_shapes)
     ift_base = [it for it in base_items if not mentions(f"{it.question} {it.answer}", novel)]
     ift_loc = [it for it in loc_items if not mentions(f"{it.question} {it.answer}", novel)]
-    arms, models, wordnet = {}, {}, load_synonyms()
-    for arm in ARMS:
-        m = copy.deepcopy(model)
-        _trainable(m, adapter=True, lm=True)
-        extra = ift_loc if arm == "locvlm" else []
-        batch_fn = item_batch_fn(train_w, ift_base, cfg.stage2.batch_size, extra,
-                                 cfg.stage2.batch_size if extra else 0)
-        training[f"stage2_{arm}"] = _fit(m, batch_fn, cfg.stage2, seed, f"stage2_{arm}", ckpt_dir, live,
-                                         {"arm": arm, "base": len(ift_base), "extra": len(extra)}, dev)
-        m.cpu()
-        arms[arm] = evaluate(m, test_w, test, cfg, wordnet)
-        models[arm] = m
+    arms, models, wordnet, per_seed = {}, {}, load_synonyms(), []
+    for k in range(cfg.seeds):  # stage 2 of both arms per seed, from the one pre-trained LM and stage-1 adapter
+        scores = {}
+        for arm in ARMS:
+            m = copy.deepcopy(model)
+            _trainable(m, adapter=True, lm=True)
+            extra = ift_loc if arm == "locvlm" else []
+            batch_fn = item_batch_fn(train_w, ift_base, cfg.stage2.batch_size, extra,
+                                     cfg.stage2.batch_size if extra else 0)
+            name = f"stage2_{arm}" + (f"_seed{k}" if k else "")
+            fitted = _fit(m, batch_fn, cfg.stage2, seed + k, name, ckpt_dir, live,
+                          {"arm": arm, "base": len(ift_base), "extra": len(extra)}, dev)
+            m.cpu()
+            scores[arm] = evaluate(m, test_w, test, cfg, wordnet)
+            if k == 0:
+                training[name], arms[arm], models[arm] = fitted, scores[arm], m
+        per_seed.append(scores)
     video: dict[str, Any] = {}
     if cfg.video.train.steps:  # §4.2.5: Vid-B (adapter on video QA), Vid-B+ (adapter + LM, + static-object IFT)
         n_f, test_ids = cfg.video.frames, set(test_w.ids)
@@ -321,6 +357,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
                         "novel_shapes": novel,
                         "train_videos": len(train_w), "test_videos": len(test_w), "vocab": len(tokenizer)},
                "training": training, "arms": arms, "video": video, "pseudo_captions": pseudo,
+               "over_seeds": over_seeds(per_seed),
                "keywords": {arm: keyword_counts([f"{it.question} {it.answer}" for it in items])
                             for arm, items in (("baseline", base_items), ("locvlm", base_items + loc_items))},
                "mechanics": {"min_loss_fall": min(v["fall"] for v in training.values()),
