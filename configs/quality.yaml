@@ -64,3 +64,19 @@ eval_metaworld:
              ltm_s_n10_oracle, ltm_s_n10_zero_flow, ltm_s_n10_last_flow, bc_scratch, ltm_s, ltm_s_zero_shot, ltm_h]
   cameras: [corner, corner2, corner3]
   seeds: 2
+
+# LocVLM group (`make quality STAGES="world boxes locvlm"`; not run yet): the 480-video world above, a 4 × 256
+# Llama, both arms' stage 2 for 3 seeds (the 95 % intervals of reports/locvlm.md "Over stage-2 seeds"); sized for
+# about an hour per arm here.
+boxes:
+  frames: 8
+locvlm:
+  lm: {hidden_size: 256, intermediate_size: 688, num_hidden_layers: 4, num_attention_heads: 8, num_key_value_heads: 8,
+       max_position_embeddings: 320}
+  vocab_size: 1024
+  lm_pretrain: {steps: 2000, checkpoint_every: 500}
+  stage1: {steps: 600, checkpoint_every: 200}
+  stage2: {steps: 2500, lr: 0.0005, warmup_steps: 750, checkpoint_every: 500}
+  video: {frames: 8, train: {steps: 400, checkpoint_every: 200}}
+  seeds: 3
+  eval_frames: 3
