@@ -64,6 +64,23 @@ lss:
   transductive_steps: 30000
   eval: {frames: 8, crops: 3, probe_steps: 2000}
 
+boxes:
+  detector: owlvit                      # §4.5.3's pseudo-labels: OWL-ViT, "photo of a {x}", 0.5 → 0.1 → 0.05
+  owlvit_dir: models/pretrained/owlvit-base-patch32
+  frames: 8
+
+locvlm:                                 # LocVLM-B (§4.2, §4.5): LLaVA-1.5-7B from a local folder, IVB 224 bins
+  pretrained: models/pretrained/llava-1.5-7b-hf
+  codec: ivb
+  bins: 224
+  stage1: {steps: 2000, batch_size: 64, lr: 0.001, warmup_steps: 60}
+  # stage 2: 10 epochs at batch 64, lr 2e-5, warm-up 0.3, cosine; the steps are 10 epochs of the instruction data
+  stage2: {steps: 30000, batch_size: 64, lr: 0.00002, warmup_steps: 9000, schedule: cosine, bf16: true}
+  video: {frames: 8, train: {steps: 3000, batch_size: 32, lr: 0.00002, warmup_steps: 900, bf16: true}}
+  seeds: 1
+  eval_frames: 4
+  max_new_tokens: 48
+
 langtomo:
   system2:
     # 128² pixel-level UNet with cross-attention at every level; DDIM 25 (§6.3); pre-training 300k iterations at

@@ -39,6 +39,29 @@ def tiny_model() -> LocVLM:
     return model
 
 
+def write_tiny_llava(folder: Path, tokenizer) -> Path:
+    """A random LLaVA-1.5-style checkpoint (CLIP vision 32², 2 layers; Llama LM) with its processor files."""
+    from transformers import (
+        CLIPImageProcessor,
+        CLIPVisionConfig,
+        LlamaConfig,
+        LlavaConfig,
+        LlavaForConditionalGeneration,
+        LlavaProcessor,
+    )
+
+    tokenizer.add_special_tokens({"additional_special_tokens": ["<image>"]})
+    cfg = LlavaConfig(vision_config=CLIPVisionConfig(hidden_size=16, intermediate_size=32, num_hidden_layers=2,
+                                                     num_attention_heads=2, image_size=32, patch_size=8),
+                      text_config=LlamaConfig(vocab_size=len(tokenizer), **LM), image_token_index=len(tokenizer) - 1)
+    torch.manual_seed(0)
+    LlavaForConditionalGeneration(cfg).save_pretrained(folder)
+    images = CLIPImageProcessor(size={"shortest_edge": 32}, crop_size={"height": 32, "width": 32})
+    LlavaProcessor(image_processor=images, tokenizer=tokenizer, patch_size=8,
+                   vision_feature_select_strategy="default").save_pretrained(folder)
+    return folder
+
+
 def batch(step: int, g: torch.Generator) -> dict:
     pick = torch.randint(0, 2, (2,), generator=g).tolist()
     return {"pixels": torch.rand(2, 3, 32, 32, generator=g), "questions": [QUESTIONS[i] for i in pick],

@@ -68,25 +68,9 @@ def test_likelihoods_video_pooling_seeded_generation_and_a_folder_round_trip(tok
 
 
 def test_the_paper_preset_builds_from_a_tiny_random_llava_folder(tmp_path):
-    from transformers import (
-        CLIPImageProcessor,
-        CLIPVisionConfig,
-        LlamaConfig,
-        LlavaConfig,
-        LlavaForConditionalGeneration,
-        LlavaProcessor,
-    )
+    from locvlm_tiny import write_tiny_llava
 
-    tokenizer = train_tokenizer(CORPUS, 300)  # its own: LLaVA's processor adds the <image> token
-    tokenizer.add_special_tokens({"additional_special_tokens": ["<image>"]})
-    cfg = LlavaConfig(vision_config=CLIPVisionConfig(hidden_size=16, intermediate_size=32, num_hidden_layers=2,
-                                                     num_attention_heads=2, image_size=32, patch_size=8),
-                      text_config=LlamaConfig(vocab_size=len(tokenizer), **LM), image_token_index=len(tokenizer) - 1)
-    torch.manual_seed(0)
-    LlavaForConditionalGeneration(cfg).save_pretrained(tmp_path / "llava")
-    images = CLIPImageProcessor(size={"shortest_edge": 32}, crop_size={"height": 32, "width": 32})
-    LlavaProcessor(image_processor=images, tokenizer=tokenizer, patch_size=8,
-                   vision_feature_select_strategy="default").save_pretrained(tmp_path / "llava")
+    write_tiny_llava(tmp_path / "llava", train_tokenizer(CORPUS, 300))  # its own: LLaVA adds the <image> token
     model = LocVLM.from_llava(tmp_path / "llava")
     assert model.visual_tokens(torch.rand(1, 3, 48, 48)).shape == (1, 16, 32)  # CLS dropped, projected
     assert model.loss(torch.rand(1, 3, 32, 32), ["Where?"], ["[1, 2, 3, 4]"]).item() > 0

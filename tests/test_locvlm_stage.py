@@ -71,3 +71,21 @@ def test_missing_boxes_are_refused_before_training(tiny, tmp_path):
         run_locvlm(cfg, 0, root / "world", tmp_path / "no-boxes", root / "itp", tmp_path / "models",
                    tmp_path / "reports", tmp_path / "ckpt", device="cpu")
     assert not (tmp_path / "models").exists()
+
+
+def test_the_paper_preset_trains_a_llava_checkpoint_from_a_local_folder(tiny, tmp_path):
+    from locvlm_tiny import write_tiny_llava
+
+    from pipeline.locvlm.tokenizer import train_tokenizer
+
+    root, cfg, _ = tiny
+    corpus = [c + "." for c in ("a red circle moves to the left", "There is a blue star", "It is located at [1, 2]")]
+    write_tiny_llava(tmp_path / "llava", train_tokenizer(corpus * 20, 300))
+    paper = cfg.model_copy(update={"pretrained": str(tmp_path / "llava"), "seeds": 1,
+                                   "video": cfg.video.model_copy(update={"train": cfg.video.train.model_copy(
+                                       update={"steps": 0})})})
+    m = run_locvlm(paper, 0, root / "world", root / "boxes", root / "itp", tmp_path / "models", tmp_path / "reports",
+                   tmp_path / "ckpt", device="cpu")
+    assert m["data"]["model"] == "llava" and "lm_pretrain" not in m["training"]  # the checkpoint's LLM as is
+    assert set(m["training"]) == {"stage1", "stage2_baseline", "stage2_locvlm"}
+    assert LocVLM.from_pretrained(tmp_path / "models" / "locvlm").config["kind"] == "llava"

@@ -53,8 +53,10 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
     mech = m["mechanics"]
     return "\n".join([
         "# locvlm: localisation instruction tuning of a visual LLM (thesis chapter 4)\n",
-        f"Vision tower (stage itp, frozen) → {m['adapter']} adapter → a small Llama with a digit-splitting "
-        f"BPE ({d['vocab']} tokens). Coordinates as `{m['codec']}` {m['form']}es ({m['bins']} bins). Both arms share "
+        (f"Vision tower (stage itp, frozen) → {m['adapter']} adapter → a small Llama with a digit-splitting "
+         f"BPE ({d['vocab']} tokens). " if d.get("model") != "llava" else
+         "A LLaVA checkpoint (locvlm.pretrained): its vision tower (frozen), projector and LLM. ")
+        + f"Coordinates as `{m['codec']}` {m['form']}es ({m['bins']} bins). Both arms share "
         "the LM pre-training (fixture only) and stage 1 (adapter on captions); in stage 2 the baseline arm trains "
         "on captions and ordinary QA, the LocVLM arm on the same items at every step plus "
         f"{', '.join(m['objectives'])} ({d['localisation_items']} items). Held-out: {d['test_videos']} test "

@@ -81,12 +81,13 @@ def _fit(model: torch.nn.Module, batch_fn: Any, train: Any, seed: int, name: str
 
 
 def _trainable(model: LocVLM, adapter: bool, lm: bool) -> None:
-    for p in model.vision.parameters():
-        p.requires_grad_(False)  # the vision tower stays frozen in every stage (§4.2.1)
-    for p in model.adapter.parameters():
-        p.requires_grad_(adapter)
+    """In this order, since a LLaVA checkpoint's LM module holds its projector and vision tower too."""
     for p in model.lm.parameters():
         p.requires_grad_(lm)
+    for p in model.adapter.parameters():
+        p.requires_grad_(adapter)
+    for p in model.vision.parameters():
+        p.requires_grad_(False)  # the vision tower stays frozen in every stage (§4.2.1)
 
 
 def generate_all(model: LocVLM, world: WorldVideos, items: list[Item], cfg: LocVLMConfig, batch: int = 32
@@ -233,9 +234,6 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     start = time.perf_counter()
     set_deterministic(deterministic)
     check_replaceable(model_dir, "locvlm")
-    if cfg.pretrained:
-        raise ArtifactError("locvlm.pretrained: the paper preset's training on LLaVA is not wired into the stage yet; "
-                            "LocVLM.from_llava builds the model — leave it empty for the fixture")
     dev = str(resolve_device(device))
     rng = random.Random(seed)
     rows, videos = read_boxes(boxes_dir)
@@ -251,15 +249,19 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     loc_items = sample_items(train_w, [s for s in loc_samples if s.task in cfg.objectives])
     if not loc_items:
         raise ArtifactError(f"{boxes_dir}: no localisation samples on training videos; rerun `dvc repro boxes`")
-    tokenizer = train_tokenizer(text_corpus(base_items + loc_items, train_w), cfg.vocab_size)
-    torch.manual_seed(seed)
-    model = LocVLM.build(ImageTower.from_pretrained(tower_dir), tokenizer, cfg.adapter, cfg.lm.model_dump())
     live, training = reports_dir / "train" / "locvlm", {}
-    texts = text_corpus(base_items + loc_items, train_w)
-    training["lm_pretrain"] = _fit(model.lm, text_batch_fn(texts, tokenizer, cfg.lm_pretrain.batch_size,
-                                                           cfg.lm.max_position_embeddings),
-                                   cfg.lm_pretrain, seed, "lm_pretrain", ckpt_dir, live, {"texts": len(texts)}, dev,
-                                   lm_only=True)
+    torch.manual_seed(seed)
+    if cfg.pretrained:  # paper scale: a LLaVA checkpoint brings its LLM, tokenizer, projector and vision tower
+        model = LocVLM.from_llava(cfg.pretrained)
+        tokenizer = model.tokenizer
+    else:  # fixture: no pretrained LLM exists here, so a small Llama learns the corpus first
+        texts = text_corpus(base_items + loc_items, train_w)
+        tokenizer = train_tokenizer(texts, cfg.vocab_size)
+        model = LocVLM.build(ImageTower.from_pretrained(tower_dir), tokenizer, cfg.adapter, cfg.lm.model_dump())
+        training["lm_pretrain"] = _fit(model.lm, text_batch_fn(texts, tokenizer, cfg.lm_pretrain.batch_size,
+                                                               cfg.lm.max_position_embeddings),
+                                       cfg.lm_pretrain, seed, "lm_pretrain", ckpt_dir, live, {"texts": len(texts)},
+                                       dev, lm_only=True)
     _trainable(model, adapter=True, lm=False)
     captions = [it for it in base_items if it.task == "caption"]
     training["stage1"] = _fit(model, item_batch_fn(train_w, captions, cfg.stage1.batch_size), cfg.stage1, seed,
@@ -355,7 +357,8 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
                "data": {"baseline_items": len(base_items), "localisation_items": len(loc_items),
                         "stage2_baseline_items": len(ift_base), "stage2_localisation_items": len(ift_loc),
                         "novel_shapes": novel,
-                        "train_videos": len(train_w), "test_videos": len(test_w), "vocab": len(tokenizer)},
+                        "train_videos": len(train_w), "test_videos": len(test_w), "vocab": len(tokenizer),
+                        "model": model.config["kind"]},
                "training": training, "arms": arms, "video": video, "pseudo_captions": pseudo,
                "over_seeds": over_seeds(per_seed),
                "keywords": {arm: keyword_counts([f"{it.question} {it.answer}" for it in items])
