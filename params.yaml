@@ -142,7 +142,7 @@ locvlm:
   pseudo_captions: 200        # §4.2.4: objects the stage-1 model describes for LocPred / RevLoc; 0: no pseudo-data
   video:                      # Vid-B / Vid-B+ from the LocVLM arm (§4.2.5); 0 steps: none
     frames: 4                 # thesis 8
-    train: {steps: 80, batch_size: 8, lr: 0.001, weight_decay: 0.0, schedule: cosine, warmup_steps: 10,
+    train: {steps: 150, batch_size: 8, lr: 0.003, weight_decay: 0.0, schedule: cosine, warmup_steps: 15,
             checkpoint_every: 100, log_every: 10}
   pretrained: ""              # paper: a local LLaVA checkpoint folder
 

@@ -31,8 +31,8 @@ class VideoConfig(Section):
     adapter and LM on video QA plus LocPred / NegPred / RevLoc of the videos' static objects."""
 
     frames: int = Field(4, ge=1, description="uniformly spaced frames a video (thesis 8)")
-    train: TrainConfig = Field(TrainConfig(steps=80, batch_size=8, lr=1e-3, weight_decay=0.0, schedule="cosine",
-                                           warmup_steps=10, checkpoint_every=100, log_every=10),
+    train: TrainConfig = Field(TrainConfig(steps=150, batch_size=8, lr=3e-3, weight_decay=0.0, schedule="cosine",
+                                           warmup_steps=15, checkpoint_every=100, log_every=10),
                                description="each of Vid-B and Vid-B+ (0 steps: no video stage)")
 
 

@@ -104,7 +104,8 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
                            for name, v in m["video"]["absent_actions"].items()])] if m.get("video") else []),
         *(["## Pseudo-captions (self-training, §4.2.4)\n",
            f"The stage-1 model described {m['pseudo_captions']['described']} of "
-           f"{m['pseudo_captions']['objects']} single-instance training objects with §4.5.3's prompt; each "
+           f"{m['pseudo_captions']['objects']} single-instance training objects with §4.5.3's prompt (an answer "
+           "holding digits or brackets is no description and is dropped); each "
            "description joins LocPred / RevLoc in place of the label (Table 4.10's PD; `-S locvlm.pseudo_captions=0` "
            "turns it off). First examples:\n",
            markdown_table(["object", "description"], [[e["category"], e["description"]]

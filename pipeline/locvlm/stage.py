@@ -273,7 +273,9 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
         prompts = [Item(it.video, it.frame, PSEUDO_CAPTION_PROMPT.format(category=s.category), "", "pseudo")
                    for it, s in zip(sample_items(train_w, objects), objects, strict=True)]
         said = generate_all(model, train_w, prompts, cfg)
-        described = [(s, d.strip().rstrip(".")) for s, d in zip(objects, said, strict=True) if d.strip()]
+        # a description must read as one: words only, no coordinates (a babbling stage-1 model gives none)
+        described = [(s, d.strip().rstrip(".")) for s, d in zip(objects, said, strict=True)
+                     if d.strip() and not any(ch.isdigit() or ch in "[]" for ch in d)]
         prd = random.Random(seed + 4)
         extra = []
         for s, d in described:  # the objectives with the description in place of the category label
