@@ -50,20 +50,25 @@ langtomo:
     extra_targets: [epsilon, regress]
     flow_norm: 0.5
     clip: 8.0
-    prev_noise_max: 0.8
-    pretrain: {steps: 800, checkpoint_every: 200}
-    finetune: {steps: 800, checkpoint_every: 200}
+    # the change over the last motion, trained on its end-point error: with the thesis's whole-motion MSE target
+    # (prev_noise_max 0.8) the held-out EPE was 0.156 px against 0.100 for the last motion (docs/design.md)
+    residual: true
+    loss: epe
+    prev_noise_max: 0.1
+    pretrain: {steps: 1000, checkpoint_every: 250}
+    finetune: {steps: 1000, checkpoint_every: 250}
     eval_pairs: 300
   system1: {train: {steps: 1000, checkpoint_every: 250}, cameras: [corner, corner2, corner3], demos_per_task: 7}
   bc: {train: {steps: 1000, checkpoint_every: 250}, cameras: [corner, corner2, corner3], demos_per_task: 7}
   demo_counts: [1, 3, 10]     # fitted on corner alone (langtomo.sweep_cameras)
 
-# 2 seeds a task and camera (66 episodes a row): ~3 s an episode of 500 rendered steps with 2 workers
+# 1 seed a task and camera (33 episodes a row, about 30 min for the 15 rows): ~3 s an episode of 500 rendered
+# steps with 2 workers; seeds: 2 doubles it
 eval_metaworld:
   policies: [expert, random, bc_scratch_n1, ltm_s_n1, bc_scratch_n3, ltm_s_n3, bc_scratch_n10, ltm_s_n10,
              ltm_s_n10_oracle, ltm_s_n10_zero_flow, ltm_s_n10_last_flow, bc_scratch, ltm_s, ltm_s_zero_shot, ltm_h]
   cameras: [corner, corner2, corner3]
-  seeds: 2
+  seeds: 1
 
 # LocVLM group (`make quality STAGES="world boxes locvlm"`; not run yet): the 480-video world above, a 4 × 256
 # Llama, both arms' stage 2 for 3 seeds (the 95 % intervals of reports/locvlm.md "Over stage-2 seeds"); sized for

@@ -110,6 +110,40 @@ def test_losses_of_every_target_and_switched_off_conditions():
     assert torch.count_nonzero(cond) == 0 and torch.count_nonzero(text) == 0
 
 
+
+def test_the_epe_loss_is_the_mean_end_point_error():
+    model = tiny_system2("regress", loss="epe")
+    want = torch.zeros(1, 2, 2, 2)
+    want[0, :, 0, 0] = torch.tensor([3.0, 4.0])  # one pixel 5 units off, three exact: mean EPE 1.25
+    assert abs(float(model.error(torch.zeros_like(want), want)) - 1.25) < 1e-3
+    assert abs(float(tiny_system2("regress").error(torch.zeros_like(want), want)) - 25 / 8) < 1e-6  # MSE
+
+
+def test_a_residual_system2_forecasts_the_last_motion_plus_its_output(tmp_path):
+    """system2.residual: a UNet whose output is zero forecasts exactly the last motion (the reversed previous flow,
+    at the frames' resolution), and its training target is the motion minus the last motion."""
+    for prediction in ("regress", "sample"):
+        model = tiny_system2(prediction, residual=True)
+        torch.nn.init.zeros_(model.unet.conv_out.weight)
+        torch.nn.init.zeros_(model.unet.conv_out.bias)
+        image, text = torch.rand(2, 3, 32, 32), torch.randn(2, 384)
+        prev = torch.randn(2, 2, 32, 32)
+        forecast = model.predict(image, prev, text, torch.Generator().manual_seed(0))
+        assert torch.allclose(forecast, -prev, atol=1e-6)
+        model.save_pretrained(tmp_path / prediction)
+        assert System2.from_pretrained(tmp_path / prediction).config["residual"] is True
+    batch = {"image": torch.rand(2, 3, 16, 16), "target": torch.randn(2, 2, 16, 16), "prev": torch.randn(2, 2, 16, 16),
+             "text": torch.randn(2, 384), "noise": torch.randn(2, 2, 16, 16), "timesteps": torch.tensor([0, 0])}
+    expected = torch.nn.functional.mse_loss(torch.zeros(2, 2, 16, 16), batch["target"] + batch["prev"])
+    regress = tiny_system2("regress", residual=True)
+    torch.nn.init.zeros_(regress.unet.conv_out.weight)
+    torch.nn.init.zeros_(regress.unet.conv_out.bias)
+    assert torch.allclose(regress.loss(batch), expected)
+    whole = tiny_system2("regress")  # the thesis's System 2: the target is the whole motion
+    torch.nn.init.zeros_(whole.unet.conv_out.weight)
+    torch.nn.init.zeros_(whole.unet.conv_out.bias)
+    assert torch.allclose(whole.loss(batch), (batch["target"] ** 2).mean())
+
 def synthetic_videos(n: int = 20, size: int = 32, k: int = 4) -> DemoVideos:
     """One video whose every flow is a constant (2, 1) px, still (zero) flow at frames 5 and 6."""
     flow = np.zeros((n + 1 - k, 2, size, size, 2), np.float16)

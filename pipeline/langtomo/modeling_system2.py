@@ -52,6 +52,9 @@ class System2(nn.Module):
         super().__init__()
         self.config = dict(config)
         self.unet = unet if unet is not None else build_unet(self.config)
+        if unet is None and self.config.get("residual", False):  # a new residual model starts at the last motion
+            nn.init.zeros_(self.unet.conv_out.weight)
+            nn.init.zeros_(self.unet.conv_out.bias)
         kind = "epsilon" if config["prediction"] == "epsilon" else "sample"  # "regress" never samples
         clip = float(config.get("clip", 1.0))  # folders saved before the param clip at 1
         self.train_scheduler = DDPMScheduler(num_train_timesteps=config["train_timesteps"], clip_sample=clip > 0,
@@ -102,6 +105,13 @@ class System2(nn.Module):
         tokens = self.image_tokens(images).flatten(2).transpose(1, 2) + self.image_positions
         return prev_unit, torch.cat([text[:, None, :], tokens], 1)
 
+    def base(self, prev_unit: torch.Tensor) -> torch.Tensor:
+        """What the UNet's output is added to: the last motion (the reversed previous flow) when system2.residual,
+        else zero motion (the thesis's System 2 predicts the whole flow)."""
+        if not self.config.get("residual", False) or not self.config["use_prev_flow"]:
+            return torch.zeros_like(prev_unit)
+        return -prev_unit
+
     def forward(self, noisy: torch.Tensor, timesteps: torch.Tensor, cond: torch.Tensor,
                 text: torch.Tensor) -> torch.Tensor:
         return self.unet(torch.cat([noisy, cond], 1), timesteps, encoder_hidden_states=text).sample
@@ -109,24 +119,30 @@ class System2(nn.Module):
     # --- training (eq 6.2 as the DDPM objective) ---------------------------------------------------------------
 
     def loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """MSE of the prediction. batch: image (B,3,r,r) in [0,1], target / prev (B,2,r,r) in UNet units,
-        noise (B,2,r,r), timesteps (B,) — all drawn by the batch function, so the loss is reproducible."""
+        """The prediction's error: MSE (DDPM's), or with system2.loss "epe" the mean end-point error, the metric's
+        own form. batch: image (B,3,r,r) in [0,1], target / prev (B,2,r,r) in UNet units, noise (B,2,r,r),
+        timesteps (B,) — all drawn by the batch function, so the loss is reproducible."""
         cond, text = self.condition(batch["image"], batch["prev"], batch["text"])
-        x0, noise, t = batch["target"], batch["noise"], batch["timesteps"]
+        x0, noise, t = batch["target"] - self.base(batch["prev"]), batch["noise"], batch["timesteps"]
         kind = self.config["prediction"]
         if kind == "regress":  # Table 6.4 "No diffusion": a direct regressor from a zero input
-            return F.mse_loss(self(torch.zeros_like(x0), torch.zeros_like(t), cond, text), x0)
+            return self.error(self(torch.zeros_like(x0), torch.zeros_like(t), cond, text), x0)
         noisy = self.train_scheduler.add_noise(x0, noise, t)
-        return F.mse_loss(self(noisy, t, cond, text), noise if kind == "epsilon" else x0)
+        return self.error(self(noisy, t, cond, text), noise if kind == "epsilon" else x0)
+
+    def error(self, out: torch.Tensor, want: torch.Tensor) -> torch.Tensor:
+        if self.config.get("loss", "mse") == "mse":
+            return F.mse_loss(out, want)
+        return ((out - want).square().sum(1) + 1e-6).sqrt().mean()  # smoothed at 0, where the norm has no gradient
 
     # --- inference (§6.2.2: DDIM from noise; the first call with noise as the previous flow) -------------------
 
     @torch.no_grad()
     def predict(self, images: torch.Tensor, prev_px: torch.Tensor | None, text: torch.Tensor,
                 generator: torch.Generator | list[torch.Generator], steps: int | None = None) -> torch.Tensor:
-        """images (B, 3, H, W) in [0, 1], prev_px (B, 2, H, W) pixels or None (noise), text (B, D) -> the
-        forecast flow (B, 2, H, W) in pixels of the frames. One generator per sample makes each sample's noise
-        independent of what else is in the batch."""
+        """images (B, 3, H, W) in [0, 1], prev_px (B, 2, H, W) pixels or None (noise; zero motion when residual),
+        text (B, D) -> the forecast flow (B, 2, H, W) in pixels of the frames. One generator per sample makes each
+        sample's noise independent of what else is in the batch."""
         self.eval()
         device = next(self.parameters()).device
         size, b = images.shape[-1], images.shape[0]
@@ -138,18 +154,22 @@ class System2(nn.Module):
                 return torch.randn(shape, generator=generator).to(device)
             return torch.stack([torch.randn(shape[1:], generator=g) for g in gens]).to(device)
 
+        if prev_px is None and self.config.get("residual", False):  # ours: no motion seen yet, the base is zero
+            prev_px = torch.zeros(b, 2, size, size, device=device)
         prev = noise() if prev_px is None else self.to_unit(prev_px.to(device), size / self.res)
         cond, emb = self.condition(images.to(device), prev, text.to(device))
         if self.config["prediction"] == "regress":
             y = self(torch.zeros(shape, device=device), torch.zeros(b, device=device, dtype=torch.long), cond, emb)
+        else:
+            sched = self.sample_scheduler
+            sched.set_timesteps(steps or self.config["ddim_steps"])
+            y = noise()
+            for t in sched.timesteps:
+                out = self(y, t.expand(b).to(device), cond, emb)
+                y = sched.step(out, t, y, eta=0.0).prev_sample
+        if not self.config.get("residual", False):
             return self.from_unit(y, size)
-        sched = self.sample_scheduler
-        sched.set_timesteps(steps or self.config["ddim_steps"])
-        y = noise()
-        for t in sched.timesteps:
-            out = self(y, t.expand(b).to(device), cond, emb)
-            y = sched.step(out, t, y, eta=0.0).prev_sample
-        return self.from_unit(y, size)
+        return self.from_unit(y, size) + self.base(prev_px.to(device))  # the last motion at the frames' resolution
 
     # --- folders ----------------------------------------------------------------------------------------------
 

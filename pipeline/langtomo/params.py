@@ -39,6 +39,13 @@ class System2Config(Section):
     extra_targets: list[Literal["epsilon", "sample", "regress"]] = Field(
         ["sample"], description="other targets also trained on the same data, for their EPE only "
         "(models/langtomo/system2_<target>)")
+    # ours, not the thesis's: the UNet forecasts the change over the last motion (the reversed previous flow), so
+    # copying it is its zero output; the sample is the base plus the change
+    residual: bool = Field(False, description="predict the motion minus the last motion (false: the whole motion, "
+                           "as the thesis)")
+    # ours: MSE spreads a little motion over the many still pixels, which the mean EPE punishes and MSE hardly does
+    loss: Literal["mse", "epe"] = Field("mse", description="training loss: MSE (DDPM's), or the mean end-point "
+                                        "error of the prediction")
     train_timesteps: int = Field(1000, ge=10, description="DDPM training timesteps")
     ddim_steps: int = Field(5, ge=1, description="DDIM sampling steps per call (paper 25)")
     # docs/design.md: (flow + W) / (2W) maps motion to [0, 1] with 0.5 still; ×2 − 1 puts it in DDIM's [−1, 1]

@@ -25,7 +25,9 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
         f"System 2: a diffusers UNet2DConditionModel at {s2.unet.resolution}² (channels "
         f"{s2.unet.block_out_channels}), inputs [noisy flow, image, previous flow], cross-attention on the "
         f"instruction's `{cfg.text}` embedding (the stand-in for the Universal Sentence Encoder, §6.5.3); DDPM "
-        f"with {s2.train_timesteps} timesteps, DDIM {s2.ddim_steps} steps per call. Motion x_i → x_{{i+{m['k']}}}. "
+        f"with {s2.train_timesteps} timesteps, DDIM {s2.ddim_steps} steps per call. Motion x_i → x_{{i+{m['k']}}}"
+        + ("; the UNet forecasts the change over the last motion (`system2.residual`, ours)" if s2.residual else "")
+        + ". "
         f"Pre-trained on {d['pretrain_videos']} action-free videos of {len(d['pretrain_tasks'])} other tasks "
         f"({', '.join(d['pretrain_tasks']) or 'none'}), fine-tuned on {d['finetune_videos']} training videos of the "
         f"evaluation tasks" + (" — **fine-tuning skipped: the pre-training-only (zero-shot) row**" if s2.pretrain_only
@@ -39,7 +41,9 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
         markdown_table(["target", "System 2", "zero flow", "last flow", "pairs", "below both"], rows),
         "## Training\n",
         f"LTM-S System 1: {d['system1_demos']} labelled demos ({', '.join(cfg.system1.cameras)}); BC-Scratch: "
-        f"{d['bc_demos']}. Loss = MSE (System 2: of its prediction target; policies: of the 4-d action).\n",
+        f"{d['bc_demos']}. Loss: System 2 "
+        + ("the mean end-point error" if s2.loss == "epe" else "MSE") + " of its prediction target; policies MSE of "
+        "the 4-d action.\n",
         markdown_table(["model", "first loss", "last loss"], train_rows),
         "Training and stage times: timings/langtomo.json.\n",
         "Closed-loop success of every policy: reports/metaworld.md.\n",

@@ -35,7 +35,8 @@ from pipeline.train.device import resolve_device, set_deterministic
 def system2_config(cfg: System2Config, prediction: str, text_dim: int) -> dict[str, Any]:
     return {"unet": cfg.unet.model_dump(mode="json"), "text_dim": text_dim, "prediction": prediction,
             "train_timesteps": cfg.train_timesteps, "ddim_steps": cfg.ddim_steps, "flow_norm": cfg.flow_norm,
-            "clip": cfg.clip, "image_conditioning": cfg.image_conditioning, "image_patch": cfg.image_patch,
+            "clip": cfg.clip, "residual": cfg.residual, "loss": cfg.loss, "image_conditioning": cfg.image_conditioning,
+            "image_patch": cfg.image_patch,
             "use_image": cfg.use_image, "use_language": cfg.use_language, "use_prev_flow": cfg.use_prev_flow}
 
 
