@@ -17,6 +17,7 @@ from pathlib import Path
 import diffusers  # noqa: F401  (before mujoco and cv2, docs/design.md §3)
 import numpy as np
 import torch
+from timing import timed
 
 from pipeline.data import metaworld as mw
 from pipeline.langtomo.modeling_policy import ActionRegressor, frame_tensor, ltm_s_input
@@ -24,14 +25,6 @@ from pipeline.langtomo.modeling_system2 import System2
 from pipeline.langtomo.stage import system2_config
 from pipeline.params import load_all_params
 from pipeline.report import markdown_table
-
-
-def timed(fn, repeats: int) -> float:
-    fn()  # warm-up
-    start = time.perf_counter()
-    for _ in range(repeats):
-        fn()
-    return (time.perf_counter() - start) / repeats
 
 
 def main() -> None:

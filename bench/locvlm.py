@@ -10,10 +10,10 @@ tokenizer trained on the templates: speed does not depend on them.
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 import torch
+from timing import timed
 
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.locvlm.modeling_locvlm import LocVLM
@@ -21,14 +21,6 @@ from pipeline.locvlm.templates import LOC_QUESTIONS, LOCPRED_TARGET, REPR
 from pipeline.locvlm.tokenizer import train_tokenizer
 from pipeline.params import load_all_params
 from pipeline.report import markdown_table
-
-
-def timed(fn, repeats: int) -> float:
-    fn()  # warm-up
-    start = time.perf_counter()
-    for _ in range(repeats):
-        fn()
-    return (time.perf_counter() - start) / repeats
 
 
 def main() -> None:

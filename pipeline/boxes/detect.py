@@ -10,7 +10,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 from scipy import ndimage
+from torchvision.ops import box_iou as _box_iou
 
 from pipeline.data.world import shape_inside
 from pipeline.data.world_qa import CATEGORIES, COLORS
@@ -28,12 +30,9 @@ class Detection:
 
 
 def box_iou(a: Sequence[float], b: Sequence[float]) -> float:
-    """Intersection over union of two (x1, y1, x2, y2) boxes."""
-    iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    ih = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = iw * ih
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
+    """Intersection over union of two (x1, y1, x2, y2) boxes (torchvision's); 0 when both have no area."""
+    iou = _box_iou(torch.tensor([a], dtype=torch.float64), torch.tensor([b], dtype=torch.float64))[0, 0]
+    return float(torch.nan_to_num(iou, nan=0.0))
 
 
 # --- the shapes world: colour, then shape ------------------------------------------------------------------------

@@ -23,7 +23,7 @@ from tqdm import tqdm
 from pipeline.data import metaworld as mw
 from pipeline.errors import ConfigError
 from pipeline.flow.estimators import make_estimator
-from pipeline.langtomo.eval_params import EvalMetaWorldConfig, parse_policy
+from pipeline.langtomo.eval_params import EvalMetaWorldConfig, PolicyName, parse_policy
 from pipeline.langtomo.figures import write_demo_sweep_plot
 from pipeline.langtomo.metaworld_report import metaworld_markdown
 from pipeline.langtomo.modeling_policy import ActionRegressor
@@ -103,23 +103,34 @@ def _between(setup: Setup) -> FlowFn:
     return lambda a, b: estimate(a.rgb[None], b.rgb[None])[0]
 
 
+SYSTEM2_FOLDERS = {"system2": "system2", "zero_shot": "system2_pretrain"}  # motion source -> its System 2
+
+
+def model_folders(row: PolicyName) -> list[str]:
+    """The folders under models/langtomo a row loads: its System 1 or BC-Scratch first, then its System 2."""
+    suffix = "" if row.demos is None else f"_n{row.demos}"
+    folders = {"bc_scratch": ["bc_scratch" + suffix], "ltm_s": ["system1" + suffix],
+               "ltm_s_same_freq": ["system1_same_freq"]}.get(row.base, [])
+    system2 = SYSTEM2_FOLDERS.get(row.source)
+    return folders + ([system2] if row.base.startswith("ltm") and system2 else [])
+
+
 def make_policy(name: str, setup: Setup) -> Any:
     cfg, period, row = setup.cfg, setup.sys1_steps, parse_policy(name)
-    suffix = "" if row.demos is None else f"_n{row.demos}"
+    folders = model_folders(row)
     if row.base == "expert":
         return Expert()
     if row.base == "random":
         return Random()
     if row.base == "bc_scratch":
-        return BCScratch(_model("bc_scratch" + suffix), cfg.bf16)
-    source = {"system2": lambda: System2Flow(_model("system2"), cfg.bf16),
-              "zero_shot": lambda: System2Flow(_model("system2_pretrain"), cfg.bf16),
-              "oracle": lambda: OracleFlow(_between(setup)), "zero_flow": ZeroFlow,
-              "last_flow": lambda: LastFlow(_between(setup), period)}[row.source]()
+        return BCScratch(_model(folders[0]), cfg.bf16)
+    source = System2Flow(_model(folders[-1]), cfg.bf16) if row.source in SYSTEM2_FOLDERS else \
+        {"oracle": lambda: OracleFlow(_between(setup)), "zero_flow": ZeroFlow,
+         "last_flow": lambda: LastFlow(_between(setup), period)}[row.source]()
     if row.base == "ltm_s":
-        return LTMS(_model("system1" + suffix), source, period, cfg.bf16)
+        return LTMS(_model(folders[0]), source, period, cfg.bf16)
     if row.base == "ltm_s_same_freq":
-        return LTMSSameFreq(_model("system1_same_freq"), source, period, cfg.bf16)
+        return LTMSSameFreq(_model(folders[0]), source, period, cfg.bf16)
     track = "controller" if row.controller else cfg.handcrafted.track
     return LTMH(cfg.handcrafted.model_copy(update={"track": track}), source, period)
 
@@ -219,12 +230,7 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
     seeds = eval_seeds[:cfg.seeds]
     for name in cfg.policies:  # every model a row needs, before any worker starts
         row = parse_policy(name)
-        suffix = "" if row.demos is None else f"_n{row.demos}"
-        folders = {"bc_scratch": ["bc_scratch" + suffix], "ltm_s": ["system1" + suffix],
-                   "ltm_s_same_freq": ["system1_same_freq"], "ltm_h": []}.get(row.base, [])
-        system2 = {"system2": "system2", "zero_shot": "system2_pretrain"}.get(row.source)
-        folders += [system2] if row.base.startswith("ltm") and system2 else []
-        for folder in folders:
+        for folder in model_folders(row):
             if not (Path(model_dir) / folder).is_dir():
                 hint = f"; add {row.demos} to langtomo.demo_counts" if row.demos is not None else \
                     "; set langtomo.same_freq: true" if folder == "system1_same_freq" else \

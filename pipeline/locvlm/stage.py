@@ -45,6 +45,7 @@ from pipeline.locvlm.instructions import (
     keyword_correct,
     keyword_counts,
     localisation_samples,
+    location_text,
     mentions,
     novel_pope_items,
     pope_items,
@@ -90,13 +91,26 @@ def _trainable(model: LocVLM, adapter: bool, lm: bool) -> None:
         p.requires_grad_(False)  # the vision tower stays frozen in every stage (§4.2.1)
 
 
-def generate_all(model: LocVLM, world: WorldVideos, items: list[Item], cfg: LocVLMConfig, batch: int = 32
-                 ) -> list[str]:
+def generate_all(model: LocVLM, world: WorldVideos, items: list[Item], cfg: LocVLMConfig, batch: int = 32,
+                 frames: int = 0) -> list[str]:
+    """The answers to `items`, about their frames, or with frames > 0 their videos pooled over that many frames."""
     out = []
     for i in range(0, len(items), batch):
         chunk = items[i:i + batch]
-        out += model.generate(pixels(world, chunk), [it.question for it in chunk], cfg.max_new_tokens)
+        seen = video_pixels(world, chunk, frames) if frames else pixels(world, chunk)
+        out += model.generate(seen, [it.question for it in chunk], cfg.max_new_tokens)
     return out
+
+
+def yes_no_scores(model: LocVLM, world: WorldVideos, items: list[Item], truth: list[str], cfg: LocVLMConfig,
+                  batch: int = 32, frames: int = 0) -> dict[str, Any]:
+    """POPE's metrics (§4.3.4) of yes / no questions, by generation and by likelihood over "Yes." and "No."."""
+    gen = generate_all(model, world, items, cfg, batch, frames)
+    lik = []
+    for it in items:
+        seen = video_pixels(world, [it], frames) if frames else pixels(world, [it])
+        lik.append(["Yes.", "No."][int(model.candidate_nll(seen, it.question, ["Yes.", "No."]).argmin())])
+    return {"items": len(items), "generation": pope_metrics(gen, truth), "likelihood": pope_metrics(lik, truth)}
 
 
 def likelihood_pick(model: LocVLM, world: WorldVideos, item: Item, candidates: list[str]) -> str:
@@ -142,13 +156,8 @@ def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVL
         spatial[kind] = {"items": len(items),
                          "accuracy": float(np.mean([keyword_correct(g, t) for g, t in zip(gen, targets, strict=True)])),
                          "likelihood_accuracy": float(np.mean([p == t for p, t in zip(picks, targets, strict=True)]))}
-    pope = {}
-    for setting, items in test["pope"].items():
-        gen = generate_all(model, world, [it for it, _ in items], cfg)
-        lik = [likelihood_pick(model, world, it, ["Yes.", "No."]) for it, _ in items]
-        truth = [t for _, t in items]
-        pope[setting] = {"generation": pope_metrics(gen, truth), "likelihood": pope_metrics(lik, truth),
-                         "items": len(items)}
+    pope = {setting: yes_no_scores(model, world, [it for it, _ in items], [t for _, t in items], cfg)
+            for setting, items in test["pope"].items()}
     return {"locpred": {"items": len(loc), "parse_rate": parsed / max(len(loc), 1),
                         "template_rate": templated / max(len(loc), 1),
                         "mean_iou": float(np.mean(ious)) if ious and cfg.form == "box" else None,
@@ -185,15 +194,7 @@ def absent_action_scores(model: LocVLM, world: WorldVideos, actions: list[tuple[
     absent from it, by generation and by likelihood (POPE's metrics)."""
     model.eval()
     items = [Item(i, -1, q, "", "action") for i, q, _ in actions]
-    truth = [a for *_, a in actions]
-    gen, lik = [], []
-    for k in range(0, len(items), 16):
-        chunk = items[k:k + 16]
-        gen += model.generate(video_pixels(world, chunk, frames), [it.question for it in chunk], cfg.max_new_tokens)
-    for it in items:
-        nll = model.candidate_nll(video_pixels(world, [it], frames), it.question, ["Yes.", "No."])
-        lik.append(["Yes.", "No."][int(nll.argmin())])
-    return {"items": len(items), "generation": pope_metrics(gen, truth), "likelihood": pope_metrics(lik, truth)}
+    return yes_no_scores(model, world, items, [a for *_, a in actions], cfg, batch=16, frames=frames)
 
 
 def _interval(values: list[float]) -> dict[str, Any]:
@@ -279,7 +280,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
         prd = random.Random(seed + 4)
         extra = []
         for s, d in described:  # the objectives with the description in place of the category label
-            loc = s.answer.removeprefix(LOCATED).strip()
+            loc = location_text(s.box, train_w.frames.shape[3], train_w.frames.shape[2], cfg.codec, cfg.form, cfg.bins)
             extra += [Sample(s.video_id, s.frame, "locpred", *locpred(d, loc, cfg.form, prd), s.box, d),
                       Sample(s.video_id, s.frame, "revloc", *revloc(d, loc, prd), s.box, d)]
         loc_items += sample_items(train_w, [x for x in extra if x.task in cfg.objectives])
