@@ -101,6 +101,24 @@ def test_first_frame_has_object_and_gripper_with_metric_depth():
             assert d.size >= 2 and d.min() > 0.3 and d.max() < 3.0
 
 
+def test_one_renderer_serves_every_env_of_a_task_with_identical_frames():
+    # renderer_for keys by (task, resolution): env b is drawn by the renderer made from env a's model
+    a, b = mw.make_env("door-open-v3", "corner", 0, RES), mw.make_env("door-open-v3", "corner", 1, RES)
+    a.reset(), b.reset()
+    for _ in range(5):
+        b.step(np.array([0.5, -0.5, 0.3, 1.0]))
+    assert mw.renderer_for(a) is mw.renderer_for(b)
+    shared = mw.render_with_geoms(b)
+    own = mw.make_renderer(b.model, RES)
+    try:
+        rgb, depth, geom = mw.render_frame(own, b.data, "corner")
+    finally:
+        own.close()
+    assert np.array_equal(shared[0], rgb) and np.array_equal(shared[1], depth) and np.array_equal(shared[3], geom)
+    assert np.array_equal(mw.render_rgb(b), rgb)
+    assert not np.array_equal(mw.render_rgb(a), rgb)  # a's own door and arm, not b's
+
+
 def test_flipped_frames_are_avdc_upright():
     menv = mw.make_env("handle-press-v3", "corner", 0, RES)
     menv.reset()

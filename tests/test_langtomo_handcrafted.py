@@ -13,7 +13,9 @@ from pipeline.flow.exact import exact_flow
 from pipeline.langtomo.handcrafted import (
     HandcraftedConfig,
     HandcraftedSystem1,
+    _motion,
     fit_rigid_transform,
+    reprojection_jacobian,
     track_pixels,
 )
 
@@ -44,6 +46,23 @@ def test_rigid_fit_recovers_a_known_motion_despite_noise_and_outliers():
     assert (~inliers[outliers]).mean() >= 0.9 and inliers[np.setdiff1d(np.arange(n), outliers)].mean() >= 0.9
     again = fit_rigid_transform(points, pixels, K, cam_to_world, seed=0)
     assert np.array_equal(again[0], R) and np.array_equal(again[2], inliers)  # deterministic for a seed
+
+
+def test_reprojection_jacobian_matches_central_differences():
+    K, cam_to_world = mw.camera_matrices(mw.make_env("door-open-v3", "corner", 0, 64), resolution=128)
+    rng = np.random.default_rng(1)
+    points = pixel_to_world(rng.uniform(20, 108, (7, 2)), rng.uniform(0.9, 1.3, 7), K, cam_to_world)
+    centre, x = points.mean(0), np.array([0.1, -0.2, 0.15, 0.02, -0.01, 0.03])
+
+    def uv(y):
+        R, t = _motion(y, centre)
+        return world_to_pixel(points @ R.T + t, K, cam_to_world)[0].ravel()
+
+    eps = 1e-6
+    numeric = np.stack([(uv(x + eps * e) - uv(x - eps * e)) / (2 * eps) for e in np.eye(6)], axis=1)
+    analytic = reprojection_jacobian(x, centre, points, K, cam_to_world)
+    assert analytic.shape == (14, 6) and np.abs(analytic).max() > 10
+    assert np.allclose(analytic, numeric, rtol=1e-5, atol=1e-4)
 
 
 def test_rigid_fit_needs_four_points():

@@ -151,13 +151,11 @@ def run_episode(spec: EpisodeSpec, episodes_dir: str, keep_failed: bool) -> dict
 
 def _init_worker() -> None:
     os.environ.setdefault("LP_NUM_THREADS", "1")  # one llvmpipe thread per worker: the workers fill the cores
+    mw.close_renderers_at_exit()
 
 
 def _work(args: tuple[EpisodeSpec, str, bool]) -> dict[str, Any]:
-    try:
-        return run_episode(*args)
-    finally:
-        mw.close_renderer()  # free the GL context before the next model (and before the worker exits)
+    return run_episode(*args)
 
 
 def _report(cfg: DemosConfig, results: list[dict[str, Any]], wall_s: float

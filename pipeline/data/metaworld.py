@@ -7,6 +7,7 @@ the other order crashed with a segmentation fault (docs/design.md §3).
 
 from __future__ import annotations
 
+import multiprocessing.util
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless OpenGL; must be set before mujoco is imported
@@ -180,7 +181,7 @@ def expert(task: str) -> Any:
     return ENV_POLICY_MAP[check_task(task)]()
 
 
-# --- rendering: one mujoco.Renderer (one OpenGL context) per process --------------------------------
+# --- rendering: one mujoco.Renderer (one OpenGL context) per task and process ----------------------------
 
 def make_renderer(model: mujoco.MjModel, resolution: int) -> mujoco.Renderer:
     """The fast render settings, identical for data collection and evaluation (docs/design.md §3)."""
@@ -200,32 +201,54 @@ def _scene_option() -> mujoco.MjvOption:
     return opt
 
 
-# one renderer per live model; demos keep one at a time, lockstep evaluation one per env of its batch
-_renderers: dict[int, tuple[mujoco.MjModel, mujoco.Renderer]] = {}
+# One renderer per (task, resolution) and process, the most recent MAX_RENDERERS kept: every env of a task is built
+# from the same XML, so their meshes, textures and materials (the renderer's OpenGL context) are the same and one
+# renderer draws any of them once its scene is rebuilt from that env's own model and data. Making a renderer took
+# 1.4 s here (one per episode was a third of a demo's time); the frames are byte-identical (tests/test_demos.py).
+MAX_RENDERERS = 12
+_renderers: dict[tuple[str, int], mujoco.Renderer] = {}
 
 
 def renderer_for(menv: MetaWorldEnv) -> mujoco.Renderer:
-    """This process's renderer of menv's model at its resolution (made on first use, kept until closed)."""
-    entry = _renderers.get(id(menv.model))
-    if entry is None or entry[0] is not menv.model or (entry[1].height, entry[1].width) != (menv.resolution,) * 2:
-        if entry is not None:
-            entry[1].close()
-        entry = _renderers[id(menv.model)] = (menv.model, make_renderer(menv.model, menv.resolution))
-    return entry[1]
+    """This process's renderer of menv's task at its resolution (made on first use, kept until closed)."""
+    key = (menv.task, menv.resolution)
+    renderer = _renderers.pop(key, None)  # popped and put back: the dict's order is the order of last use
+    if renderer is not None and renderer.model.ngeom != menv.model.ngeom:
+        raise RuntimeError(f"{menv.task}: a renderer of another model structure under the same key")
+    if renderer is None:
+        if len(_renderers) >= MAX_RENDERERS:
+            _renderers.pop(next(iter(_renderers))).close()  # the least recently used
+        renderer = make_renderer(menv.model, menv.resolution)
+    _renderers[key] = renderer
+    return renderer
 
 
 def close_renderer() -> None:
-    """Free every renderer of this process (before the next models, and before the process exits)."""
-    for _, renderer in _renderers.values():
+    """Free every renderer of this process (before the process exits)."""
+    for renderer in _renderers.values():
         renderer.close()
     _renderers.clear()
 
 
-def render_frame(r: mujoco.Renderer, data: mujoco.MjData, camera: str, flip: bool = True
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def close_renderers_at_exit() -> None:
+    """In a worker process: free its renderers when it exits (multiprocessing runs its finalizers then)."""
+    multiprocessing.util.Finalize(None, close_renderer, exitpriority=10)
+
+
+def update_scene(r: mujoco.Renderer, model: mujoco.MjModel, data: mujoco.MjData, camera: str) -> None:
+    """Rebuild r's scene from `model` and `data` seen from `camera` (Renderer.update_scene with the env's own
+    model, which may be another model of the XML r was made from)."""
+    cam = mujoco.MjvCamera()
+    cam.type, cam.fixedcamid = mujoco.mjtCamera.mjCAMERA_FIXED, model.camera(camera).id
+    mujoco.mjv_updateScene(model, data, _scene_option(), None, cam, mujoco.mjtCatBit.mjCAT_ALL, r.scene)
+
+
+def render_frame(r: mujoco.Renderer, data: mujoco.MjData, camera: str, flip: bool = True,
+                 model: mujoco.MjModel | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(rgb uint8 HxWx3, depth float32 HxW metres along the optical axis, geom id int16 HxW, -1 where no
-    geom) of `camera` now, with renderer `r` (see make_renderer). flip=True: np.flipud, AVDC's orientation."""
-    r.update_scene(data, camera=camera, scene_option=_scene_option())
+    geom) of `camera` now, with renderer `r` (see make_renderer) and data's model (default: r's).
+    flip=True: np.flipud, AVDC's orientation."""
+    update_scene(r, model or r.model, data, camera)
     rgb = r.render()
     r.enable_depth_rendering()
     depth = r.render().astype(np.float32)
@@ -242,7 +265,7 @@ def render_frame(r: mujoco.Renderer, data: mujoco.MjData, camera: str, flip: boo
 def render_with_geoms(menv: MetaWorldEnv, flip: bool = True
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(rgb, depth, seg uint8 0 other / 1 object / 2 gripper, geom id int16 with -1 for none) now."""
-    rgb, depth, geom = render_frame(renderer_for(menv), menv.data, menv.camera, flip)
+    rgb, depth, geom = render_frame(renderer_for(menv), menv.data, menv.camera, flip, menv.model)
     seg = np.where(geom >= 0, menv.seg_lut[np.clip(geom, 0, None)], SEG_OTHER).astype(np.uint8)
     return rgb, depth, seg, geom
 
@@ -250,7 +273,7 @@ def render_with_geoms(menv: MetaWorldEnv, flip: bool = True
 def render_rgb(menv: MetaWorldEnv, flip: bool = True) -> np.ndarray:
     """The RGB frame alone (uint8 HxWx3), as render() draws it: what a pixel policy sees each step."""
     r = renderer_for(menv)
-    r.update_scene(menv.data, camera=menv.camera, scene_option=_scene_option())
+    update_scene(r, menv.model, menv.data, menv.camera)
     rgb = r.render()
     return np.ascontiguousarray(np.flipud(rgb) if flip else rgb)
 

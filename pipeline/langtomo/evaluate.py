@@ -83,6 +83,7 @@ _worker: dict[str, Any] = {}
 def _init(setup: Setup) -> None:
     os.environ.setdefault("LP_NUM_THREADS", "1")
     torch.set_num_threads(1)  # the workers fill the cores (docs/design.md §3)
+    mw.close_renderers_at_exit()  # the renderers serve every batch of this worker (one per task)
     _worker["setup"] = setup
     _worker["models"] = {}
 
@@ -176,7 +177,6 @@ def run_batch(jobs: list[Job]) -> list[dict[str, Any]]:
         job = jobs[i]
         write_rollout_video(Path(setup.video_dir) / f"{job.policy}__{job.task}__{job.camera}__{job.seed}.mp4",
                             frames[i], flows[i], success[i])
-    mw.close_renderer()
     seconds = (time.perf_counter() - t0) / len(jobs)
     return [{"policy": j.policy, "task": j.task, "camera": j.camera, "seed": j.seed, "success": success[i],
              "steps": steps[i], "seconds": seconds} for i, j in enumerate(jobs)]

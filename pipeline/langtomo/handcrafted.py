@@ -3,8 +3,8 @@
 A pixel-motion field (optical flow, pixels) predicted for the current camera frame becomes MetaWorld Sawyer
 actions: sample pixels of the tracked mask (the task object, or the robot's gripper as in §6.5.8), lift them
 to 3D with the frame's metric depth, move them with the flow, fit the rigid motion whose reprojection explains
-the moved pixels (RANSAC + least squares), carry a contact point along that motion, and follow the resulting
-3D subgoals with a proportional position controller.
+the moved pixels (RANSAC + least squares with an analytic Jacobian), carry a contact point along that motion,
+and follow the resulting 3D subgoals with a proportional position controller.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pipeline.data.camera import pixel_to_world, world_to_pixel
 
 SEG_OBJECT, SEG_GRIPPER = 1, 2  # the segmentation ids of pipeline.data.metaworld (not imported: it loads mujoco)
 MIN_POINTS = 4  # a RANSAC sample: 8 pixel coordinates for the 6 degrees of freedom of a rigid motion
-SAMPLE_NFEV = 100  # residual evaluations at most per RANSAC sample's fit (about 10 Levenberg-Marquardt steps)
+SAMPLE_NFEV = 15  # residual evaluations at most per RANSAC sample's fit (about as many Levenberg-Marquardt steps)
 
 
 class HandcraftedConfig(Section):
@@ -76,13 +76,31 @@ def _reprojection_errors(x: np.ndarray, centre: np.ndarray, points: np.ndarray, 
     return np.where(z > 0, np.linalg.norm(uv - pixels, axis=1), np.inf)
 
 
+def reprojection_jacobian(x: np.ndarray, centre: np.ndarray, points: np.ndarray, K: np.ndarray,
+                          cam_to_world: np.ndarray) -> np.ndarray:
+    """(2N, 6) d(u_0, v_0, u_1, …)/dx of the reprojected moved points, x as in _motion: the chain rule through
+    cv2.Rodrigues' own derivative (3×9, d vec(R) / d rotation vector), the camera frame and the pinhole."""
+    import cv2
+
+    R, dR = cv2.Rodrigues(np.asarray(x[:3], np.float64))
+    local = points - centre
+    pc = (local @ R.T + centre + x[3:] - cam_to_world[:3, 3]) @ cam_to_world[:3, :3]  # camera frame (N, 3)
+    h = pc @ K.T
+    uv = h[:, :2] / h[:, 2:3]
+    duv_dpc = (K[None, :2, :] - uv[:, :, None] * K[None, 2:3, :]) / h[:, 2, None, None]  # (N, 2, 3)
+    duv_dq = duv_dpc @ cam_to_world[:3, :3].T  # q the moved world point: pc = R_cw^T (q - t_cw)
+    dq_dr = np.einsum("kij,nj->nik", dR.reshape(3, 3, 3), local)  # column k: dR/dr_k (p - centre)
+    return np.concatenate([duv_dq @ dq_dr, duv_dq], axis=2).reshape(-1, 6)
+
+
 def _least_squares(x0: np.ndarray, centre: np.ndarray, points: np.ndarray, pixels: np.ndarray,
                    K: np.ndarray, cam_to_world: np.ndarray, max_nfev: int | None = None) -> np.ndarray:
     def residuals(x: np.ndarray) -> np.ndarray:
         R, t = _motion(x, centre)
         return (world_to_pixel(points @ R.T + t, K, cam_to_world)[0] - pixels).ravel()
 
-    return least_squares(residuals, x0, method="lm", max_nfev=max_nfev).x
+    jac = lambda x: reprojection_jacobian(x, centre, points, K, cam_to_world)  # noqa: E731
+    return least_squares(residuals, x0, jac=jac, method="lm", max_nfev=max_nfev).x
 
 
 def fit_rigid_transform(points: np.ndarray, pixels: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray,
