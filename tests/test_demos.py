@@ -82,6 +82,18 @@ def test_same_seed_same_positions_other_seed_differs():
     assert np.array_equal(a.reset(), oa)  # positions stay frozen across resets
 
 
+def test_envs_of_a_task_get_their_own_copy_of_the_compiled_model():
+    import mujoco
+
+    a, b = mw.make_env("door-open-v3", "corner", 0, 32), mw.make_env("door-open-v3", "corner", 1, 32)
+    assert a.model is not b.model and type(a.env).__name__ == "SawyerDoorEnvV3"
+    fresh = mujoco.MjModel.from_xml_path(a.env.fullpath)
+    for field in ("geom_size", "geom_rgba", "body_mass", "mesh_vert", "tex_data"):
+        assert np.array_equal(getattr(b.model, field), getattr(fresh, field)), field
+    door = a.model.body("door").id
+    assert not np.array_equal(a.model.body_pos[door], b.model.body_pos[door])  # each seed placed its own door
+
+
 # --- rendering ------------------------------------------------------------------------------------
 
 def _mask_centroid_row(seg: np.ndarray, sid: int) -> float:

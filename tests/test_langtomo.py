@@ -26,7 +26,7 @@ from pipeline.langtomo.data import (
     system2_batch_fn,
 )
 from pipeline.langtomo.eval_params import EvalMetaWorldConfig
-from pipeline.langtomo.evaluate import run_eval_metaworld, start_seed
+from pipeline.langtomo.evaluate import jobs_for, run_eval_metaworld, start_seed
 from pipeline.langtomo.modeling_policy import ActionRegressor
 from pipeline.langtomo.modeling_system2 import System2
 from pipeline.langtomo.params import LangToMoConfig, System2Config
@@ -225,6 +225,21 @@ def test_unknown_task_camera_or_policy_is_rejected_with_the_allowed_names(tmp_pa
         with pytest.raises(ConfigError, match=match):
             run_eval_metaworld(cfg, ["door-open-v3"], [1000], 32, 10, "exact", tmp_path, tmp_path, tmp_path)
     assert not (tmp_path / "metaworld.json").exists()
+
+
+def test_evaluation_batches_mix_the_tasks_and_put_the_bounds_last():
+    cfg = EvalMetaWorldConfig(policies=["expert", "bc_scratch", "random", "ltm_s"], seeds=2, workers=2)
+    tasks = ["door-open-v3", "handle-press-v3", "button-press-topdown-v3"]
+    batches = jobs_for(cfg, tasks, [1000, 1001])
+    assert [b[0].policy for b in batches] == ["bc_scratch", "bc_scratch", "ltm_s", "ltm_s", "expert", "expert",
+                                              "random", "random"]
+    assert all(len({j.policy for j in b}) == 1 and len(b) == 3 for b in batches)
+    assert [(j.task, j.seed) for j in batches[0]] == [("door-open-v3", 1000), ("handle-press-v3", 1000),
+                                                     ("button-press-topdown-v3", 1000)]
+    jobs = [(j.policy, j.task, j.seed) for b in batches for j in b]
+    assert len(jobs) == len(set(jobs)) == 4 * 3 * 2
+    sized = jobs_for(cfg.model_copy(update={"batch_episodes": 4}), tasks, [1000, 1001])
+    assert [len(b) for b in sized] == [3, 3] * 4  # ceil(6 / 4) = 2 batches a policy
 
 
 def test_the_expert_succeeds_through_the_evaluation_harness(tmp_path):

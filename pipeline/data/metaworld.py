@@ -7,6 +7,7 @@ the other order crashed with a segmentation fault (docs/design.md §3).
 
 from __future__ import annotations
 
+import copy
 import multiprocessing.util
 import os
 
@@ -157,12 +158,35 @@ def segmentation_lut(model: mujoco.MjModel, object_name: str) -> np.ndarray:
     return body_seg[model.geom_bodyid]
 
 
+_compiled: dict[str, mujoco.MjModel] = {}  # XML path -> its model as compiled, copied for every env built from it
+_classes: dict[str, type] = {}
+
+
+def _env_class(task: str) -> type:
+    """The task's MetaWorld class, its XML compiled once per process (0.2 s a time here) and copied per env: a
+    copy (mj_copyModel) is the compiled model bit for bit, so every env simulates as with its own compile."""
+    if task not in _classes:
+        base = ALL_V3_ENVIRONMENTS[task]
+
+        def _initialize_simulation(self: Any) -> tuple[mujoco.MjModel, mujoco.MjData]:
+            # gymnasium's MujocoEnv._initialize_simulation, with the compiled model cached
+            if self.fullpath not in _compiled:
+                _compiled[self.fullpath] = mujoco.MjModel.from_xml_path(self.fullpath)
+            model = copy.copy(_compiled[self.fullpath])
+            model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
+            model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
+            return model, mujoco.MjData(model)
+
+        # the same name: metaworld reads its task name from the class's
+        _classes[task] = type(base.__name__, (base,), {"_initialize_simulation": _initialize_simulation})
+    return _classes[task]
+
+
 def make_env(task: str, camera: str, seed: int, resolution: int) -> MetaWorldEnv:
     """Build `task` with object and goal positions drawn from `seed` alone (docs/design.md §3)."""
     check_task(task)
     check_camera(camera)
-    env = ALL_V3_ENVIRONMENTS[task](render_mode="rgb_array", camera_name=camera, width=resolution,
-                                    height=resolution)
+    env = _env_class(task)(render_mode="rgb_array", camera_name=camera, width=resolution, height=resolution)
     # the goal-observable initialiser of metaworld.env_dict, with the seed set before the first draw
     env._partially_observable = False
     env.__dict__.pop("sawyer_observation_space", None)  # cached bounds depend on _partially_observable

@@ -134,7 +134,7 @@ def system2_batch_fn(videos: DemoVideos, samples: list[tuple[int, int]], model: 
             targets.append(model.to_unit(_resize(target[crop], res)[None], unit)[0])
             p = model.to_unit(_resize(prev[crop], res)[None], unit)[0]
             if not prev_known:  # residual: zero motion, as at its first call (System2.predict)
-                p = torch.zeros_like(p) if model.config.get("residual", False) else torch.randn(p.shape, generator=g)
+                p = torch.zeros_like(p) if model.residual else torch.randn(p.shape, generator=g)
             elif float(torch.rand((), generator=g)) < cfg.prev_corrupt:  # §6.5.4: a random amount of noise
                 p = p + float(torch.rand((), generator=g)) * cfg.prev_noise_max * torch.randn(p.shape, generator=g)
             prevs.append(p)

@@ -183,8 +183,10 @@ def run_batch(jobs: list[Job]) -> list[dict[str, Any]]:
 
 
 def jobs_for(cfg: EvalMetaWorldConfig, tasks: list[str], seeds: list[int]) -> list[list[Job]]:
-    """Batches of at most cfg.batch_episodes episodes of one policy, in a fixed order (not the workers')."""
-    batches = []
+    """Batches of at most cfg.batch_episodes episodes of one policy, in a fixed order (not the workers'). A batch
+    takes every n-th episode, so each holds the same mix of tasks and the workers finish together; the bounds
+    (expert, random), which render nothing, go last and fill the gaps."""
+    batches, bounds = [], []
     for policy in cfg.policies:
         jobs, n = [], 0
         for task in tasks:
@@ -193,9 +195,10 @@ def jobs_for(cfg: EvalMetaWorldConfig, tasks: list[str], seeds: list[int]) -> li
                     video = policy.startswith("ltm") and n < cfg.videos
                     n += video
                     jobs.append(Job(policy, task, camera, seed, video))
-        size = cfg.batch_episodes or -(-len(jobs) // cfg.workers)  # 0: one batch per worker
-        batches += [jobs[i:i + size] for i in range(0, len(jobs), size)]
-    return batches
+        count = -(-len(jobs) // cfg.batch_episodes) if cfg.batch_episodes else min(cfg.workers, len(jobs))
+        (bounds if parse_policy(policy).base in ("expert", "random") else batches).extend(
+            jobs[i::count] for i in range(count))
+    return batches + bounds
 
 
 def summarise(cfg: EvalMetaWorldConfig, tasks: list[str], seeds: list[int],
@@ -255,6 +258,8 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
         for rows in pool.map(run_batch, batches):  # batch order: outputs do not depend on which worker ran what
             results += rows
             bar.update(len(rows))
+    axes = (("policy", list(cfg.policies)), ("task", tasks), ("camera", list(cfg.cameras)), ("seed", seeds))
+    results.sort(key=lambda r: [values.index(r[k]) for k, values in axes])  # policy, task, camera, seed
     metrics = summarise(cfg, tasks, seeds, results)
     write_demo_sweep_plot(partial / "success_vs_demos.png", metrics["policies"], list(cfg.cameras))
     shutil.rmtree(video_dir, ignore_errors=True)

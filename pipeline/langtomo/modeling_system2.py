@@ -52,7 +52,7 @@ class System2(nn.Module):
         super().__init__()
         self.config = dict(config)
         self.unet = unet if unet is not None else build_unet(self.config)
-        if unet is None and self.config.get("residual", False):  # a new residual model starts at the last motion
+        if unet is None and self.residual:  # a new residual model starts at the last motion
             nn.init.zeros_(self.unet.conv_out.weight)
             nn.init.zeros_(self.unet.conv_out.bias)
         kind = "epsilon" if config["prediction"] == "epsilon" else "sample"  # "regress" never samples
@@ -105,10 +105,15 @@ class System2(nn.Module):
         tokens = self.image_tokens(images).flatten(2).transpose(1, 2) + self.image_positions
         return prev_unit, torch.cat([text[:, None, :], tokens], 1)
 
+    @property
+    def residual(self) -> bool:
+        """system2.residual: the UNet forecasts the change over the last motion (folders saved before it: False)."""
+        return bool(self.config.get("residual", False))
+
     def base(self, prev_unit: torch.Tensor) -> torch.Tensor:
         """What the UNet's output is added to: the last motion (the reversed previous flow) when system2.residual,
         else zero motion (the thesis's System 2 predicts the whole flow)."""
-        if not self.config.get("residual", False) or not self.config["use_prev_flow"]:
+        if not self.residual or not self.config["use_prev_flow"]:
             return torch.zeros_like(prev_unit)
         return -prev_unit
 
@@ -154,7 +159,7 @@ class System2(nn.Module):
                 return torch.randn(shape, generator=generator).to(device)
             return torch.stack([torch.randn(shape[1:], generator=g) for g in gens]).to(device)
 
-        if prev_px is None and self.config.get("residual", False):  # ours: no motion seen yet, the base is zero
+        if prev_px is None and self.residual:  # ours: no motion seen yet, the base is zero
             prev_px = torch.zeros(b, 2, size, size, device=device)
         prev = noise() if prev_px is None else self.to_unit(prev_px.to(device), size / self.res)
         cond, emb = self.condition(images.to(device), prev, text.to(device))
@@ -167,7 +172,7 @@ class System2(nn.Module):
             for t in sched.timesteps:
                 out = self(y, t.expand(b).to(device), cond, emb)
                 y = sched.step(out, t, y, eta=0.0).prev_sample
-        if not self.config.get("residual", False):
+        if not self.residual:
             return self.from_unit(y, size)
         return self.from_unit(y, size) + self.base(prev_px.to(device))  # the last motion at the frames' resolution
 
