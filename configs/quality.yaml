@@ -70,18 +70,19 @@ eval_metaworld:
   cameras: [corner, corner2, corner3]
   seeds: 1
 
-# LocVLM group (`make quality STAGES="world boxes locvlm"`; not run yet): the 480-video world above, a 4 × 256
-# Llama, both arms' stage 2 for 3 seeds (the 95 % intervals of reports/locvlm.md "Over stage-2 seeds"); sized for
-# about an hour per arm here.
+# LocVLM group (`make quality STAGES="world boxes locvlm"`): the 480-video world above (itp keeps its fixture
+# training, rerun on it), a 4 × 128 Llama, stage 2 of both arms 4× the fixture's steps for 3 seeds (the 95 %
+# intervals of reports/locvlm.md "Over stage-2 seeds"), about 45 min here. The 4 × 256 Llama planned here first
+# measured 0.5 s a pre-training step (18× the fixture's), which puts its 3 × 2500 stage-2 steps an arm at ~7 h.
 boxes:
   frames: 8
 locvlm:
-  lm: {hidden_size: 256, intermediate_size: 688, num_hidden_layers: 4, num_attention_heads: 8, num_key_value_heads: 8,
+  lm: {hidden_size: 128, intermediate_size: 344, num_hidden_layers: 4, num_attention_heads: 4, num_key_value_heads: 4,
        max_position_embeddings: 320}
   vocab_size: 1024
-  lm_pretrain: {steps: 2000, checkpoint_every: 500}
-  stage1: {steps: 600, checkpoint_every: 200}
-  stage2: {steps: 2500, lr: 0.0005, warmup_steps: 750, checkpoint_every: 500}
-  video: {frames: 8, train: {steps: 400, checkpoint_every: 200}}
+  lm_pretrain: {steps: 2000, warmup_steps: 200, checkpoint_every: 500}
+  stage1: {steps: 400, warmup_steps: 40, checkpoint_every: 200}
+  stage2: {steps: 1200, warmup_steps: 360, checkpoint_every: 400}   # warm-up 0.3 of the steps, as the paper's
+  video: {frames: 8, train: {steps: 300, warmup_steps: 30, checkpoint_every: 150}}
   seeds: 3
-  eval_frames: 3
+  eval_frames: 1
