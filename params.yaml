@@ -153,7 +153,7 @@ langtomo:
     prediction: epsilon       # the policies' System 2: epsilon (the public code) | sample (the clean motion) | regress
     extra_targets: [sample]   # also trained, for their held-out EPE only
     train_timesteps: 1000
-    ddim_steps: 5             # paper 25
+    ddim_steps: 3             # paper 25; the fixture's few steps keep langtomo + eval_metaworld within 8 min
     # UNet pixels mapped to 1 (0: the frame width W, docs/design.md's (flow + W) / (2W)); MetaWorld's mean motion
     # is sub-pixel, so W would shrink the target to ~0.005 and blow DDIM's residual noise up ×32
     flow_norm: 4.0
@@ -200,4 +200,5 @@ eval_metaworld:
   batch_episodes: 0           # episodes run in lockstep by one worker; 0: a policy's episodes split over the workers
   handcrafted: {track: object}
   videos: 1
-  bf16: false
+  bf16: true                  # System 2 and the policies' calls 1.3× faster here (this CPU has AMX; training
+                              # under bf16 measured 0.7×, so the langtomo stage keeps fp32)

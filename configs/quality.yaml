@@ -47,6 +47,7 @@ lss:
 langtomo:
   system2:
     prediction: sample
+    ddim_steps: 5             # the fixture's 3 were chosen for its time budget; these results were made at 5
     extra_targets: [epsilon, regress]
     flow_norm: 0.5
     clip: 8.0
@@ -69,6 +70,7 @@ eval_metaworld:
              ltm_s_n10_oracle, ltm_s_n10_zero_flow, ltm_s_n10_last_flow, bc_scratch, ltm_s, ltm_s_zero_shot, ltm_h]
   cameras: [corner, corner2, corner3]
   seeds: 1
+  bf16: false                 # the results below were made in fp32 (the fixture runs its calls under bf16)
 
 # LocVLM group (`make quality STAGES="world boxes locvlm"`): the 480-video world above (itp keeps its fixture
 # training, rerun on it), a 4 × 128 Llama, stage 2 of both arms 4× the fixture's steps for 3 seeds (the 95 %
