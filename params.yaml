@@ -166,10 +166,11 @@ langtomo:
     use_image: true
     use_language: true
     use_prev_flow: true
-    pretrain: {steps: 60, batch_size: 16, lr: 0.001, weight_decay: 0.0, schedule: cosine, warmup_steps: 10,
-               checkpoint_every: 50, log_every: 10}
-    finetune: {steps: 60, batch_size: 16, lr: 0.0005, weight_decay: 0.0, schedule: cosine, warmup_steps: 10,
-               checkpoint_every: 50, log_every: 10}
+    # 40 + 40 steps a target: the fixture proves the mechanics (quality: 1000 + 1000) within its time budget
+    pretrain: {steps: 40, batch_size: 16, lr: 0.001, weight_decay: 0.0, schedule: cosine, warmup_steps: 8,
+               checkpoint_every: 20, log_every: 10}
+    finetune: {steps: 40, batch_size: 16, lr: 0.0005, weight_decay: 0.0, schedule: cosine, warmup_steps: 8,
+               checkpoint_every: 20, log_every: 10}
     use_pretrain: true
     pretrain_only: false
     eval_pairs: 48

@@ -56,8 +56,8 @@ langtomo:
     residual: true
     loss: epe
     prev_noise_max: 0.1
-    pretrain: {steps: 1000, checkpoint_every: 250}
-    finetune: {steps: 1000, checkpoint_every: 250}
+    pretrain: {steps: 1000, warmup_steps: 10, checkpoint_every: 250}
+    finetune: {steps: 1000, warmup_steps: 10, checkpoint_every: 250}
     eval_pairs: 300
   system1: {train: {steps: 1000, checkpoint_every: 250}, cameras: [corner, corner2, corner3], demos_per_task: 7}
   bc: {train: {steps: 1000, checkpoint_every: 250}, cameras: [corner, corner2, corner3], demos_per_task: 7}
