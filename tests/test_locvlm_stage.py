@@ -14,6 +14,7 @@ from pipeline.errors import ArtifactError
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.params import LocVLMConfig
+from pipeline.locvlm.report import claim_rows, interval95
 from pipeline.locvlm.stage import run_locvlm
 
 TRAIN = {"batch_size": 4, "lr": 2e-3, "schedule": "cosine", "warmup_steps": 2, "checkpoint_every": 5,
@@ -91,3 +92,19 @@ def test_the_paper_preset_trains_a_llava_checkpoint_from_a_local_folder(tiny, tm
     assert m["data"]["model"] == "llava" and "lm_pretrain" not in m["training"]  # the checkpoint's LLM as is
     assert set(m["training"]) == {"stage1", "stage2_baseline", "stage2_locvlm"}
     assert LocVLM.from_pretrained(tmp_path / "models" / "locvlm").config["kind"] == "llava"
+
+
+def test_claims_in_words_follow_the_95_percent_interval_of_the_per_seed_differences():
+    # t(0.975, 2) = 4.303: [0.1, 0.2, 0.3] -> 0.2 ± 4.303 * 0.1 / sqrt(3) = 0.2 ± 0.248, which holds zero
+    assert interval95([0.1, 0.2, 0.3])["ci95"] == pytest.approx(0.2484, abs=1e-4)
+    over = {"seeds": 3,
+            "spatial_direct_difference": interval95([0.1, 0.2, 0.3]),
+            "spatial_in_context_difference": interval95([0.2, 0.21, 0.22]),  # 0.21 ± 0.025: above zero
+            "locvlm_pope_random_f1": interval95([0.5, 0.52, 0.51]),
+            "baseline_pope_random_f1": interval95([0.6, 0.61, 0.62])}  # differences -0.1, -0.09, -0.11
+    rows = {r[0].split(" (")[0]: r for r in claim_rows(over)}
+    assert rows["direct left/right and above/below accuracy"][3].startswith("does not reproduce")
+    assert rows["in-context left/right and above/below accuracy"][3].startswith("reproduces")
+    assert rows["in-context left/right and above/below accuracy"][1] == "+0.210 ± 0.025"
+    assert rows["POPE random F1"][3].startswith("reversed") and rows["POPE random F1"][1] == "-0.100 ± 0.025"
+    assert len(rows) == 3  # popular / adversarial / novel absent: no row, no guess

@@ -6,6 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from pipeline.io import atomic_path
 from pipeline.report import markdown_table
 
@@ -21,6 +23,37 @@ POPE_KEYS = ("accuracy", "precision", "recall", "f1", "yes_ratio")
 # Table 4.7 (accuracy %): Hal-ADE (categories unseen in instruction tuning) and Hal-Act (absent actions)
 THESIS_HAL_ADE = {"LLaVA": 53.8, "LocVLM-B": 75.2}
 THESIS_HAL_ACT = {"image_model": None, "vid_b": 68.7, "vid_b_plus": 72.4, "Video-ChatGPT": 50.6}
+
+
+def interval95(values: list[float]) -> dict[str, Any]:
+    """Mean and 95 % t-interval half-width (None for one value)."""
+    from scipy import stats
+
+    v = np.asarray(values, float)
+    half = float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else None
+    return {"mean": float(v.mean()), "ci95": half, "values": v.tolist()}
+
+
+def claim_rows(over: dict[str, Any]) -> list[list[Any]]:
+    """The thesis's claims (Tables 4.3, 4.8, 4.7's Hal-ADE) in words, from the per-seed LocVLM − baseline
+    differences: reproduced when the 95 % interval lies above zero, reversed when below, else undecided."""
+    claims = [(f"{kind.replace('_', '-')} left/right and above/below accuracy (Table 4.3)",
+               (over.get(f"spatial_{kind}_difference") or {}).get("values")) for kind in ("direct", "in_context")]
+    for setting in ("random", "popular", "adversarial", "novel"):
+        a, b = over.get(f"locvlm_pope_{setting}_f1"), over.get(f"baseline_pope_{setting}_f1")
+        name = "Table 4.7 Hal-ADE analog" if setting == "novel" else "Table 4.8"
+        claims.append((f"POPE {setting} F1 ({name})",
+                       np.subtract(a["values"], b["values"]).tolist() if a and b else None))
+    rows = []
+    for what, diffs in claims:
+        if not diffs or len(diffs) < 2:
+            continue
+        d = interval95(diffs)
+        low, high = d["mean"] - d["ci95"], d["mean"] + d["ci95"]
+        verdict = "reproduces: LocVLM ahead" if low > 0 else "reversed: the baseline ahead" if high < 0 else \
+            "does not reproduce: the interval holds zero"
+        rows.append([what, f"{d['mean']:+.3f} ± {d['ci95']:.3f}", len(diffs), verdict])
+    return rows
 
 
 def _pct(v: float | None) -> Any:
@@ -115,7 +148,11 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
            markdown_table(["quantity", "mean", "± 95 %", "per seed"],
                           [[k, v["mean"], "" if v["ci95"] is None else v["ci95"],
                             ", ".join(f"{x:.3f}" for x in v["values"])]
-                           for k, v in m["over_seeds"].items() if isinstance(v, dict)])]
+                           for k, v in m["over_seeds"].items() if isinstance(v, dict)]),
+           "### The thesis's claims, in words\n",
+           "LocVLM − baseline per stage-2 seed, mean ± 95 % t-interval; a claim reproduces when the whole interval "
+           "lies above zero.\n",
+           markdown_table(["claim", "LocVLM − baseline", "seeds", "verdict"], claim_rows(m["over_seeds"]))]
           if m.get("over_seeds", {}).get("seeds", 1) > 1 else []),
         "## Left / right in the training corpus (Table 4.13)\n",
         "Training items (question and answer) holding the word, and each phrase's count, per arm; the thesis counts "

@@ -55,7 +55,7 @@ from pipeline.locvlm.instructions import (
 from pipeline.locvlm.meteor import WordNetSynonyms, load_synonyms, meteor
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.params import LocVLMConfig
-from pipeline.locvlm.report import locvlm_markdown, write_examples
+from pipeline.locvlm.report import interval95, locvlm_markdown, write_examples
 from pipeline.locvlm.templates import PSEUDO_CAPTION_PROMPT, locpred, revloc
 from pipeline.locvlm.tokenizer import train_tokenizer
 from pipeline.report import write_report
@@ -197,15 +197,6 @@ def absent_action_scores(model: LocVLM, world: WorldVideos, actions: list[tuple[
     return yes_no_scores(model, world, items, [a for *_, a in actions], cfg, batch=16, frames=frames)
 
 
-def _interval(values: list[float]) -> dict[str, Any]:
-    """Mean and 95 % t-interval half-width (None for one value)."""
-    from scipy import stats
-
-    v = np.asarray(values, float)
-    half = float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else None
-    return {"mean": float(v.mean()), "ci95": half, "values": v.tolist()}
-
-
 def over_seeds(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
     """The claims of Tables 4.3 / 4.8 over stage-2 seeds: LocVLM − baseline spatial accuracy (direct, in context),
     LocPred IoU and POPE F1 per arm, each as mean ± 95 % interval."""
@@ -218,13 +209,13 @@ def over_seeds(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
     for kind in ("direct", "in_context"):
         diffs = [get(s, "locvlm", "spatial", kind, "accuracy") - get(s, "baseline", "spatial", kind, "accuracy")
                  for s in per_seed if get(s, "locvlm", "spatial", kind, "accuracy") is not None]
-        out[f"spatial_{kind}_difference"] = _interval(diffs) if diffs else None
+        out[f"spatial_{kind}_difference"] = interval95(diffs) if diffs else None
     for arm in ARMS:
         ious = [get(s, arm, "locpred", "mean_iou") for s in per_seed]
-        out[f"{arm}_locpred_iou"] = _interval(ious) if None not in ious else None
+        out[f"{arm}_locpred_iou"] = interval95(ious) if None not in ious else None
         for setting in ("random", "popular", "adversarial", "novel"):
             f1 = [get(s, arm, "pope", setting, "generation", "f1") for s in per_seed]
-            out[f"{arm}_pope_{setting}_f1"] = _interval(f1) if None not in f1 else None
+            out[f"{arm}_pope_{setting}_f1"] = interval95(f1) if None not in f1 else None
     return out
 
 
