@@ -228,7 +228,7 @@ def _scene_option() -> mujoco.MjvOption:
 # One renderer per (task, resolution) and process, the most recent MAX_RENDERERS kept: every env of a task is built
 # from the same XML, so their meshes, textures and materials (the renderer's OpenGL context) are the same and one
 # renderer draws any of them once its scene is rebuilt from that env's own model and data. Making a renderer took
-# 1.4 s here (one per episode was a third of a demo's time); the frames are byte-identical (tests/test_demos.py).
+# 0.5–1.7 s here (one per episode was a third of a demo's time); the frames are byte-identical (tests/test_demos.py).
 MAX_RENDERERS = 12
 _renderers: dict[tuple[str, int], mujoco.Renderer] = {}
 
