@@ -74,7 +74,7 @@ eval_metaworld:
 
 # LocVLM group (`make quality STAGES="world boxes locvlm"`): the 480-video world above (itp keeps its fixture
 # training, rerun on it), a 4 × 128 Llama, stage 2 of both arms 4× the fixture's steps for 3 seeds (the 95 %
-# intervals of reports/locvlm.md "Over stage-2 seeds"), about 45 min here. The 4 × 256 Llama planned here first
+# intervals of reports/locvlm.md "Over stage-2 seeds"), 34 min for the stage here. The 4 × 256 Llama planned first
 # measured 0.5 s a pre-training step (18× the fixture's), which puts its 3 × 2500 stage-2 steps an arm at ~7 h.
 boxes:
   frames: 8
