@@ -142,7 +142,9 @@ locvlm:
   pseudo_captions: 200        # §4.2.4: objects the stage-1 model describes for LocPred / RevLoc; 0: no pseudo-data
   video:                      # Vid-B / Vid-B+ from the LocVLM arm (§4.2.5); 0 steps: none
     frames: 4                 # thesis 8
-    train: {steps: 150, batch_size: 8, lr: 0.003, weight_decay: 0.0, schedule: cosine, warmup_steps: 15,
+    # Vid-B's frozen LM never saw a motion answer in stage 2, so its loss stalls near 1.4 on fixed batches
+    # (motion 7.2 -> 3.7, the image question types at their floor); 300 steps at batch 16 still make it fall > 40 %
+    train: {steps: 300, batch_size: 16, lr: 0.003, weight_decay: 0.0, schedule: cosine, warmup_steps: 30,
             checkpoint_every: 100, log_every: 10}
   pretrained: ""              # paper: a local LLaVA checkpoint folder
 

@@ -15,7 +15,7 @@ from pipeline.itp.modeling_itp import ImageTower
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.params import LocVLMConfig
 from pipeline.locvlm.report import claim_rows, interval95
-from pipeline.locvlm.stage import run_locvlm
+from pipeline.locvlm.stage import _probe_loss, run_locvlm
 
 TRAIN = {"batch_size": 4, "lr": 2e-3, "schedule": "cosine", "warmup_steps": 2, "checkpoint_every": 5,
          "log_every": 2}
@@ -50,6 +50,8 @@ def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
     # the longer phases learn even at these sizes (the fixture's ≥ 40 % fall is the stage's own report)
     assert all(m["training"][k]["last_loss"] < m["training"][k]["first_loss"]
                for k in ("lm_pretrain", "stage2_baseline", "stage2_locvlm"))
+    for t in m["training"].values():  # the fall is measured on the fixed probe batches, before and after
+        assert t["fall"] == pytest.approx(1 - t["probe_after"] / t["probe_before"])
     for arm in ("baseline", "locvlm", "vid_b", "vid_b_plus"):
         assert LocVLM.from_pretrained(root / "models" / arm).config["adapter"] == "linear"
     for arm in ("baseline", "locvlm"):
@@ -108,3 +110,14 @@ def test_claims_in_words_follow_the_95_percent_interval_of_the_per_seed_differen
     assert rows["in-context left/right and above/below accuracy"][1] == "+0.210 ± 0.025"
     assert rows["POPE random F1"][3].startswith("reversed") and rows["POPE random F1"][1] == "-0.100 ± 0.025"
     assert len(rows) == 3  # popular / adversarial / novel absent: no row, no guess
+
+
+def test_probe_loss_is_the_mean_over_fixed_batches_in_eval_mode_without_gradients():
+    model = torch.nn.Sequential(torch.nn.Linear(1, 1, bias=False), torch.nn.Dropout(0.9))
+    with torch.no_grad():
+        model[0].weight.fill_(2.0)
+    batches = [{"x": torch.tensor([[1.0], [3.0]])}, {"x": torch.tensor([[-1.0]])}]
+    loss_fn = lambda m, b: {"loss": (m(b["x"]) ** 2).mean()}  # noqa: E731
+    # hand: batch 1 mean((2, 6)^2) = 20, batch 2 (-2)^2 = 4: mean 12; dropout off in eval mode
+    assert _probe_loss(model, loss_fn, batches, "cpu") == pytest.approx(12.0)
+    assert model.training and model[0].weight.grad is None

@@ -62,7 +62,8 @@ def _pct(v: float | None) -> Any:
 
 def locvlm_markdown(m: dict[str, Any]) -> str:
     arms, d = m["arms"], m["data"]
-    train = [[k, v["first_loss"], v["last_loss"], 100 * v["fall"]] for k, v in m["training"].items()]
+    train = [[k, v["first_loss"], v["last_loss"], v.get("probe_before", ""), v.get("probe_after", ""), 100 * v["fall"]]
+             for k, v in m["training"].items()]
     loc = [[arm, a["locpred"]["items"], _pct(a["locpred"]["parse_rate"]), _pct(a["locpred"]["template_rate"]),
             a["locpred"]["mean_iou"], _pct(a["negpred"]["rejects"]), _pct(a["region_description"]["meteor"])]
            for arm, a in arms.items()]
@@ -96,10 +97,14 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         "videos of the shapes world. The thesis's figures come from COCO at paper scale: they are in their own "
         "columns and are not this run's.\n",
         "## Mechanics (fixture acceptance)\n",
-        f"Smallest training-loss fall: {100 * mech['min_loss_fall']:.1f} % (first / last 5 steps); LocPred answers "
+        f"Smallest training-loss fall: {100 * mech['min_loss_fall']:.1f} % "
+        + (f"(the loss on {mech['probe_batches']} fixed training batches before and after the phase, in eval mode; "
+           "the first and last 5 steps' batch losses are beside it); " if "probe_batches" in mech else
+           "(first / last 5 steps); ")
+        + "LocPred answers "
         f"parsed by `decode_box`: {100 * mech['locpred_parse_rate']:.1f} %; sampling at temperature "
         f"{mech['temperature']} reproducible with a seed: {'yes' if mech['sampling_reproducible'] else 'NO'}.\n",
-        markdown_table(["phase", "first loss", "last loss", "fall %"], train),
+        markdown_table(["phase", "first 5 steps", "last 5 steps", "fixed batches before", "after", "fall %"], train),
         "## Localisation (LocPred, NegPred)\n",
         "Region description (§4.3.6): RevLoc's answers on held-out objects against \"There is a {label}.\", "
         "METEOR ×100 "

@@ -59,7 +59,7 @@ from pipeline.locvlm.report import interval95, locvlm_markdown, write_examples
 from pipeline.locvlm.templates import PSEUDO_CAPTION_PROMPT, locpred, revloc
 from pipeline.locvlm.tokenizer import train_tokenizer
 from pipeline.report import write_report
-from pipeline.train import fit
+from pipeline.train import fit, to_device
 from pipeline.train.device import resolve_device, set_deterministic
 
 ARMS = ("baseline", "locvlm")
@@ -71,14 +71,30 @@ def _frames(videos: list[dict[str, Any]], split: str, limit: int = 0) -> dict[st
             if v["source"] == "world" and v["split"] == split}
 
 
+PROBE_BATCHES = 8  # a phase's fall is its loss on these fixed training batches before and after it
+
+
+def _probe_loss(model: torch.nn.Module, loss_fn: Any, batches: list[Any], device: str) -> float:
+    """Mean loss on fixed batches, in eval mode without gradients: a fall free of the steps' batch noise."""
+    model.to(device).eval()
+    with torch.no_grad():
+        value = float(np.mean([float(loss_fn(model, to_device(b, torch.device(device)))["loss"]) for b in batches]))
+    model.train()
+    return value
+
+
 def _fit(model: torch.nn.Module, batch_fn: Any, train: Any, seed: int, name: str, ckpt_dir: Path, live: Path,
          fingerprint: Any, device: str, lm_only: bool = False) -> dict[str, Any]:
     loss_fn = (lambda m, b: {"loss": m(**b).loss}) if lm_only else \
         (lambda m, b: {"loss": m(b["pixels"], b["questions"], b["answers"])})
+    probe = [batch_fn(0, torch.Generator().manual_seed(10_000 + i)) for i in range(PROBE_BATCHES)]
+    before = _probe_loss(model, loss_fn, probe, device)
     result = fit(model, batch_fn, loss_fn, train, seed=seed, ckpt_dir=ckpt_dir / name, live_dir=live / name,
                  desc=f"locvlm {name}", fingerprint=fingerprint, device=device)
+    after = _probe_loss(result.model, loss_fn, probe, device)
     first, last = float(np.mean(result.losses[:5])), float(np.mean(result.losses[-5:]))
-    return {"first_loss": first, "last_loss": last, "fall": 1 - last / first, "seconds": round(result.seconds, 1)}
+    return {"first_loss": first, "last_loss": last, "probe_before": before, "probe_after": after,
+            "fall": 1 - after / before, "seconds": round(result.seconds, 1)}
 
 
 def _trainable(model: LocVLM, adapter: bool, lm: bool) -> None:
@@ -357,7 +373,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
                "over_seeds": over_seeds(per_seed),
                "keywords": {arm: keyword_counts([f"{it.question} {it.answer}" for it in items])
                             for arm, items in (("baseline", base_items), ("locvlm", base_items + loc_items))},
-               "mechanics": {"min_loss_fall": min(v["fall"] for v in training.values()),
+               "mechanics": {"min_loss_fall": min(v["fall"] for v in training.values()), "probe_batches": PROBE_BATCHES,
                              "locpred_parse_rate": arms["locvlm"]["locpred"]["parse_rate"],
                              "sampling_reproducible": again[0] == again[1], "temperature": cfg.temperature}}
     write_examples(reports_dir / "plots" / "locvlm" / "examples.png", test_w, test, arms["locvlm"], cfg)
