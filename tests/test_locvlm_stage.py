@@ -58,6 +58,7 @@ def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
         a = m["arms"][arm]
         assert a["locpred"]["items"] > 0 and 0 <= a["locpred"]["parse_rate"] <= 1
         assert set(a["pope"]) == {"random", "popular", "adversarial", "novel"}
+        assert a["vqa"]["items"] > 0 and 0 <= a["vqa"]["accuracy"] <= 1
         for p in a["pope"].values():
             assert p["items"] > 0 and 0 <= p["generation"]["yes_ratio"] <= 1
     assert m["mechanics"]["sampling_reproducible"] is True
@@ -66,7 +67,8 @@ def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
     assert "## Over stage-2 seeds" in (root / "reports" / "locvlm.md").read_text()
     assert m["pseudo_captions"]["objects"] > 0 and m["data"]["localisation_items"] > 0
     text = (root / "reports" / "locvlm.md").read_text()
-    assert "## Spatial reasoning" in text and "## Video stage" in text and "thesis" in text
+    assert "## Spatial reasoning" in text and "## Video stage" in text and "## Image VQA" in text and "thesis" in text
+    assert "held-out VQA accuracy" in text  # its claim row, over the 2 seeds
     assert (root / "reports" / "plots" / "locvlm" / "examples.png").stat().st_size > 0
 
 

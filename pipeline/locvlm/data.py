@@ -35,6 +35,9 @@ def caption_items(world: WorldVideos, frames: dict[str, list[int]]) -> list[Item
             for i, vid in enumerate(world.ids) for f in frames.get(vid, [])]
 
 
+IMAGE_QA_TYPES = ("static", "spatial", "presence")  # the world's questions one frame can answer (not motion)
+
+
 def qa_items(world: WorldVideos, qa: Sequence[dict[str, Any]], frames: dict[str, list[int]],
              absent: dict[str, list[str]], rng: random.Random) -> list[Item]:
     """Ordinary image QA, the baseline instruction data of both arms: the world's static, spatial and presence
@@ -43,7 +46,7 @@ def qa_items(world: WorldVideos, qa: Sequence[dict[str, Any]], frames: dict[str,
     index = {vid: i for i, vid in enumerate(world.ids)}
     by_video: dict[str, list[dict[str, Any]]] = {}
     for q in qa:
-        if q["qtype"] in ("static", "spatial", "presence") and q["video_id"] in index:
+        if q["qtype"] in IMAGE_QA_TYPES and q["video_id"] in index:
             by_video.setdefault(q["video_id"], []).append(q)
     out = []
     for vid, fs in frames.items():

@@ -44,6 +44,9 @@ def claim_rows(over: dict[str, Any]) -> list[list[Any]]:
         name = "Table 4.7 Hal-ADE analog" if setting == "novel" else "Table 4.8"
         claims.append((f"POPE {setting} F1 ({name})",
                        np.subtract(a["values"], b["values"]).tolist() if a and b else None))
+    a, b = over.get("locvlm_vqa_accuracy"), over.get("baseline_vqa_accuracy")
+    claims.append(("held-out VQA accuracy (the world's image questions; Table 4.4)",
+                   np.subtract(a["values"], b["values"]).tolist() if a and b else None))
     rows = []
     for what, diffs in claims:
         if not diffs or len(diffs) < 2:
@@ -125,6 +128,14 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         "for novel.\n",
         markdown_table(["negatives", "arm", "items", "accuracy", "precision", "recall", "F1", "yes %",
                         "likelihood acc.", "likelihood F1", "thesis"], pope),
+        *(["## Image VQA (Table 4.4 analog)\n",
+           "Held-out 5-way static / spatial / presence questions of the shapes world, asked about each evaluated "
+           "frame, by likelihood over the candidates (the novel shapes are among the answers of both arms); thesis "
+           "Table 4.4, zero-shot GQA top-1: LLaVA-v1 44.7, LocVLM-B 47.3.\n",
+           markdown_table(["arm", "items", "accuracy", *sorted(arms["baseline"]["vqa"]["by_type"])],
+                          [[arm, a["vqa"]["items"], _pct(a["vqa"]["accuracy"]),
+                            *[_pct(x) for _, x in sorted(a["vqa"]["by_type"].items())]] for arm, a in arms.items()])]
+          if all("vqa" in a for a in arms.values()) else []),
         *(["## Video stage (Table 4.11 analog)\n",
            f"The LocVLM arm on {m['video']['data']['frames']} uniform frames a video (spatio-temporal pooling, "
            "§4.5.4): as trained on images, Vid-B (adapter on the world's video QA), Vid-B+ (adapter + LM on video QA "

@@ -24,6 +24,7 @@ from pipeline.itp.data import WorldVideos
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.locvlm.codecs import decode_box, decode_point
 from pipeline.locvlm.data import (
+    IMAGE_QA_TYPES,
     Item,
     caption_items,
     item_batch_fn,
@@ -181,23 +182,29 @@ def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVL
             "negpred": {"items": len(neg), "rejects": float(np.mean([a.startswith("There is no such object")
                                                                      for a in neg])) if neg else None},
             "spatial": spatial, "pope": pope, "region_description": region,
+            "vqa": qa_scores(model, [pixels(world, [it]) for it, _ in test["vqa"]], [q for _, q in test["vqa"]]),
             "examples": [{"question": it.question, "answer": a, "video": world.ids[it.video], "frame": it.frame}
                          for it, a in list(zip(loc, answers, strict=True))[:8]]}
 
 
-def video_qa_accuracy(model: LocVLM, world: WorldVideos, qa: list[dict[str, Any]], frames: int) -> dict[str, Any]:
-    """Held-out video QA (the world's 5-way items) by likelihood over the candidates, overall and per question type."""
-    model.eval()
-    index = {vid: i for i, vid in enumerate(world.ids)}
+def qa_scores(model: LocVLM, seen: list[torch.Tensor], qa: list[dict[str, Any]]) -> dict[str, Any]:
+    """5-way world QA by likelihood over the candidates, overall and per question type; `seen[i]` is what item i
+    is asked about (a frame, or a pooled video)."""
     right: dict[str, list[bool]] = {}
-    for q in qa:
-        item = Item(index[q["video_id"]], -1, q["question"], "", q["qtype"])
-        nll = model.candidate_nll(video_pixels(world, [item], frames), q["question"],
-                                  [c + "." for c in q["candidates"]])
+    for pix, q in zip(seen, qa, strict=True):
+        nll = model.candidate_nll(pix, q["question"], [c + "." for c in q["candidates"]])
         right.setdefault(q["qtype"], []).append(int(nll.argmin()) == q["answer_idx"])
     every = [r for rs in right.values() for r in rs]
     return {"items": len(every), "accuracy": float(np.mean(every)) if every else None,
             "by_type": {k: float(np.mean(v)) for k, v in sorted(right.items())}}
+
+
+def video_qa_accuracy(model: LocVLM, world: WorldVideos, qa: list[dict[str, Any]], frames: int) -> dict[str, Any]:
+    """Held-out video QA (the world's 5-way items, motion included), each video pooled over `frames` frames."""
+    model.eval()
+    index = {vid: i for i, vid in enumerate(world.ids)}
+    return qa_scores(model, [video_pixels(world, [Item(index[q["video_id"]], -1, "", "", "")], frames) for q in qa],
+                     qa)
 
 
 ACTION_VERBS = {m: CAPTION_VERBS[m] for m in ("move left", "move right", "move up", "move down", "grow", "shrink",
@@ -215,7 +222,7 @@ def absent_action_scores(model: LocVLM, world: WorldVideos, actions: list[tuple[
 
 def over_seeds(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
     """The claims of Tables 4.3 / 4.8 over stage-2 seeds: LocVLM − baseline spatial accuracy (direct, in context),
-    LocPred IoU and POPE F1 per arm, each as mean ± 95 % interval."""
+    LocPred IoU, POPE F1 and held-out VQA accuracy per arm, each as mean ± 95 % interval."""
     def get(scores: dict[str, Any], *path: str) -> float | None:
         for p in path:
             scores = scores.get(p) if isinstance(scores, dict) else None
@@ -232,6 +239,8 @@ def over_seeds(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
         for setting in ("random", "popular", "adversarial", "novel"):
             f1 = [get(s, arm, "pope", setting, "generation", "f1") for s in per_seed]
             out[f"{arm}_pope_{setting}_f1"] = interval95(f1) if None not in f1 else None
+        vqa = [get(s, arm, "vqa", "accuracy") for s in per_seed]
+        out[f"{arm}_vqa_accuracy"] = interval95(vqa) if None not in vqa else None
     return out
 
 
@@ -309,6 +318,8 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
             "pope": {setting: [(Item(index[v], f, q, "", "pope"), a) for v, f, q, a in
                                pope_items(test_videos, boxes, setting, random.Random(seed + 2), co)]
                      for setting in ("random", "popular", "adversarial")}}
+    test["vqa"] = [(Item(index[q["video_id"]], f, q["question"], "", q["qtype"]), q) for q in qa
+                   if q["qtype"] in IMAGE_QA_TYPES and q["video_id"] in index for f in test_frames[q["video_id"]]]
     if cfg.novel_shapes:
         test["pope"]["novel"] = [(Item(index[v], f, q, "", "pope"), a) for v, f, q, a in
                                  novel_pope_items(test_videos, boxes, cfg.novel_shapes, random.Random(seed + 5))]
