@@ -88,7 +88,8 @@ def _fit(model: torch.nn.Module, batch_fn: Any, train: Any, seed: int, name: str
          fingerprint: Any, device: str, lm_only: bool = False) -> dict[str, Any]:
     loss_fn = (lambda m, b: {"loss": m(**b).loss}) if lm_only else \
         (lambda m, b: {"loss": m(b["pixels"], b["questions"], b["answers"])})
-    probe = [batch_fn(0, torch.Generator().manual_seed(10_000 + i)) for i in range(PROBE_BATCHES)]
+    # the batches of steps past the last (fresh draws of the training items, the LocVLM arm's extra items too)
+    probe = [batch_fn(train.steps + i, torch.Generator().manual_seed(10_000 + i)) for i in range(PROBE_BATCHES)]
     before = _probe_loss(model, loss_fn, probe, device)
     result = fit(model, batch_fn, loss_fn, train, seed=seed, ckpt_dir=ckpt_dir / name, live_dir=live / name,
                  desc=f"locvlm {name}", fingerprint=fingerprint, device=device)
