@@ -74,10 +74,12 @@ eval_metaworld:
 
 # LocVLM group (`make quality STAGES="world boxes locvlm"`): the 480-video world above (itp keeps its fixture
 # training, rerun on it: its quality training reaches zero-shot shape 0.18 against 0.07, colour 0.63 against 0.61,
-# not worth its 12 min here), a 4 × 128 Llama, stage 2 of both arms 1600 steps (5.3× the fixture's) for 3 seeds
-# (the 95 % intervals of reports/locvlm.md "Over stage-2 seeds"), 3 frames a held-out video. At 1200 stage-2 steps
-# and 1 frame the stage took 34 min here (stage 2: ~2.5 min a baseline seed, ~6.5 min a LocVLM seed). The
-# 4 × 256 Llama planned first measured 0.5 s a pre-training step (18× the fixture's): ~7 h at 3 × 2500 an arm.
+# not worth its 12 min here), a 4 × 128 Llama, stage 2 of both arms 4000 steps (13× the fixture's) for 3 seeds
+# (the 95 % intervals of reports/locvlm.md "Over stage-2 seeds"), 3 frames a held-out video. Both arms take the
+# same steps on the same baseline items; the LocVLM arm's batches add the localisation items on top, so its steps
+# cost ~2.2× the baseline's: at 1600 steps a seed took ~3.6 min (baseline) and ~7.8 min (LocVLM) here, so 4000
+# steps give the LocVLM arm about an hour over its 3 seeds and the baseline arm about 27 min. The 4 × 256 Llama
+# planned first measured 0.5 s a pre-training step (18× the fixture's): ~7 h at 3 × 2500 an arm.
 boxes:
   frames: 8
 locvlm:
@@ -86,7 +88,7 @@ locvlm:
   vocab_size: 1024
   lm_pretrain: {steps: 2000, warmup_steps: 200, checkpoint_every: 500}
   stage1: {steps: 400, warmup_steps: 40, checkpoint_every: 200}
-  stage2: {steps: 1600, warmup_steps: 480, checkpoint_every: 400}   # warm-up 0.3 of the steps, as the paper's
+  stage2: {steps: 4000, warmup_steps: 1200, checkpoint_every: 1000}   # warm-up 0.3 of the steps, as the paper's
   video: {frames: 8, train: {steps: 300, warmup_steps: 30, checkpoint_every: 150}}
   seeds: 3
   eval_frames: 3
