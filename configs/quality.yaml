@@ -77,8 +77,8 @@ eval_metaworld:
 # not worth its 12 min here), a 4 × 128 Llama, stage 2 of both arms 4000 steps (13× the fixture's) for 3 seeds
 # (the 95 % intervals of reports/locvlm.md "Over stage-2 seeds"), 3 frames a held-out video. Both arms take the
 # same steps on the same baseline items; the LocVLM arm's batches add the localisation items on top, so its steps
-# cost ~2.2× the baseline's: at 1600 steps a seed took ~3.6 min (baseline) and ~7.8 min (LocVLM) here, so 4000
-# steps give the LocVLM arm about an hour over its 3 seeds and the baseline arm about 27 min. The 4 × 256 Llama
+# cost ~2.3× the baseline's: at 4000 steps stage 2 took 60 min for the LocVLM arm over its 3 seeds and 25 min for
+# the baseline's, the locvlm stage 96 min (at 1600 steps: 24 and 11 min, the stage 46 min). The 4 × 256 Llama
 # planned first measured 0.5 s a pre-training step (18× the fixture's): ~7 h at 3 × 2500 an arm.
 boxes:
   frames: 8
