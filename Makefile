@@ -14,7 +14,7 @@ export HF_HUB_OFFLINE := 1
 export TRANSFORMERS_OFFLINE := 1
 export DVC_NO_ANALYTICS := 1
 
-.PHONY: setup apt repro test bench device-smoke lint quality
+.PHONY: setup apt repro test bench device-smoke lint quality repro-avx2 test-avx2
 
 setup: apt $(STAMP)
 
@@ -26,9 +26,18 @@ apt:
 	  $$sudo apt-get update -q && $$sudo apt-get install -y -q $$missing; \
 	fi
 
+# uv (installed from the package registry into the venv) when it installs, pip otherwise (INSTALLER=pip forces it):
+# the same pins, and tools/uv_args.py hands uv pip's own find-links, indexes and constraints (local torch wheels)
+INSTALLER ?= uv
 $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
-	$(PY) -m pip install -q -e '.[dev]'
+	@if [ "$(INSTALLER)" = uv ] && $(PY) -m pip install -q uv 2>/dev/null; then \
+	  echo "installing the package with uv"; \
+	  $(VENV)/bin/uv pip install -q --python $(PY) $$($(PY) tools/uv_args.py $(PY)) -e '.[dev]' \
+	    || { echo "uv failed; installing with pip"; $(PY) -m pip install -q -e '.[dev]'; }; \
+	else \
+	  echo "installing the package with pip"; $(PY) -m pip install -q -e '.[dev]'; \
+	fi
 	@touch $(STAMP)
 
 repro: setup
@@ -37,7 +46,18 @@ repro: setup
 test: setup
 	$(VENV)/bin/pytest -q
 
+# the same on torch's AVX2 kernels and oneDNN's AVX2 code (no AVX-512, no AMX: bf16 is emulated, so auto = fp32),
+# to check the fixture budgets of an AVX2-only laptop on any x86 machine; run it in a clone, since float results,
+# and so the committed reports, differ by CPU kind (docs/design.md §2)
+AVX2_ENV := ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2
+repro-avx2: setup
+	$(AVX2_ENV) $(VENV)/bin/dvc repro
+
+test-avx2: setup
+	$(AVX2_ENV) $(VENV)/bin/pytest -q
+
 bench: setup
+	$(PY) bench/precision.py
 	$(PY) bench/flow.py
 	$(PY) bench/langtomo.py
 	$(PY) bench/locvlm.py
@@ -47,7 +67,7 @@ device-smoke: setup
 	$(PY) bench/device_smoke.py --device $(or $(DEVICE),auto)
 
 lint: setup
-	$(VENV)/bin/ruff check pipeline tests bench
+	$(VENV)/bin/ruff check pipeline tests bench tools
 
 # Quality tier (docs/design.md §2): the fixture pipeline with configs/quality.yaml's overrides, as a DVC
 # experiment; its reports are copied under results/quality/ with the command and commit.

@@ -62,8 +62,10 @@ flow:
   # exact: the simulator's exact flow
   # LangToMo's targets: the simulator's exact flow. No estimator of this tier beats zero flow on exact MetaWorld
   # flow at k = 8 (reports/flow.md), and the thesis's RAFT stands in for an exact flow real videos lack.
-  # bf16: the raft estimator under bf16 autocast (1.2× faster)
-  demos: {offset: 8, estimator: exact, bf16: true}
+  # bf16 (here and eval_bf16): the raft estimator under bf16 autocast, 1.2× faster where the CPU runs bf16
+  # natively (AMX, AVX-512-BF16); auto turns it on only there: on an AVX2-only CPU it is 18× slower
+  demos: {offset: 8, estimator: exact, bf16: auto}
+  eval_bf16: auto     # also score the kept model under bf16 (the raft_bf16 row)
 
 boxes:
   detector: colour            # colour (the classical shapes-world detector) | owlvit (paper: owlvit_dir)
@@ -203,5 +205,6 @@ eval_metaworld:
   batch_episodes: 0           # episodes run in lockstep by one worker; 0: a policy's episodes split over the workers
   handcrafted: {track: object}
   videos: 1
-  bf16: true                  # System 2 and the policies' calls 1.3× faster here (this CPU has AMX; training
-                              # under bf16 measured 0.7×, so the langtomo stage keeps fp32)
+  bf16: auto                  # System 2 and the policies' calls: 1.3× faster under bf16 on an AMX CPU, 3.8×
+                              # slower on an AVX2-only one; auto: bf16 only where native (training under bf16
+                              # measured 0.7×, so the langtomo stage keeps fp32)

@@ -13,7 +13,7 @@ flow:
   # give the spread; the better on val is kept.
   model: {upscale: 2}
   runs: 2
-  train: {steps: 1000, bf16: true, checkpoint_every: 250}
+  train: {steps: 1000, bf16: auto, checkpoint_every: 250}  # auto: bf16 where native, as the kept results ran
 
 # LSS group (`make quality STAGES="world concepts itp lss"`): a 10× larger shapes world (world takes seconds; the
 # other stages keep their fixture outputs), the image tower trained 12× longer, every LSS row 10× longer at twice

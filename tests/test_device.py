@@ -14,7 +14,15 @@ from pipeline.errors import ConfigError
 from pipeline.flow.configuration_flow import RAFTConfig
 from pipeline.flow.estimators import make_estimator
 from pipeline.flow.modeling_flow import RAFTFlow
-from pipeline.train.device import autocast, dist_backend, resolve_device, set_deterministic
+from pipeline.train.device import (
+    autocast,
+    dist_backend,
+    native_bf16,
+    precision_info,
+    resolve_bf16,
+    resolve_device,
+    set_deterministic,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -49,6 +57,66 @@ def test_autocast_follows_the_device_and_the_bf16_switch() -> None:
         assert (x @ x).dtype == torch.bfloat16
     with autocast(torch.device("cpu"), False):
         assert (x @ x).dtype == torch.float32
+
+
+def _cpu_kind(monkeypatch: pytest.MonkeyPatch, amx: bool, avx512_bf16: bool, capability: str,
+              onednn_bf16: bool = True) -> None:
+    """Stand in for torch's CPU queries: the rule of native_bf16 itself is what runs."""
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx)
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
+    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: capability)
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: onednn_bf16)
+
+
+@pytest.mark.parametrize(("kind", "amx", "avx512_bf16", "capability", "onednn", "native"), [
+    ("AMX", True, True, "AVX512", True, True),
+    ("AVX-512-BF16 without AMX", False, True, "AVX512", True, True),
+    ("AVX-512 without bf16", False, False, "AVX512", False, False),
+    ("AVX2 only", False, False, "AVX2", False, False),
+    ("AMX limited to AVX2 (ATEN_CPU_CAPABILITY=avx2)", True, True, "AVX2", True, False),
+    ("AMX with oneDNN limited (ONEDNN_MAX_CPU_ISA=AVX2)", True, True, "AVX512", False, False),
+])
+def test_bf16_auto_is_on_only_where_the_cpu_runs_bf16_natively(monkeypatch: pytest.MonkeyPatch, kind: str,
+                                                                amx: bool, avx512_bf16: bool, capability: str,
+                                                                onednn: bool, native: bool) -> None:
+    _cpu_kind(monkeypatch, amx, avx512_bf16, capability, onednn)
+    cpu = torch.device("cpu")
+    assert native_bf16(cpu) is native, kind
+    assert resolve_bf16("auto", cpu) is native, kind
+    assert resolve_bf16(True, cpu) is True and resolve_bf16(False, cpu) is False, kind  # forcing wins over auto
+    info = precision_info(cpu, eval="auto", demos=True)
+    assert info["native_bf16"] is native and info["cpu_capability"] == capability
+    assert info["bf16"] == {"eval": {"set": "auto", "ran": native}, "demos": {"set": True, "ran": True}}
+
+
+@pytest.mark.parametrize("supported", [True, False])
+def test_bf16_auto_on_cuda_follows_the_gpu(monkeypatch: pytest.MonkeyPatch, supported: bool) -> None:
+    _cpu_kind(monkeypatch, False, False, "AVX2")  # the host CPU does not matter for a CUDA device
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda: supported)
+    gpu = torch.device("cuda", 0)
+    assert native_bf16(gpu) is supported and resolve_bf16("auto", gpu) is supported
+    assert resolve_bf16(False, gpu) is False and resolve_bf16(True, gpu) is True
+
+
+def test_bf16_auto_reaches_the_training_loop_and_the_params(monkeypatch: pytest.MonkeyPatch,
+                                                            tmp_path: Path) -> None:
+    from train_tiny import TinyMLP, make_batch, mse_loss, tiny_config
+
+    from pipeline.flow.params import FlowConfig
+    from pipeline.langtomo.eval_params import EvalMetaWorldConfig
+    from pipeline.train import fit
+
+    assert FlowConfig().eval_bf16 == "auto" and FlowConfig().demos.bf16 == "auto"
+    assert EvalMetaWorldConfig().bf16 == "auto" and EvalMetaWorldConfig(bf16=False).bf16 is False
+    seen = []
+    monkeypatch.setattr("pipeline.train.loop.autocast", lambda device, bf16: seen.append(bf16) or autocast(device,
+                                                                                                         False))
+    for native in (True, False):
+        _cpu_kind(monkeypatch, native, native, "AVX512" if native else "AVX2", native)
+        seen.clear()
+        fit(TinyMLP(), make_batch, mse_loss, tiny_config(2, bf16="auto"), seed=0,
+            ckpt_dir=tmp_path / str(native), device="cpu")
+        assert seen == [native, native]
 
 
 def test_deterministic_switch() -> None:

@@ -7,6 +7,7 @@ from typing import Literal
 from pydantic import Field, model_validator
 
 from pipeline.config import Deterministic, Device, Section, Seed, StageParams
+from pipeline.train.device import Bf16
 from pipeline.train.params import TrainConfig
 
 
@@ -31,8 +32,8 @@ class FlowDemosConfig(Section):
     estimator: Literal["auto", "exact", "raft", "dis_ultrafast", "dis_fast", "dis_medium", "farneback"] = Field(
         "auto", description="auto: the method this run ranks best on exact MetaWorld flow of held-out val "
         "episodes at this offset; exact: the simulator's exact flow (LangToMo's exact targets); or a method")
-    bf16: bool = Field(False, description="run the raft estimator under bf16 autocast (reports/flow.json "
-                       "scores both precisions as raft and raft_bf16)")
+    bf16: Bf16 = Field("auto", description="run the raft estimator under bf16 autocast; auto: only where the "
+                       "device runs bf16 natively")
 
 
 class ChairsConfig(Section):
@@ -80,6 +81,8 @@ class FlowConfig(Section):
     chairs: ChairsConfig = ChairsConfig()
     eval_pairs: int = Field(48, ge=0, description="pairs per benchmark and split (val, test); 0: all of "
                             "shapes and metaworld, 64 chairs")
+    eval_bf16: Bf16 = Field("auto", description="also score the kept model under bf16 autocast (the raft_bf16 "
+                            "row); auto: only where the device runs bf16 natively")
     demos: FlowDemosConfig = FlowDemosConfig()
 
 

@@ -25,7 +25,7 @@ from pipeline.flow.sources import DemoPairs, TrainingMix
 from pipeline.io import atomic_dir, check_replaceable, write_json
 from pipeline.report import markdown_table, write_report
 from pipeline.train import TrainResult, fit
-from pipeline.train.device import resolve_device, set_deterministic
+from pipeline.train.device import precision_info, resolve_bf16, resolve_device, set_deterministic
 
 RAFT_EVAL_BATCH = 16  # pairs per RAFT forward pass in evaluation and demo flows
 
@@ -108,9 +108,17 @@ def _markdown(m: dict[str, Any], offset: int) -> str:
     parts.append(f"RAFT-style model (kept run) lower test EPE than zero and every classical method on: "
                  f"{', '.join(won) or 'none'}; not on: {', '.join(lost) or 'none'}. Demo flows: "
                  f"{m['demos']['episodes']} episodes, {m['demos']['rows']} frames, offset k = {offset}, "
-                 f"{m['demos']['estimator']}.\n\nFigures: plots/flow/compare_<benchmark>_*.png (top: flow colours "
+                 f"{m['demos']['estimator']}.\n\n{_precision_line(m['precision'])}\n\n"
+                 "Figures: plots/flow/compare_<benchmark>_*.png (top: flow colours "
                  "on one scale; bottom: EPE maps, 0–3 px).\n")
     return "\n".join(parts)
+
+
+def _precision_line(precision: dict[str, bool]) -> str:
+    bf16 = ("the `raft_bf16` row is the kept model under bf16 autocast" if precision["eval_bf16"] else
+            "no `raft_bf16` row: bf16 was off for this run (flow.eval_bf16; auto turns it on only where the "
+            "device runs bf16 natively)")
+    return f"Precision: {bf16}; demo flows in {'bf16' if precision['demos_bf16'] else 'fp32'}."
 
 
 def _raft_beats(test: dict[str, dict[str, dict]]) -> dict[str, bool]:
@@ -161,20 +169,25 @@ def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model
                      "val_score": relative_score(val, "raft", list(val))})
     kept = min(range(len(runs)), key=lambda i: runs[i]["val_score"])
     model = runs[kept]["model"]
-    estimators = {"raft": make_estimator("raft", model, RAFT_EVAL_BATCH, device=device),
-                  "raft_bf16": make_estimator("raft", model, RAFT_EVAL_BATCH, bf16=True, device=device)}
-    for split in SPLITS:  # the kept run's own scores, and the same weights under bf16 autocast
-        res, fl, raft_fps = score_all({"raft_bf16": estimators["raft_bf16"]}, benches[split], f"flow {split} bf16")
+    # bf16 where the device runs it natively (auto): reports are byte-identical per CPU kind (docs/design.md §2)
+    eval_bf16, demos_bf16 = resolve_bf16(cfg.eval_bf16, device), resolve_bf16(cfg.demos.bf16, device)
+    estimators = {"raft": make_estimator("raft", model, RAFT_EVAL_BATCH, device=device)}
+    if eval_bf16 or demos_bf16:
+        estimators["raft_bf16"] = make_estimator("raft", model, RAFT_EVAL_BATCH, bf16=True, device=device)
+    for split in SPLITS:  # the kept run's own scores, and (eval_bf16) the same weights under bf16 autocast
+        res, fl, raft_fps = score_all({"raft_bf16": estimators["raft_bf16"]} if eval_bf16 else {}, benches[split],
+                                      f"flow {split} bf16")
         kept_res, kept_flows = runs[kept]["scores"][split], runs[kept]["flows"][split]
-        for bench in res:
-            results[split][bench] = {"raft": kept_res[bench]["raft"], **res[bench], **results[split][bench]}
-            flows[split][bench] = {"raft": kept_flows[bench]["raft"], **fl[bench], **flows[split][bench]}
+        for bench in results[split]:
+            results[split][bench] = {"raft": kept_res[bench]["raft"], **res.get(bench, {}), **results[split][bench]}
+            flows[split][bench] = {"raft": kept_flows[bench]["raft"], **fl.get(bench, {}), **flows[split][bench]}
         fps = {**runs[kept]["fps"], **raft_fps, **fps}
 
     candidates = ["raft", *CLASSICAL]  # what `auto` may pick: every estimator of a video, not the zero floor
     benchmarks, demo_bench = list(benches["val"]), f"metaworld_k{cfg.demos.offset}"
-    scores = dict(rank(results["val"], [*candidates, "raft_bf16", "zero"], benchmarks))
-    demo_scores = dict(rank(results["val"], [*candidates, "raft_bf16", "zero"], [demo_bench]))
+    shown_rows = [*candidates, *(["raft_bf16"] if eval_bf16 else []), "zero"]
+    scores = dict(rank(results["val"], shown_rows, benchmarks))
+    demo_scores = dict(rank(results["val"], shown_rows, [demo_bench]))
     ranking = {"auto": min(candidates, key=scores.__getitem__), "demos": min(candidates, key=demo_scores.__getitem__),
                "scores": scores, "demos_scores": demo_scores, "split": "val"}
     with atomic_dir(model_dir, "flow") as partial:
@@ -187,12 +200,12 @@ def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model
     choice = cfg.demos.estimator
     method = ranking["demos"] if choice == "auto" else choice
     demo_estimator = None if method == "exact" else (
-        estimators["raft_bf16" if cfg.demos.bf16 else "raft"] if method == "raft" else make_estimator(method))
+        estimators["raft_bf16" if demos_bf16 else "raft"] if method == "raft" else make_estimator(method))
     # LangToMo's targets: the training and pretrain videos, and the test split that scores System 2's EPE (the
     # val split ranks the flow estimators above and gets no demo flow)
     flowed = [e for e in episodes if e["split"] in ("train", "pretrain", "test")]
     demo_flows = run_demo_flows(flowed, demos_dir, out_dir, cfg.demos.offset, demo_estimator)
-    shown_method = "raft_bf16" if method == "raft" and cfg.demos.bf16 else method
+    shown_method = "raft_bf16" if method == "raft" and demos_bf16 else method
     test_benches = list(benches["test"])
     raft_runs = [{"seed": seed + i, "steps": r["result"].steps, "val_score": r["val_score"], "kept": i == kept,
                   "test_epe": {b: r["scores"]["test"][b]["raft"]["epe"] for b in test_benches},
@@ -203,8 +216,10 @@ def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model
     metrics = {"benchmarks": results, "pairs": {s: {b: len(p) for b, p in benches[s].items()} for s in SPLITS},
                "resolution": list(train.size), "ranking": ranking, "raft_runs": raft_runs, "raft_spread": spread,
                "raft_beats": _raft_beats(results["test"]),
-               "demos": {**demo_flows, "estimator": shown_method, "chosen_by": choice}}
-    timings = {"fps": fps, "train_seconds": [r["result"].seconds for r in runs],
+               "demos": {**demo_flows, "estimator": shown_method, "chosen_by": choice},
+               "precision": {"eval_bf16": eval_bf16, "demos_bf16": demos_bf16}}
+    timings = {"precision": precision_info(device, train=cfg.train.bf16, eval=cfg.eval_bf16, demos=cfg.demos.bf16),
+               "fps": fps, "train_seconds": [r["result"].seconds for r in runs],
                "train_resumed_from": [r["result"].resumed_from for r in runs]}
     write_report(reports_dir, "flow", metrics, _markdown(metrics, cfg.demos.offset), timings)
     won = sum(metrics["raft_beats"].values())

@@ -12,6 +12,7 @@ from pipeline.data.demos_params import DemosConfig
 from pipeline.flow.params import FlowDemosConfig
 from pipeline.langtomo.handcrafted import HandcraftedConfig
 from pipeline.langtomo.params import LangToMoConfig
+from pipeline.train.device import Bf16
 
 BASE_POLICIES = ("expert", "random", "bc_scratch", "ltm_s", "ltm_h")
 # System 1 fed another motion source (§6.3 diagnostics, Table 6.4): the expert's own next frames from the same
@@ -65,7 +66,8 @@ class EvalMetaWorldConfig(Section):
                                 "evenly over the workers")
     handcrafted: HandcraftedConfig = HandcraftedConfig()
     videos: int = Field(1, ge=0, description="episodes per policy saved as videos with the forecast flow drawn")
-    bf16: bool = Field(False, description="System 2 and the policies under bf16 autocast")
+    bf16: Bf16 = Field("auto", description="System 2 and the policies under bf16 autocast; auto: only where the "
+                       "CPU runs bf16 natively (fp32 elsewhere, where emulated bf16 is 2-4x slower)")
 
     @field_validator("policies")
     @classmethod

@@ -46,6 +46,7 @@ from pipeline.langtomo.policies import (
 from pipeline.langtomo.videos import write_rollout_video
 from pipeline.report import write_report
 from pipeline.text import load_encoder
+from pipeline.train.device import precision_info
 
 
 @dataclass(frozen=True)
@@ -247,6 +248,9 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
     partial = video_dir.with_name("metaworld.partial")
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
+    # the workers run on the CPU; auto: bf16 only where it runs natively (reports byte-identical per CPU kind)
+    precision = precision_info(torch.device("cpu"), bf16=cfg.bf16)
+    cfg = cfg.model_copy(update={"bf16": precision["bf16"]["bf16"]["ran"]})
     setup = Setup(cfg, str(model_dir), str(flow_model_dir), estimator, resolution, sys1_steps, k,
                   {t: e.tolist() for t, e in zip(tasks, emb, strict=True)}, str(partial))
     batches = jobs_for(cfg, tasks, seeds)
@@ -261,6 +265,7 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
     axes = (("policy", list(cfg.policies)), ("task", tasks), ("camera", list(cfg.cameras)), ("seed", seeds))
     results.sort(key=lambda r: [values.index(r[k]) for k, values in axes])  # policy, task, camera, seed
     metrics = summarise(cfg, tasks, seeds, results)
+    metrics["protocol"]["bf16"] = cfg.bf16  # precision changes results: the report says which ran
     write_demo_sweep_plot(partial / "success_vs_demos.png", metrics["policies"], list(cfg.cameras))
     shutil.rmtree(video_dir, ignore_errors=True)
     partial.rename(video_dir)
@@ -273,7 +278,7 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
     write_report(reports_dir, "eval_metaworld", {"protocol": metrics["protocol"], "overall": overall},
                  "# eval_metaworld\n\nOverall success: " + ", ".join(f"{p} {v:.3f}" for p, v in overall.items())
                  + ". Per task and camera, with the published rows: metaworld.md.\n",
-                 timings={"seconds": round(seconds, 2), "episode_seconds_by_policy": per_policy,
+                 timings={"precision": precision, "seconds": round(seconds, 2), "episode_seconds_by_policy": per_policy,
                           "workers": cfg.workers})
     print("eval_metaworld: " + ", ".join(f"{p} {v['overall']:.2f}" for p, v in metrics["policies"].items())
           + f" over {len(results) // len(cfg.policies)} episodes each; {seconds:.0f} s")

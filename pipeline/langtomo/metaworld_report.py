@@ -64,7 +64,8 @@ def metaworld_markdown(m: dict[str, Any]) -> str:
         f"{', '.join(p['cameras'])} × seeds {', '.join(map(str, p['seeds']))} per task (seeds disjoint from every "
         f"training seed); every policy met the same (task, camera, seed) starts: "
         f"{'yes' if p['same_starts'] else 'NO'}. `_oracle`: System 1 fed the flow of the expert's own next frames "
-        "from the same simulator state; `_zero_flow` / `_last_flow`: no motion / the last observed motion.\n",
+        "from the same simulator state; `_zero_flow` / `_last_flow`: no motion / the last observed motion. Model "
+        f"calls in {'bf16 autocast' if p.get('bf16') else 'fp32'} (eval_metaworld.bf16).\n",
         "## This run\n", markdown_table(headers, rows),
         "## Published (thesis Table 6.1: 11 tasks × 3 cameras × 25 seeds, paper scale; not this run)\n",
         markdown_table(thesis_headers, thesis),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from contextlib import AbstractContextManager
+from typing import Any, Literal
 
 import torch
 
@@ -34,6 +35,37 @@ def resolve_device(name: str | torch.device = "auto") -> torch.device:
 def dist_backend(device: torch.device) -> str:
     """torch.distributed backend for the device: nccl between GPUs, gloo between CPU processes."""
     return "nccl" if device.type == "cuda" else "gloo"
+
+
+# every bf16 switch of params.yaml: true / false force it, auto turns it on only where bf16 runs natively
+Bf16 = bool | Literal["auto"]
+
+
+def native_bf16(device: torch.device) -> bool:
+    """Whether `device` runs bfloat16 natively: CUDA with bf16 support, or a CPU with AMX tiles or AVX-512-BF16
+    whose torch dispatch and oneDNN are not limited below them (ATEN_CPU_CAPABILITY, ONEDNN_MAX_CPU_ISA). On an
+    AVX2-only CPU bf16 autocast is emulated and runs 4-1000x slower than fp32 (docs/design.md §3)."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type != "cpu":
+        return False
+    hardware = torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported()
+    dispatch = torch.backends.cpu.get_cpu_capability() == "AVX512"
+    return hardware and dispatch and torch.ops.mkldnn._is_mkldnn_bf16_supported()
+
+
+def resolve_bf16(setting: Bf16, device: torch.device) -> bool:
+    """A bf16 switch as it runs: true / false as given, auto = native_bf16(device)."""
+    return native_bf16(device) if setting == "auto" else bool(setting)
+
+
+def precision_info(device: torch.device, **switches: Bf16) -> dict[str, Any]:
+    """What reports/timings/<stage>.json (and the report of a stage whose numbers depend on it) record about
+    precision: the device, torch's CPU dispatch, whether bf16 is native, and each switch as set and as run."""
+    return {"device": str(device), "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "native_bf16": native_bf16(device),
+            "bf16": {name: {"set": setting, "ran": resolve_bf16(setting, device)}
+                     for name, setting in switches.items()}}
 
 
 def autocast(device: torch.device, bf16: bool) -> AbstractContextManager:

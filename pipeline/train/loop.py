@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from pipeline.errors import LangvideoError
 from pipeline.train.checkpoint import load_checkpoint, run_hash, save_checkpoint
-from pipeline.train.device import autocast, resolve_device
+from pipeline.train.device import autocast, resolve_bf16, resolve_device
 from pipeline.train.distributed import DistEnv, all_gather_text, all_reduce_sum, init_distributed
 from pipeline.train.ema import ema_update, make_ema
 from pipeline.train.live import log_step, open_live
@@ -164,6 +164,7 @@ def fit(model: nn.Module, batch_fn: BatchFn, loss_fn: LossFn, cfg: TrainConfig, 
     SystemExit(143) is raised.
     """
     device = resolve_device(device)
+    cfg = cfg.model_copy(update={"bf16": resolve_bf16(cfg.bf16, device)})  # auto: as this device runs it
     env = init_distributed(device)
     model.to(device)
     try:

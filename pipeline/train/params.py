@@ -7,6 +7,7 @@ from typing import Literal
 from pydantic import Field
 
 from pipeline.config import Section
+from pipeline.train.device import Bf16
 
 
 class TrainConfig(Section):
@@ -24,5 +25,6 @@ class TrainConfig(Section):
     ema_decay: float = Field(0.0, ge=0, lt=1, description="EMA of weights per step; 0 disables EMA")
     checkpoint_every: int = Field(100, ge=1, description="steps between checkpoints")
     log_every: int = Field(10, ge=1, description="steps between dvclive log lines")
-    bf16: bool = Field(False, description="torch.autocast bfloat16 on the device in use")
+    bf16: Bf16 = Field(False, description="torch.autocast bfloat16 on the device in use; auto: only where the "
+                       "device runs bf16 natively (pipeline.train.device.native_bf16)")
     num_workers: int = Field(0, ge=0, description="DataLoader worker processes")
