@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -135,6 +136,7 @@ def _raft_beats(test: dict[str, dict[str, dict]]) -> dict[str, bool]:
 def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model_dir: Path, out_dir: Path,
              reports_dir: Path, ckpt_dir: Path, device: str | torch.device = "auto",
              deterministic: bool = True) -> dict[str, Any]:
+    start = time.perf_counter()
     world_dir, demos_dir, model_dir, out_dir = map(Path, (world_dir, demos_dir, model_dir, out_dir))
     reports_dir, ckpt_dir = Path(reports_dir), Path(ckpt_dir)
     # validate every input and output before the long work starts
@@ -219,7 +221,8 @@ def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model
                "demos": {**demo_flows, "estimator": shown_method, "chosen_by": choice},
                "precision": {"eval_bf16": eval_bf16, "demos_bf16": demos_bf16}}
     timings = {"precision": precision_info(device, train=cfg.train.bf16, eval=cfg.eval_bf16, demos=cfg.demos.bf16),
-               "fps": fps, "train_seconds": [r["result"].seconds for r in runs],
+               "seconds": round(time.perf_counter() - start, 2), "fps": fps,
+               "train_seconds": [r["result"].seconds for r in runs],
                "train_resumed_from": [r["result"].resumed_from for r in runs]}
     write_report(reports_dir, "flow", metrics, _markdown(metrics, cfg.demos.offset), timings)
     won = sum(metrics["raft_beats"].values())
