@@ -353,7 +353,8 @@ def test_stage_reports_the_precision_it_ran_and_scores_no_bf16_row_when_bf16_is_
     assert report["precision"] == {"eval_bf16": True, "demos_bf16": False}  # forced on and off: any CPU kind
     timings = json.loads((root / "reports" / "timings" / "flow.json").read_text())
     assert timings["precision"]["bf16"]["eval"] == {"set": True, "ran": True}
-    assert "the `raft_bf16` row is the kept model under bf16" in (root / "reports" / "flow.md").read_text()
+    text = (root / "reports" / "flow.md").read_text()
+    assert "the `raft_bf16` row is the kept model under bf16" in text and "demo flows by `raft` in fp32" in text
     off = root / "bf16_off"
     cfg = stage["cfg"].model_copy(update={"runs": 1, "eval_bf16": False, "eval_pairs": 2,
                                           "train": TrainConfig(steps=2, batch_size=2, checkpoint_every=2)})

@@ -109,17 +109,19 @@ def _markdown(m: dict[str, Any], offset: int) -> str:
     parts.append(f"RAFT-style model (kept run) lower test EPE than zero and every classical method on: "
                  f"{', '.join(won) or 'none'}; not on: {', '.join(lost) or 'none'}. Demo flows: "
                  f"{m['demos']['episodes']} episodes, {m['demos']['rows']} frames, offset k = {offset}, "
-                 f"{m['demos']['estimator']}.\n\n{_precision_line(m['precision'])}\n\n"
+                 f"{m['demos']['estimator']}.\n\n{_precision_line(m['precision'], m['demos']['estimator'])}\n\n"
                  "Figures: plots/flow/compare_<benchmark>_*.png (top: flow colours "
                  "on one scale; bottom: EPE maps, 0–3 px).\n")
     return "\n".join(parts)
 
 
-def _precision_line(precision: dict[str, bool]) -> str:
+def _precision_line(precision: dict[str, bool], demo_method: str) -> str:
     bf16 = ("the `raft_bf16` row is the kept model under bf16 autocast" if precision["eval_bf16"] else
             "no `raft_bf16` row: bf16 was off for this run (flow.eval_bf16; auto turns it on only where the "
             "device runs bf16 natively)")
-    return f"Precision: {bf16}; demo flows in {'bf16' if precision['demos_bf16'] else 'fp32'}."
+    demos = f"demo flows by `{demo_method}`" + (", under bf16 autocast" if demo_method == "raft_bf16" else
+                                                " in fp32" if demo_method == "raft" else " (no model, no precision)")
+    return f"Precision: {bf16}; {demos}."
 
 
 def _raft_beats(test: dict[str, dict[str, dict]]) -> dict[str, bool]:
