@@ -67,7 +67,8 @@ langtomo:
 # steps with 2 workers; seeds: 2 doubles it
 eval_metaworld:
   policies: [expert, random, bc_scratch_n1, ltm_s_n1, bc_scratch_n3, ltm_s_n3, bc_scratch_n10, ltm_s_n10,
-             ltm_s_n10_oracle, ltm_s_n10_zero_flow, ltm_s_n10_last_flow, bc_scratch, ltm_s, ltm_s_zero_shot, ltm_h]
+             ltm_s_n10_oracle, ltm_s_n10_zero_flow, ltm_s_n10_last_flow, bc_scratch, ltm_s, ltm_s_zero_shot, ltm_h,
+             ltm_s_zero_flow, ltm_h_zero_flow, ltm_h_oracle]  # the last three: the claims' controls (not yet run)
   cameras: [corner, corner2, corner3]
   seeds: 1
   bf16: false                 # the results below were made in fp32 (the fixture runs its calls under bf16)

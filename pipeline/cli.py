@@ -56,6 +56,21 @@ def keep_results(
     keep(tier, reports, Path("results") / tier, stages=stages.split() or None)
 
 
+@app.command("claims")
+@clean_errors
+def claims(
+    check: Annotated[bool, typer.Option("--check", help="only say whether the generated files are stale")] = False,
+) -> None:
+    """Render results/quality/claims.md and the README's claims section from the committed reports' claims."""
+    from pipeline.claims import sync
+
+    files = sync(Path("."), check)
+    if check and files:
+        typer.echo("error: stale, regenerate with `langvideo claims`: " + ", ".join(map(str, files)), err=True)
+        raise typer.Exit(1)
+    typer.echo("up to date" if check else "wrote " + (", ".join(map(str, files)) or "nothing (up to date)"))
+
+
 @app.command("concept-vocab")
 @clean_errors
 def concept_vocab(

@@ -11,3 +11,9 @@ class ConfigError(LangvideoError):
 
 class ArtifactError(LangvideoError):
     """A missing, corrupt or wrongly shaped artifact file."""
+
+
+def one_line(exc: BaseException) -> str:
+    """The first line of an exception's message, or its type when it has none: for a one-line error."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__

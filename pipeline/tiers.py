@@ -64,14 +64,19 @@ def _owned(stages: list[str] | None, dvc_yaml: Path = Path("dvc.yaml")) -> set[s
     return names
 
 
+SUBFOLDERS = ("plots", "timings", "train")  # under reports/: figures, wall times and speeds, training curves
+
+
 def _ours(path: Path, owned: set[str] | None) -> bool:
     """Whether a report file or folder belongs to the stages that ran (all when owned is None)."""
     return owned is None or path.stem in owned
 
 
 def keep_results(tier: str, reports_dir: Path, dest: Path, stages: list[str] | None = None) -> list[Path]:
-    """Copy the reports (of `stages` only, when given) to dest with provenance.json. A STAGES run keeps the other
-    stages' kept results, and provenance.json records, per stage, the tier and commit of its last kept run."""
+    """Copy the reports (of `stages` only, when given) to dest with provenance.json. A stage's kept files are
+    replaced whole: its reports, and its plots/, timings/ and train/ entries, so no file of an earlier run of it
+    stays behind; the other stages' kept results are left as they are. provenance.json holds one entry per stage,
+    written only when a run keeps that stage: its commit, command and the tier every other stage ran at in it."""
     # `dvc exp run -S` itself rewrites params.yaml, dvc.lock and the reports: only other edits make it dirty;
     # checked before copying, so the kept results themselves never count
     dirty = bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)params.yaml",
@@ -81,37 +86,38 @@ def keep_results(tier: str, reports_dir: Path, dest: Path, stages: list[str] | N
     if not files:
         raise LangvideoError(f"{reports_dir}: no reports to keep; run the pipeline first (make {tier})")
     dest.mkdir(parents=True, exist_ok=True)
+    names = _stage_names() if Path("dvc.yaml").is_file() else stages or []
+    replaced = _owned(stages if stages is not None else names)  # stage reports only: claims.md and the like stay
+    for old in [*dest.glob("*.json"), *dest.glob("*.md"), *(i for sub in SUBFOLDERS for i in (dest / sub).glob("*"))]:
+        if old.name != "provenance.json" and _ours(old, replaced):
+            shutil.rmtree(old) if old.is_dir() else old.unlink()  # the stage's earlier kept files, whole
     kept = [Path(shutil.copy2(p, dest / p.name)) for p in files]
-    for sub in ("plots", "timings", "train"):  # figures, wall times and speeds, training curves
+    for sub in SUBFOLDERS:  # figures, wall times and speeds, training curves
         for item in sorted((reports_dir / sub).glob("*")) if (reports_dir / sub).is_dir() else []:
             if not _ours(item, owned):
                 continue
             if item.is_dir():
-                shutil.copytree(item, dest / sub / item.name, dirs_exist_ok=True)
+                shutil.copytree(item, dest / sub / item.name)
             else:
                 (dest / sub).mkdir(parents=True, exist_ok=True)
                 shutil.copy2(item, dest / sub / item.name)
     commit = _git("rev-parse", "HEAD")
     previous = json.loads((dest / "provenance.json").read_text()) if (dest / "provenance.json").is_file() else {}
-    names = _stage_names() if Path("dvc.yaml").is_file() else stages or []
     ran = names if stages is None else stages
     before = previous.get("stages") or {  # an older provenance.json: one run made every kept report
         s: {"commit": previous["commit"], "command": previous.get("command", "")}
         for s in names if previous and (dest / f"{s}.json").is_file()}
+    command = f"make {tier}" + (f' STAGES="{" ".join(stages)}"' if stages else "")
+    run = {"commit": commit, "dirty": dirty, "command": command, "argv": sys.argv,
+           "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+           # the tier each stage's outputs were made at in this run: a STAGES run reuses the fixture outputs of
+           # the stages above it
+           "stage_tiers": {s: tier if s in ran else "fixture" for s in names}}
     write_json(dest / "provenance.json", {
         "tier": tier,
-        "commit": commit,
-        "dirty": dirty,
-        "command": f"make {tier}" + (f' STAGES="{" ".join(stages)}"' if stages else ""),
-        # which tier each stage's outputs were made at in this run: a STAGES run reuses the fixture outputs of
-        # the stages above it
-        "stage_tiers": {s: tier if s in ran else "fixture" for s in names},
-        # the run each kept report of results/<tier>/ comes from
-        "stages": {**before, **{s: {"commit": commit, "command": f"make {tier}" +
-                                    (f' STAGES="{" ".join(stages)}"' if stages else "")} for s in ran}},
         "overrides": f"configs/{tier}.yaml",
-        "argv": sys.argv,
-        "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        "stages": {**before, **{s: run for s in ran}},  # the run each kept report of results/<tier>/ comes from
+        "last_run": run,
     })
     print(f"kept {len(kept)} reports in {dest}")
     return kept

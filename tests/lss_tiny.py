@@ -25,7 +25,7 @@ TOWER = {"kind": "vit", "image_size": 32, "patch_size": 8, "width": 32, "layers"
 
 
 def tiny_cfg(steps: int = 3) -> LSSConfig:
-    return LSSConfig.model_validate({"views": {"frames": 2, "size": 32}, "train": {
+    return LSSConfig.model_validate({"views": {"frames": 2, "size": 32}, "eval": {"frames": 2}, "train": {
         "steps": steps, "batch_size": 2, "lr": 1e-3, "schedule": "constant", "checkpoint_every": 100,
         "log_every": 1}, "objective": {"momentum": 0.5}})
 

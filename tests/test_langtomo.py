@@ -15,8 +15,9 @@ import torch
 from pipeline.data import metaworld as mw
 from pipeline.data.demos import run_demos
 from pipeline.data.demos_params import DemosConfig
-from pipeline.errors import ConfigError
+from pipeline.errors import ArtifactError, ConfigError
 from pipeline.flow.demo_flow import read_episodes, run_demo_flows
+from pipeline.io import MARKER
 from pipeline.langtomo.data import (
     DemoVideos,
     action_samples,
@@ -251,6 +252,15 @@ def test_the_expert_succeeds_through_the_evaluation_harness(tmp_path):
     saved = json.loads((tmp_path / "reports" / "metaworld.json").read_text())
     assert set(saved["policies"]) == {"expert", "random"}
     assert "Published (thesis Table 6.1" in (tmp_path / "reports" / "metaworld.md").read_text()
+    assert (tmp_path / "reports" / "plots" / "metaworld" / MARKER).read_text() == "eval_metaworld\n"
+    other = tmp_path / "other" / "plots" / "metaworld"  # a folder the stage did not make is never replaced
+    other.mkdir(parents=True)
+    (other / "mine.mp4").write_bytes(b"keep")
+    with pytest.raises(ArtifactError, match="metaworld: .*marker"):
+        run_eval_metaworld(cfg, ["handle-press-v3"], [1000], 64, 10, "exact", tmp_path / "models", tmp_path / "flow",
+                           tmp_path / "other")
+    assert sorted(p.name for p in other.iterdir()) == ["mine.mp4"]
+    assert not (tmp_path / "other" / "metaworld.json").exists()
 
 
 @pytest.fixture(scope="module")
@@ -337,3 +347,20 @@ def test_the_report_compares_ltm_s_with_bc_scratch_at_each_n_and_against_zero_fl
     assert forecast_rows(m) == [["ltm_s_n3", 50.0, 0.0, "", "door-open"]]
     text = metaworld_markdown(m)
     assert "## Scarce labels" in text and "## Does System 2's forecast matter?" in text
+
+
+def test_same_starts_compares_each_episode_s_initial_simulator_state():
+    from pipeline.langtomo.eval_params import EvalMetaWorldConfig
+    from pipeline.langtomo.evaluate import start_state, summarise
+
+    def state(seed):
+        menv = mw.make_env("door-open-v3", "corner", seed, 32)
+        return start_state(menv, menv.reset())
+
+    assert state(1000) == state(1000) != state(1001)  # a digest of the start itself, not of the job's key
+    cfg = EvalMetaWorldConfig(policies=["expert", "random"], seeds=1)
+    rows = [{"policy": p, "task": "door-open-v3", "camera": "corner", "seed": 1000, "start": state(1000),
+             "success": True, "steps": 10} for p in ("expert", "random")]
+    assert summarise(cfg, ["door-open-v3"], [1000], rows)["protocol"]["same_starts"] is True
+    rows[1]["start"] = state(1001)  # same (task, camera, seed) key, another simulator state: caught
+    assert summarise(cfg, ["door-open-v3"], [1000], rows)["protocol"]["same_starts"] is False

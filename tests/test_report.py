@@ -45,7 +45,7 @@ def test_keep_results_copies_reports_and_plots_with_the_commit(repo: Path) -> No
     assert sorted(p.name for p in kept) == ["flow.json", "flow.md"]
     assert (dest / "plots" / "flow" / "a.png").read_bytes() == b"png"
     assert (dest / "timings" / "flow.json").read_text() == '{"fps": 3}'
-    prov = json.loads((dest / "provenance.json").read_text())
+    prov = json.loads((dest / "provenance.json").read_text())["last_run"]
     assert prov["commit"] == _git(repo, "rev-parse", "HEAD").strip()
     assert prov["dirty"] is False and prov["command"] == "make quality"
 
@@ -53,7 +53,7 @@ def test_keep_results_copies_reports_and_plots_with_the_commit(repo: Path) -> No
 def test_keep_results_marks_other_edits_dirty(repo: Path) -> None:
     (repo / "code.py").write_text("a: 3\n")
     keep_results("quality", repo / "reports", repo / "results" / "quality")
-    assert json.loads((repo / "results" / "quality" / "provenance.json").read_text())["dirty"] is True
+    assert json.loads((repo / "results" / "quality" / "provenance.json").read_text())["last_run"]["dirty"] is True
 
 
 def test_keep_results_without_reports_fails_and_writes_nothing(repo: Path) -> None:
@@ -75,11 +75,30 @@ def test_keep_results_of_one_stage_group_says_which_tier_each_stage_ran_at(repo:
     (repo / "reports" / "flow.json").write_text('{"epe": 9.9}')  # a fixture-tier flow report in the workspace
     keep_results("quality", repo / "reports", dest, stages=["concepts", "lss"])
     prov = json.loads((dest / "provenance.json").read_text())
-    assert prov["stage_tiers"] == {"flow": "fixture", "concepts": "quality", "lss": "quality"}
-    assert prov["command"] == 'make quality STAGES="concepts lss"'
+    assert prov["stages"]["lss"]["stage_tiers"] == {"flow": "fixture", "concepts": "quality", "lss": "quality"}
+    assert prov["last_run"]["command"] == 'make quality STAGES="concepts lss"'
     assert prov["stages"]["flow"]["command"] == "make quality" and prov["stages"]["lss"]["command"].endswith('lss"')
+    # flow was not kept by the second run: its entry still says the full run made it, every stage at quality
+    assert prov["stages"]["flow"]["stage_tiers"] == {"flow": "quality", "concepts": "quality", "lss": "quality"}
     assert json.loads((dest / "flow.json").read_text()) == {"epe": 0.1}  # the full run's flow report stays
     assert json.loads((dest / "lss.json").read_text()) == {"zero_shot": 0.5}
+
+
+def test_keeping_a_stage_again_replaces_its_kept_files_whole_and_leaves_the_others(repo: Path) -> None:
+    (repo / "dvc.yaml").write_text("stages:\n  flow: {cmd: x}\n  lss: {cmd: x}\n")
+    (repo / "reports" / "lss.json").write_text("{}")
+    (repo / "reports" / "plots" / "lss").mkdir()
+    (repo / "reports" / "plots" / "lss" / "old_curve.png").write_bytes(b"png")
+    dest = repo / "results" / "quality"
+    keep_results("quality", repo / "reports", dest)
+    (dest / "claims.md").write_text("# claims\n")  # not a stage's report: never removed
+    (repo / "reports" / "plots" / "flow" / "a.png").unlink()
+    (repo / "reports" / "plots" / "flow" / "b.png").write_bytes(b"png")  # the row that runs now
+    (repo / "reports" / "plots" / "lss" / "old_curve.png").unlink()
+    keep_results("quality", repo / "reports", dest, stages=["flow"])
+    assert sorted(p.name for p in (dest / "plots" / "flow").iterdir()) == ["b.png"]  # no stale a.png
+    assert (dest / "plots" / "lss" / "old_curve.png").is_file() and (dest / "lss.json").is_file()  # not kept now
+    assert (dest / "claims.md").is_file()
 
 
 def test_a_stage_group_keeps_the_reports_its_stages_declare_under_other_names(repo: Path) -> None:

@@ -9,7 +9,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file
 
-from pipeline.errors import ArtifactError
+from pipeline.errors import ArtifactError, one_line
 
 
 def load_npy(path: str | Path, dtype: str | np.dtype | None = None, ndim: int | None = None,
@@ -28,11 +28,13 @@ def load_npy(path: str | Path, dtype: str | np.dtype | None = None, ndim: int | 
     return arr
 
 
-def load_safetensors(path: str | Path) -> dict[str, torch.Tensor]:
+def load_safetensors(path: str | Path,
+                     hint: str = "run the stage that writes it (dvc repro)") -> dict[str, torch.Tensor]:
+    """The tensors of a safetensors file, or one ArtifactError line naming the file and `hint` (how to fix)."""
     path = Path(path)
     if not path.is_file():
-        raise ArtifactError(f"{path}: file not found; run the stage that writes it (dvc repro)")
+        raise ArtifactError(f"{path}: file not found; {hint}")
     try:
         return load_file(str(path))
     except (SafetensorError, OSError) as exc:
-        raise ArtifactError(f"{path}: not a readable safetensors file ({exc})") from exc
+        raise ArtifactError(f"{path}: not a readable safetensors file ({one_line(exc)}); {hint}") from None

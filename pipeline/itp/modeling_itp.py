@@ -10,10 +10,11 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 from torch import nn
 
 from pipeline.errors import ArtifactError, ConfigError
+from pipeline.io import load_safetensors
 
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)  # open_clip's OPENAI_DATASET_MEAN / STD
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
@@ -88,10 +89,10 @@ class ImageTower(nn.Module):
         folder = Path(folder)
         try:
             config = json.loads((folder / CONFIG).read_text())
-            state = load_file(str(folder / WEIGHTS))
         except (OSError, ValueError) as exc:
             raise ArtifactError(f"{folder}: not an image tower folder ({exc}); run stage itp (dvc repro itp)") \
                 from None
+        state = load_safetensors(folder / WEIGHTS, "run stage itp (dvc repro itp)")
         if config.get("kind") == "open_clip":  # the architecture by name, the weights from the folder
             import open_clip
 

@@ -5,9 +5,9 @@ reports/eval_metaworld.{json,md} give the overall rates and point to it."""
 
 from __future__ import annotations
 
+import hashlib
 import multiprocessing as mp
 import os
-import shutil
 import time
 import zlib
 from concurrent.futures import ProcessPoolExecutor
@@ -23,9 +23,10 @@ from tqdm import tqdm
 from pipeline.data import metaworld as mw
 from pipeline.errors import ConfigError
 from pipeline.flow.estimators import make_estimator
+from pipeline.io import atomic_dir, check_replaceable
 from pipeline.langtomo.eval_params import EvalMetaWorldConfig, PolicyName, parse_policy
 from pipeline.langtomo.figures import write_demo_sweep_plot
-from pipeline.langtomo.metaworld_report import metaworld_markdown
+from pipeline.langtomo.metaworld_report import metaworld_claims, metaworld_markdown
 from pipeline.langtomo.modeling_policy import ActionRegressor
 from pipeline.langtomo.modeling_system2 import System2
 from pipeline.langtomo.policies import (
@@ -45,6 +46,7 @@ from pipeline.langtomo.policies import (
 )
 from pipeline.langtomo.videos import write_rollout_video
 from pipeline.report import write_report
+from pipeline.report.claims import claims_markdown
 from pipeline.text import load_encoder
 from pipeline.train.device import precision_info
 
@@ -137,17 +139,28 @@ def make_policy(name: str, setup: Setup) -> Any:
     return LTMH(cfg.handcrafted.model_copy(update={"track": track}), source, period)
 
 
+def start_state(menv: mw.MetaWorldEnv, obs: np.ndarray) -> str:
+    """A digest of an episode's initial simulator state: qpos, qvel and the goal-observable obs, which holds the
+    task's object and goal positions. Equal digests: the same start, whichever policy then runs."""
+    h = hashlib.sha256()
+    for a in (menv.data.qpos, menv.data.qvel, obs):
+        h.update(np.ascontiguousarray(a, np.float64).tobytes())
+    return h.hexdigest()[:16]
+
+
 def run_batch(jobs: list[Job]) -> list[dict[str, Any]]:
     """Episodes of one policy in lockstep, each from the start fixed by its (task, camera, seed): one batched
     model call per step for all that are still running (the per-episode generators keep every episode
     independent of its batch)."""
     setup = _worker["setup"]
     policy = make_policy(jobs[0].policy, setup)
-    eps = []
+    eps, starts = [], []
     for job in jobs:
         menv = mw.make_env(job.task, job.camera, job.seed, setup.resolution)
         s = start_seed(job.task, job.camera, job.seed)
-        eps.append(Episode(menv, menv.reset(), torch.tensor([setup.instructions[job.task]]),
+        obs = menv.reset()
+        starts.append(start_state(menv, obs))
+        eps.append(Episode(menv, obs, torch.tensor([setup.instructions[job.task]]),
                            np.random.default_rng(s), torch.Generator().manual_seed(s), k=setup.k, seed=s))
     policy.reset(eps)
     running, steps, success = list(range(len(jobs))), [0] * len(jobs), [False] * len(jobs)
@@ -179,8 +192,8 @@ def run_batch(jobs: list[Job]) -> list[dict[str, Any]]:
         write_rollout_video(Path(setup.video_dir) / f"{job.policy}__{job.task}__{job.camera}__{job.seed}.mp4",
                             frames[i], flows[i], success[i])
     seconds = (time.perf_counter() - t0) / len(jobs)
-    return [{"policy": j.policy, "task": j.task, "camera": j.camera, "seed": j.seed, "success": success[i],
-             "steps": steps[i], "seconds": seconds} for i, j in enumerate(jobs)]
+    return [{"policy": j.policy, "task": j.task, "camera": j.camera, "seed": j.seed, "start": starts[i],
+             "success": success[i], "steps": steps[i], "seconds": seconds} for i, j in enumerate(jobs)]
 
 
 def jobs_for(cfg: EvalMetaWorldConfig, tasks: list[str], seeds: list[int]) -> list[list[Job]]:
@@ -213,7 +226,8 @@ def summarise(cfg: EvalMetaWorldConfig, tasks: list[str], seeds: list[int],
             "cameras": {c: float(np.mean([r["success"] for r in rows if r["camera"] == c])) for c in cfg.cameras},
             "mean_steps": float(np.mean([r["steps"] for r in rows])),
         }
-    starts = {p: sorted((r["task"], r["camera"], r["seed"]) for r in results if r["policy"] == p)
+    # every policy met the same starts: the same (task, camera, seed) episodes, each from the same simulator state
+    starts = {p: sorted((r["task"], r["camera"], r["seed"], r["start"]) for r in results if r["policy"] == p)
               for p in cfg.policies}
     same = all(s == starts[cfg.policies[0]] for s in starts.values())
     return {"protocol": {"tasks": tasks, "cameras": list(cfg.cameras), "seeds": seeds,
@@ -245,39 +259,38 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
     encoder = load_encoder(text_spec)
     emb = encoder.encode([mw.INSTRUCTIONS[t] for t in tasks]).astype(np.float32)
     video_dir = reports_dir / "plots" / "metaworld"
-    partial = video_dir.with_name("metaworld.partial")
-    shutil.rmtree(partial, ignore_errors=True)
-    partial.mkdir(parents=True)
+    check_replaceable(video_dir, "eval_metaworld")  # before any episode runs
     # the workers run on the CPU; auto: bf16 only where it runs natively (reports byte-identical per CPU kind)
     precision = precision_info(torch.device("cpu"), bf16=cfg.bf16)
     cfg = cfg.model_copy(update={"bf16": precision["bf16"]["bf16"]["ran"]})
-    setup = Setup(cfg, str(model_dir), str(flow_model_dir), estimator, resolution, sys1_steps, k,
-                  {t: e.tolist() for t, e in zip(tasks, emb, strict=True)}, str(partial))
     batches = jobs_for(cfg, tasks, seeds)
     results: list[dict[str, Any]] = []
-    ctx = mp.get_context("spawn")  # no fork after an OpenGL context exists (docs/design.md §3)
-    with ProcessPoolExecutor(min(cfg.workers, len(batches)), mp_context=ctx, initializer=_init,
-                             initargs=(setup,)) as pool, tqdm(total=sum(map(len, batches)), desc="eval_metaworld",
-                                                                unit="episode") as bar:
-        for rows in pool.map(run_batch, batches):  # batch order: outputs do not depend on which worker ran what
-            results += rows
-            bar.update(len(rows))
-    axes = (("policy", list(cfg.policies)), ("task", tasks), ("camera", list(cfg.cameras)), ("seed", seeds))
-    results.sort(key=lambda r: [values.index(r[k]) for k, values in axes])  # policy, task, camera, seed
-    metrics = summarise(cfg, tasks, seeds, results)
-    metrics["protocol"]["bf16"] = cfg.bf16  # precision changes results: the report says which ran
-    write_demo_sweep_plot(partial / "success_vs_demos.png", metrics["policies"], list(cfg.cameras))
-    shutil.rmtree(video_dir, ignore_errors=True)
-    partial.rename(video_dir)
-    metrics["episodes"] = [{k: r[k] for k in ("policy", "task", "camera", "seed", "success", "steps")}
+    with atomic_dir(video_dir, "eval_metaworld") as partial:  # videos and the sweep plot, replaced whole
+        setup = Setup(cfg, str(model_dir), str(flow_model_dir), estimator, resolution, sys1_steps, k,
+                      {t: e.tolist() for t, e in zip(tasks, emb, strict=True)}, str(partial))
+        ctx = mp.get_context("spawn")  # no fork after an OpenGL context exists (docs/design.md §3)
+        with ProcessPoolExecutor(min(cfg.workers, len(batches)), mp_context=ctx, initializer=_init,
+                                 initargs=(setup,)) as pool, tqdm(total=sum(map(len, batches)),
+                                                                  desc="eval_metaworld", unit="episode") as bar:
+            for rows in pool.map(run_batch, batches):  # batch order: outputs do not depend on which worker ran what
+                results += rows
+                bar.update(len(rows))
+        axes = (("policy", list(cfg.policies)), ("task", tasks), ("camera", list(cfg.cameras)), ("seed", seeds))
+        results.sort(key=lambda r: [values.index(r[k]) for k, values in axes])  # policy, task, camera, seed
+        metrics = summarise(cfg, tasks, seeds, results)
+        metrics["protocol"]["bf16"] = cfg.bf16  # precision changes results: the report says which ran
+        write_demo_sweep_plot(partial / "success_vs_demos.png", metrics["policies"], list(cfg.cameras))
+    metrics["episodes"] = [{k: r[k] for k in ("policy", "task", "camera", "seed", "start", "success", "steps")}
                            for r in results]
     seconds = time.perf_counter() - start
     per_policy = {p: round(sum(r["seconds"] for r in results if r["policy"] == p), 1) for p in cfg.policies}
     write_report(reports_dir, "metaworld", metrics, metaworld_markdown(metrics))
     overall = {p: v["overall"] for p, v in metrics["policies"].items()}
-    write_report(reports_dir, "eval_metaworld", {"protocol": metrics["protocol"], "overall": overall},
+    claims = metaworld_claims(metrics)
+    write_report(reports_dir, "eval_metaworld", {"protocol": metrics["protocol"], "overall": overall, "claims": claims},
                  "# eval_metaworld\n\nOverall success: " + ", ".join(f"{p} {v:.3f}" for p, v in overall.items())
-                 + ". Per task and camera, with the published rows: metaworld.md.\n",
+                 + ". Per task and camera, with the published rows: metaworld.md.\n\n## Claims\n\n"
+                 + claims_markdown(claims),
                  timings={"precision": precision, "seconds": round(seconds, 2), "episode_seconds_by_policy": per_policy,
                           "workers": cfg.workers})
     print("eval_metaworld: " + ", ".join(f"{p} {v['overall']:.2f}" for p, v in metrics["policies"].items())

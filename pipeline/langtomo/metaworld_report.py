@@ -7,6 +7,16 @@ from typing import Any
 
 from pipeline.langtomo.figures import sweep_points
 from pipeline.report import markdown_table
+from pipeline.report.claims import make_claim
+
+# the claims eval_metaworld tests (pipeline/report/claims.py): id, where, statement, treatment row, control row
+CLAIMS = [
+    ("ltm_s_vs_bc_scratch", "Table 6.1", "LTM-S succeeds more often than BC-Scratch", "ltm_s", "bc_scratch"),
+    ("ltm_s_vs_zero_flow", "ours (control)", "LTM-S succeeds more often fed System 2's forecast than zero flow",
+     "ltm_s", "ltm_s_zero_flow"),
+    ("ltm_h_vs_zero_flow", "ours (control)", "LTM-H succeeds more often fed System 2's forecast than zero flow",
+     "ltm_h", "ltm_h_zero_flow"),
+]
 
 SHORT = {"door-open-v3": "door-open", "door-close-v3": "door-close", "basketball-v3": "basketball",
          "shelf-place-v3": "shelf-place", "button-press-v3": "btn-press", "button-press-topdown-v3": "btn-top",
@@ -24,6 +34,27 @@ THESIS_TABLE_6_1 = {
 }
 NAMES = {"expert": "expert (scripted, bound)", "random": "random (bound)", "bc_scratch": "BC-Scratch",
          "ltm_s": "LTM-S", "ltm_h": "LTM-H"}
+
+
+def metaworld_claims(m: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each claim of CLAIMS on the same (task, camera, seed) starts: success differences paired by start, the
+    random policy on those starts as the trivial predictor; a row that did not run is said so."""
+    success = {(e["policy"], e["task"], e["camera"], e["seed"]): float(e["success"]) for e in m["episodes"]}
+    random = m["policies"].get("random", {}).get("overall")
+    out = []
+    for cid, where, statement, treatment, control in CLAIMS:
+        missing = [r for r in (treatment, control) if r not in m["policies"]]
+        starts = [k[1:] for k in success if k[0] == treatment and (control, *k[1:]) in success]
+        diffs = [success[(treatment, *s)] - success[(control, *s)] for s in starts]
+        rates = [m["policies"][r]["overall"] if r in m["policies"] else None for r in (treatment, control)]
+        figure = f"LTM-S {THESIS_TABLE_6_1['LTM-S'][-1]} % vs BC-Scratch {THESIS_TABLE_6_1['BC-Scratch'][-1]} %" \
+            if cid == "ltm_s_vs_bc_scratch" else ""
+        out.append(make_claim(cid, where, statement, "success rate", *rates, n=len(diffs), thesis_figure=figure,
+                              trivial=("random policy" + ("" if random is not None else " (not run)"), random),
+                              diffs=diffs or None, over="episodes (paired by start)",
+                              seeds=len(m["protocol"]["seeds"]),
+                              note=f"not run: {', '.join(missing)}" if missing else ""))
+    return out
 
 
 def scarce_label_rows(m: dict[str, Any]) -> list[list[Any]]:

@@ -10,10 +10,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 from torch import nn
 
 from pipeline.errors import ArtifactError
+from pipeline.io import load_safetensors
 
 CONFIG, WEIGHTS = "config.json", "model.safetensors"
 FLOW_SCALE_PX = 4.0  # System 1's flow input in units of 4 px: demo motion over k = 8 steps is a few pixels
@@ -54,7 +55,7 @@ class ActionRegressor(nn.Module):
         if not (folder / CONFIG).is_file() or not (folder / WEIGHTS).is_file():
             raise ArtifactError(f"{folder}: no policy ({CONFIG} and {WEIGHTS}); run `dvc repro langtomo`")
         model = cls(json.loads((folder / CONFIG).read_text()))
-        model.load_state_dict(load_file(str(folder / WEIGHTS)))
+        model.load_state_dict(load_safetensors(folder / WEIGHTS, "run `dvc repro langtomo`"))
         return model.eval()
 
 

@@ -11,10 +11,11 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 from torch import nn
 
-from pipeline.errors import ArtifactError
+from pipeline.errors import ArtifactError, one_line
+from pipeline.io import load_safetensors
 
 CONFIG = "system2.json"
 IMAGE_TOKENS = "image_tokens.safetensors"  # image_conditioning cross_attention: the frame's patch embedding
@@ -195,13 +196,17 @@ class System2(nn.Module):
         folder = Path(folder)
         if not (folder / CONFIG).is_file() or not (folder / "unet").is_dir():
             raise ArtifactError(f"{folder}: no System 2 model ({CONFIG} and unet/); run `dvc repro langtomo`")
-        unet = UNet2DConditionModel.from_pretrained(folder / "unet", low_cpu_mem_usage=False)  # no accelerate here
+        try:
+            unet = UNet2DConditionModel.from_pretrained(folder / "unet", low_cpu_mem_usage=False)  # no accelerate
+        except Exception as exc:  # diffusers raises OSError, SafetensorError, ValueError … for a corrupt folder
+            raise ArtifactError(f"{folder / 'unet'}: not a readable UNet ({one_line(exc)}); run `dvc repro "
+                                "langtomo`") from None
         model = cls(json.loads((folder / CONFIG).read_text()), unet)
         if not image_in_channels(model.config):
             if not (folder / IMAGE_TOKENS).is_file():
                 raise ArtifactError(f"{folder}: no {IMAGE_TOKENS} for its cross-attention image tokens; run "
                                     "`dvc repro langtomo`")
-            state = load_file(str(folder / IMAGE_TOKENS))
+            state = load_safetensors(folder / IMAGE_TOKENS, "run `dvc repro langtomo`")
             if set(state) != {k for k in model.state_dict() if k.startswith("image_")}:
                 raise ArtifactError(f"{folder}/{IMAGE_TOKENS}: holds {sorted(state)}, not the image tokens' "
                                     "weights; run `dvc repro langtomo`")

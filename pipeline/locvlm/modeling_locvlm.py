@@ -16,10 +16,11 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 from torch import nn
 
-from pipeline.errors import ArtifactError
+from pipeline.errors import ArtifactError, one_line
+from pipeline.io import load_safetensors
 
 CONFIG = "locvlm.json"
 USER, ASSISTANT = "USER:", "ASSISTANT:"  # LLaVA v1's conversation roles
@@ -228,7 +229,11 @@ class LocVLM(nn.Module):
         if config["kind"] == "llava":
             return cls.from_llava(folder / "llava")
         vision = TowerTokens(ImageTower.from_pretrained(folder / "vision"))
-        lm = LlamaForCausalLM.from_pretrained(folder / "lm")
+        try:
+            lm = LlamaForCausalLM.from_pretrained(folder / "lm")
+        except Exception as exc:  # transformers raises OSError, SafetensorError … for a corrupt folder
+            raise ArtifactError(f"{folder / 'lm'}: not a readable LM ({one_line(exc)}); run `dvc repro locvlm`") \
+                from None
         adapter = adapter_module(config["adapter"], config["vision_width"], lm.config.hidden_size)
-        adapter.load_state_dict(load_file(str(folder / "adapter.safetensors")))
+        adapter.load_state_dict(load_safetensors(folder / "adapter.safetensors", "run `dvc repro locvlm`"))
         return cls(config, vision, adapter, lm, load_tokenizer(folder / "tokenizer")).eval()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from pipeline.config import Deterministic, Device, Section, Seed, StageParams
 from pipeline.train.params import TrainConfig
@@ -52,7 +52,8 @@ class LocVLMConfig(Section):
     stage2: TrainConfig = Field(_train(300, 1e-3, 90), description="adapter + LM on instruction data (paper: "
                                 "10 epochs, batch 64, lr 2e-5, warm-up 0.3, cosine)")
     objectives: list[Literal["locpred", "negpred", "revloc"]] = Field(
-        ["locpred", "negpred", "revloc"], description="the localisation arm's objectives (Table 4.10 top)")
+        ["locpred", "negpred", "revloc"], min_length=1, description="the localisation arm's objectives (Table "
+        "4.10 top); at least one, or the two arms would be the same model")
     negatives: int = Field(1, ge=0, description="NegPred questions per annotated frame")
     novel_shapes: list[str] = Field(["heart"], description="shapes kept out of stage 2 (the LM and stage 1 still "
                                     "see them): Table 4.7's Hal-ADE analog asks about them")
@@ -65,6 +66,15 @@ class LocVLMConfig(Section):
                                  "the label (0: no pseudo-data, Table 4.10's 'PD' off)")
     video: VideoConfig = VideoConfig()
     pretrained: str = Field("", description="paper scale: a local LLaVA checkpoint folder; empty: the fixture LM")
+
+    @model_validator(mode="after")
+    def _diga_bins(self) -> LocVLMConfig:
+        from pipeline.locvlm.codecs import ANCHOR
+
+        if self.codec == "diga" and self.bins % ANCHOR:
+            raise ValueError(f"bins = {self.bins}: DIGA's anchors are {ANCHOR} bins a side, so bins must be a "
+                             f"multiple of {ANCHOR} (224 or 336, §4.5.1); change locvlm.bins or locvlm.codec")
+        return self
 
 
 class LocVLMParams(StageParams):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from pipeline.config import Deterministic, Device, Section, Seed, StageParams
 from pipeline.train.params import TrainConfig
@@ -89,6 +89,16 @@ class LSSConfig(Section):
     rows: list[RowName] = Field(list(ALL_ROWS), description="trained rows to run (the baselines clip and "
                                 "clip_dagger always run); rows left out are reported as not run")
     eval: EvalConfig = EvalConfig()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> LSSConfig:
+        if self.eval.frames > self.views.frames:  # the video encoder's time embedding has views.frames rows
+            raise ValueError(f"eval.frames = {self.eval.frames} exceeds views.frames = {self.views.frames}, the "
+                             "length of the time embedding; lower lss.eval.frames or raise lss.views.frames")
+        if "transductive" in self.rows and "lss" not in self.rows:
+            raise ValueError("rows: transductive continues training the lss row's model; add lss to lss.rows or "
+                             "drop transductive")
+        return self
 
 
 class ConceptsPrompt(Section):
