@@ -103,7 +103,8 @@ def test_video_folder_lists_videos_at_any_depth_and_feeds_the_views(tmp_path):
     assert folder[0].shape == (5, 16, 16, 3) and folder[0].dtype == np.uint8
     assert len(VideoFolder(tmp_path / "videos", 5, 16, max_videos=2)) == 2
     cfg = LSSConfig.model_validate({"data": {"source": "video_folder", "root": str(tmp_path / "videos"),
-                                             "decode_frames": 5}, "views": {"frames": 2, "size": 16}})
+                                             "decode_frames": 5}, "views": {"frames": 2, "size": 16},
+                                   "eval": {"frames": 2}})
     videos = ssl_videos(cfg, None)
     batch = view_batch_fn(videos, cfg.views, 2)(0, torch.Generator().manual_seed(0))
     assert batch["view1"].shape == batch["view2"].shape == (2, 2, 3, 16, 16)
