@@ -47,9 +47,8 @@ def _section(root: Path, tier: str, folder: Path, heading: str) -> str:
     for name, claim in claims:
         by_report.setdefault(name, []).append(claim)
     parts = [heading + "\n"]
-    for name, items in by_report.items():
-        stage = "eval_metaworld" if name == "metaworld" else name
-        command = commands.get(stage) or ("make repro" if tier == "fixture" else f"make {tier}")
+    for name, items in by_report.items():  # a report named after its stage, as every `claims` list is
+        command = commands.get(name) or ("make repro" if tier == "fixture" else f"make {tier}")
         parts.append(f"`{folder}/{name}.json` (reproduce: `{command}`)\n\n" + claims_markdown(items))
     return "\n".join(parts)
 

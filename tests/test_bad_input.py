@@ -18,7 +18,7 @@ from pipeline.errors import ArtifactError
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _one_line_exit_2(args: list[str], tmp_path: Path, match: str) -> None:
+def _one_line_exit_2(args: list[str], match: str) -> None:
     proc = subprocess.run([sys.executable, "-m", "pipeline", *args], cwd=ROOT, capture_output=True, text=True)
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and lines[0].startswith("error:"), proc.stderr[-2000:]
@@ -26,7 +26,7 @@ def _one_line_exit_2(args: list[str], tmp_path: Path, match: str) -> None:
 
 
 @pytest.mark.parametrize(("stage", "edit", "match"), [
-    ("locvlm", {"codec": "diga", "bins": 100}, "locvlm.bins = 100: DIGA's anchors are 14 bins a side"),
+    ("locvlm", {"codec": "diga", "bins": 100}, "bins = 100: DIGA's anchors are 14 bins a side"),
     ("locvlm", {"objectives": []}, "locvlm.objectives"),
     ("lss", {"eval": {"frames": 9}}, "eval.frames = 9 exceeds views.frames = 4"),
     ("lss", {"rows": ["transductive", "svt"]}, "transductive continues training the lss row's model"),
@@ -39,7 +39,7 @@ def test_inconsistent_params_are_one_line_before_any_work(tmp_path: Path, stage:
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     out = tmp_path / "out"
     _one_line_exit_2([stage, "--params", str(tmp_path / "params.yaml"), "--model", str(out / "model"), "--reports",
-                      str(out / "reports")], tmp_path, match.replace("locvlm.bins", "bins"))
+                      str(out / "reports")], match)
     assert not out.exists()
 
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from pipeline.io import atomic_path
 from pipeline.report import markdown_table
+from pipeline.report.claims import t_half_width
 
 # Table 4.3 (left / right and above / below accuracy %, LLaVA against LocVLM-B, COCO-Spatial-27K)
 THESIS_TABLE_4_3 = {"direct": {"LLaVA": (55.1, 58.9), "LocVLM-B": (69.5, 65.4)},
@@ -27,11 +28,8 @@ THESIS_HAL_ACT = {"image_model": None, "vid_b": 68.7, "vid_b_plus": 72.4, "Video
 
 def interval95(values: list[float]) -> dict[str, Any]:
     """Mean and 95 % t-interval half-width (None for one value)."""
-    from scipy import stats
-
     v = np.asarray(values, float)
-    half = float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else None
-    return {"mean": float(v.mean()), "ci95": half, "values": v.tolist()}
+    return {"mean": float(v.mean()), "ci95": t_half_width(v), "values": v.tolist()}
 
 
 def claim_rows(over: dict[str, Any]) -> list[list[Any]]:

@@ -22,16 +22,18 @@ VERDICTS = ("reproduces", "reversed", "does_not_reproduce")
 Better = Literal["higher", "lower"]
 
 
-def interval95(values: Sequence[float]) -> tuple[float, list[float] | None]:
-    """Mean and 95 % Student-t interval [lo, hi] of `values` (None for fewer than two values)."""
+def t_half_width(values: Sequence[float]) -> float | None:
+    """Half-width of the 95 % Student-t interval of the mean of `values` (None for fewer than two values)."""
     from scipy import stats
 
     v = np.asarray(values, float)
-    mean = float(v.mean())
-    if len(v) < 2:
-        return mean, None
-    half = float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)))
-    return mean, [mean - half, mean + half]
+    return float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else None
+
+
+def interval95(values: Sequence[float]) -> tuple[float, list[float] | None]:
+    """Mean and 95 % Student-t interval [lo, hi] of `values` (None for fewer than two values)."""
+    mean, half = float(np.mean(np.asarray(values, float))), t_half_width(values)
+    return mean, None if half is None else [mean - half, mean + half]
 
 
 def proportion_interval95(p1: float, p2: float, n1: int, n2: int) -> list[float]:
