@@ -297,7 +297,10 @@ stages:
       - pipeline/config.py
       - pipeline/errors.py
       - pipeline/data/__init__.py
+      - pipeline/data/camera.py
       - pipeline/data/demos_params.py
+      - pipeline/flow/exact.py
+      - pipeline/flow/metrics.py
       - pipeline/io
       - pipeline/langtomo/__init__.py
       - pipeline/langtomo/data.py

@@ -196,7 +196,7 @@ langtomo:
   text: minilm
 
 eval_metaworld:
-  policies: [expert, random, bc_scratch, ltm_s, ltm_h]
+  policies: [expert, random, bc_scratch, ltm_s, ltm_h, ltm_h_zero_flow, ltm_h_oracle]  # the last two: LTM-H's controls
   tasks: []                   # empty: demos.tasks (the 11 of AVDC's protocol)
   cameras: [corner]
   seeds: 3                    # the first 3 of demos.eval_seeds per task and camera

@@ -2,7 +2,7 @@
 
 RAFT is timed one pair at a time and in batches, in fp32 and under bf16 autocast, with the trained model
 in models/flow when it exists (random weights otherwise: the speed is the same). Frames come from the
-shapes-world test split when data/world exists, else from a textured translation.
+shapes-world val split when data/world exists (bench reads no test split), else from a textured translation.
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ def frames(world: Path, size: int, count: int) -> tuple[np.ndarray, np.ndarray]:
     if (world / "videos.parquet").is_file():
         from pipeline.flow.data import WorldPairs
 
-        test = WorldPairs(world, "test")
-        held = test.pairs(np.arange(count) % len(test))
+        val = WorldPairs(world, "val")
+        held = val.pairs(np.arange(count) % len(val))
         frames1, frames2 = held.frames1, held.frames2
         return frames1, frames2
     noise = np.random.default_rng(0).uniform(0, 255, (size + 8, size + 8, 3)).astype(np.float32)

@@ -1,7 +1,7 @@
 """Does System 2 use its inputs? Held-out EPE (px) of a trained System 2 with the true previous flow, with zeros and
 with noise in its place, beside zero and last motion, and on moving pixels only (|flow| > 0.5 px), as a table.
 
-    python bench/system2_inputs.py                           # models/langtomo/system2 on data/demos' test split
+    python bench/system2_inputs.py                           # models/langtomo/system2 on data/demos' val split
     python bench/system2_inputs.py --model system2_regress --pairs 120
 """
 
@@ -29,7 +29,7 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=120)
     args = ap.parse_args()
     p = load_all_params(args.params)
-    held = DemoVideos.load(Path("data/demos"), Path("data/flow"), ("test",), load_encoder(p.langtomo.text).encode,
+    held = DemoVideos.load(Path("data/demos"), Path("data/flow"), ("val",), load_encoder(p.langtomo.text).encode,
                            tasks=list(p.demos.tasks))
     pairs = [(e, i) for e, flow in enumerate(held.flow) for i in range(held.k, len(flow))
              if np.abs(flow[i, 0].astype(np.float32)).max() > 0]

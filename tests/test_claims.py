@@ -91,3 +91,17 @@ def test_claims_check_fails_after_a_hand_edit_and_the_command_repairs_it(tmp_pat
     result = runner.invoke(app, ["claims", "--check"])
     assert result.exit_code == 1 and "README.md" in result.output
     assert (tmp_path / "results" / "quality" / "claims.md").is_file()
+
+
+def test_no_probe_under_bench_reads_a_test_split() -> None:
+    """Val selects, test reports (docs/design.md §7): the probes in bench/ are where settings get picked by looking
+    at results, so none of them names the test split (a string literal "test" passed to a loader)."""
+    import ast
+
+    root = Path(__file__).resolve().parents[1]
+    found = []
+    for path in sorted((root / "bench").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Constant) and node.value == "test":
+                found.append(f"{path.name}:{node.lineno}")
+    assert not found, f"bench/ reads the test split at {found}; read the val split (docs/design.md §7)"

@@ -295,7 +295,7 @@ def stage(tmp_path_factory: pytest.TempPathFactory) -> dict:
                         max_steps=60, steps_after_success=2)
     run_demos(demos, root / "demos", root / "reports")
     episodes = [e["episode_id"] for e in read_table(root / "demos" / "episodes.parquet", "episodes").to_pylist()
-                if e["split"] in ("train", "pretrain", "test")]  # LangToMo's: not val, which ranks estimators
+                if e["split"] in ("train", "pretrain", "val", "test")]  # every split LangToMo reads
     # no pans: 40 steps are too few for the pan phase and the plain phase after it both (the fixture's
     # 300-step model, pans included, gives ~0.02 px on identical frames)
     cfg = FlowConfig(model=FlowModelConfig(convex_upsample=True), max_shift=0, eval_pairs=6, runs=2,
@@ -345,6 +345,35 @@ def test_stage_ranking_names_auto_and_the_demos_estimator_from_val_scores(stage:
     assert ranking["demos"] == min(candidates, key=lambda m: ranking["demos_scores"][m])
     assert ranking["scores"]["zero"] == pytest.approx(1.0)
     assert report["demos"]["estimator"] == "raft" and report["demos"]["chosen_by"] == "raft"
+
+
+def test_selection_reads_the_val_split_only_poisoned_test_ground_truth_changes_no_choice(
+        stage: dict, monkeypatch: pytest.MonkeyPatch) -> None:
+    import dataclasses
+
+    import pipeline.flow.stage as flow_stage
+
+    root, build = stage["root"], flow_stage.build_benchmarks
+    cfg = stage["cfg"].model_copy(update={"runs": 2, "eval_pairs": 2, "eval_bf16": False,
+                                          "train": TrainConfig(steps=2, batch_size=2, checkpoint_every=2)})
+
+    def poisoned(cfg, world_dir, demos_dir, episodes, split):  # noqa: ANN001, ANN202
+        out = build(cfg, world_dir, demos_dir, episodes, split)
+        if split != "test":
+            return out
+        rng = np.random.default_rng(0)  # the test split's ground truth replaced by noise of 5 px
+        return {b: dataclasses.replace(p, flow=(5 * rng.standard_normal(p.flow.shape)).astype(np.float32))
+                for b, p in out.items()}
+
+    chosen = []
+    for name in ("clean", "poisoned"):
+        if name == "poisoned":
+            monkeypatch.setattr(flow_stage, "build_benchmarks", poisoned)
+        out = root / f"selection_{name}"
+        m = run_flow(cfg, 0, root / "world", root / "demos", out / "model", out / "flow", out / "reports", out / "ckpt")
+        chosen.append((m["ranking"], [r["kept"] for r in m["raft_runs"]], [r["val_score"] for r in m["raft_runs"]]))
+    assert m["benchmarks"]["test"]["chairs"]["zero"]["epe"] > 4  # the poison reached the test scores
+    assert chosen[0] == chosen[1]  # the kept run and the ranking did not move
 
 
 def test_stage_reports_the_precision_it_ran_and_scores_no_bf16_row_when_bf16_is_off(stage: dict) -> None:

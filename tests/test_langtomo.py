@@ -32,7 +32,7 @@ from pipeline.langtomo.modeling_policy import ActionRegressor
 from pipeline.langtomo.modeling_system2 import System2
 from pipeline.langtomo.params import LangToMoConfig, System2Config
 from pipeline.langtomo.policies import restore_state, save_state
-from pipeline.langtomo.stage import run_langtomo, system2_config
+from pipeline.langtomo.stage import run_langtomo, system2_claim, system2_config
 
 TINY_UNET = {"resolution": 16, "block_out_channels": [16, 32], "layers_per_block": 1, "attention_head_dim": 8,
              "attention_levels": 2, "norm_num_groups": 8}
@@ -300,6 +300,23 @@ def test_langtomo_stage_trains_both_phases_and_reports_epe(tiny_stages):
     assert m["epe"]["predicted"] == m["epe_by_target"]["sample"]["predicted"]
     assert m["training"]["system1_n1"]["demos"] == 2  # one per task
     assert "End-point error on held-out seeds" in (tmp / "reports" / "langtomo.md").read_text()
+    # against the exact flow: valid pixels, and moving ones (the claim's, paired over the pairs that have them)
+    e = m["epe_by_target"]["sample"]
+    assert set(e["valid"]) == set(e["moving"]) == {"predicted", "zero_flow", "last_flow"}
+    assert e["moving"]["zero_flow"] > e["valid"]["zero_flow"] > 0  # zero flow errs most where things move
+    assert "per_pair_moving" not in e and 0 < e["moving_pairs"] <= e["pairs"]
+    (claim,) = m["claims"]
+    assert claim["id"] == "system2_vs_last_flow" and claim["trivial"] == {"name": "zero flow",
+                                                                          "value": e["moving"]["zero_flow"]}
+    assert claim["n"] == e["moving_pairs"] and claim["better"] == "lower" and claim["split"] == "test"
+
+
+def test_system2_claim_pairs_the_moving_pixel_errors_and_favours_the_lower():
+    e = {"moving": {"predicted": 0.2, "zero_flow": 0.9, "last_flow": 0.3}}
+    c = system2_claim(e, {"predicted": [0.1, 0.3], "last_flow": [0.3, 0.3]})
+    # diffs (pred − last) −0.2, 0.0, sign-flipped for "lower is better": 0.2, 0.0, mean 0.1; two values: a t(1) interval
+    assert c["diff"] == pytest.approx(0.1) and c["interval_over"] == "pairs" and c["n"] == 2
+    assert c["ci95"][0] < 0 < c["ci95"][1] and c["verdict"] == "does_not_reproduce"
 
 
 def test_every_policy_row_runs_closed_loop_on_identical_starts(tiny_stages):

@@ -14,7 +14,7 @@ from pipeline.errors import ArtifactError
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.params import LocVLMConfig
-from pipeline.locvlm.report import claim_rows, interval95
+from pipeline.locvlm.report import interval95, locvlm_claims
 from pipeline.locvlm.stage import _probe_loss, run_locvlm
 
 TRAIN = {"batch_size": 4, "lr": 2e-3, "schedule": "cosine", "warmup_steps": 2, "checkpoint_every": 5,
@@ -68,7 +68,11 @@ def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
     assert m["pseudo_captions"]["objects"] > 0 and m["data"]["localisation_items"] > 0
     text = (root / "reports" / "locvlm.md").read_text()
     assert "## Spatial reasoning" in text and "## Video stage" in text and "## Image VQA" in text and "thesis" in text
-    assert "held-out VQA accuracy" in text  # its claim row, over the 2 seeds
+    claims = {c["id"]: c for c in m["claims"]}  # the claims, paired over the 2 seeds
+    assert claims["locvlm_image_vqa"]["seeds"] == 2 and claims["locvlm_image_vqa"]["interval_over"] == "seeds"
+    assert claims["locvlm_pope_random"]["metric"] == "accuracy" and "locvlm_locpred_vs_mean_box" in claims
+    assert all(c["split"] == "test" and c["trivial"]["value"] is not None for c in claims.values())
+    assert "held-out image VQA accuracy" in text
     assert (root / "reports" / "plots" / "locvlm" / "examples.png").stat().st_size > 0
 
 
@@ -98,20 +102,47 @@ def test_the_paper_preset_trains_a_llava_checkpoint_from_a_local_folder(tiny, tm
     assert LocVLM.from_pretrained(tmp_path / "models" / "locvlm").config["kind"] == "llava"
 
 
-def test_claims_in_words_follow_the_95_percent_interval_of_the_per_seed_differences():
+def _arm(spatial: float, pope: float, vqa: float, iou: float) -> dict:
+    yes_no = {"items": 100, "generation": {"accuracy": pope, "f1": 0.6},
+              "always_yes": {"accuracy": 0.5, "f1": 0.667}, "always_no": {"accuracy": 0.5, "f1": 0.0}}
+    return {"spatial": {"direct": {"items": 40, "accuracy": spatial, "majority": 0.55},
+                        "in_context": {"items": 40, "accuracy": spatial, "majority": 0.55}},
+            "pope": {"random": yes_no, "popular": yes_no, "adversarial": yes_no},
+            "vqa": {"items": 50, "accuracy": vqa, "majority": 0.3},
+            "locpred": {"mean_iou": iou, "mean_box_iou": 0.065}}
+
+
+def test_locvlm_claims_pair_the_seeds_judge_pope_on_accuracy_and_need_the_trivial_predictor_beaten():
     # t(0.975, 2) = 4.303: [0.1, 0.2, 0.3] -> 0.2 ± 4.303 * 0.1 / sqrt(3) = 0.2 ± 0.248, which holds zero
     assert interval95([0.1, 0.2, 0.3])["ci95"] == pytest.approx(0.2484, abs=1e-4)
     over = {"seeds": 3,
-            "spatial_direct_difference": interval95([0.1, 0.2, 0.3]),
-            "spatial_in_context_difference": interval95([0.2, 0.21, 0.22]),  # 0.21 ± 0.025: above zero
-            "locvlm_pope_random_f1": interval95([0.5, 0.52, 0.51]),
-            "baseline_pope_random_f1": interval95([0.6, 0.61, 0.62])}  # differences -0.1, -0.09, -0.11
-    rows = {r[0].split(" (")[0]: r for r in claim_rows(over)}
-    assert rows["direct left/right and above/below accuracy"][3].startswith("does not reproduce")
-    assert rows["in-context left/right and above/below accuracy"][3].startswith("reproduces")
-    assert rows["in-context left/right and above/below accuracy"][1] == "+0.210 ± 0.025"
-    assert rows["POPE random F1"][3].startswith("reversed") and rows["POPE random F1"][1] == "-0.100 ± 0.025"
-    assert len(rows) == 3  # popular / adversarial / novel absent: no row, no guess
+            "locvlm_spatial_direct_accuracy": interval95([0.6, 0.7, 0.8]),
+            "baseline_spatial_direct_accuracy": interval95([0.5, 0.5, 0.5]),  # diffs 0.1, 0.2, 0.3: holds zero
+            "locvlm_spatial_in_context_accuracy": interval95([0.52, 0.53, 0.54]),
+            "baseline_spatial_in_context_accuracy": interval95([0.3, 0.3, 0.3]),  # 0.23 ± 0.025 > 0, but < 0.55
+            "locvlm_pope_random_accuracy": interval95([0.70, 0.72, 0.71]),
+            "baseline_pope_random_accuracy": interval95([0.6, 0.61, 0.62]),  # 0.10 ± 0.025 above, and > 0.5
+            "locvlm_pope_popular_accuracy": interval95([0.5, 0.52, 0.51]),
+            "baseline_pope_popular_accuracy": interval95([0.6, 0.61, 0.62])}  # -0.1 ± 0.025: reversed
+    m = {"arms": {"locvlm": _arm(0.7, 0.71, 0.4, 0.2), "baseline": _arm(0.5, 0.61, 0.35, 0.05)}, "over_seeds": over}
+    claims = {c["id"]: c for c in locvlm_claims(m, [0.1, 0.2, 0.15, 0.12])}
+    assert claims["locvlm_spatial_direct"]["verdict"] == "does_not_reproduce"
+    c = claims["locvlm_spatial_in_context"]
+    assert c["diff"] == pytest.approx(0.23) and c["ci95"][0] > 0 and c["trivial"] == {"name": "majority class",
+                                                                                     "value": 0.55}
+    assert c["verdict"] == "does_not_reproduce"  # the interval is above zero, the arm not above the majority class
+    pope = claims["locvlm_pope_random"]
+    assert pope["metric"] == "accuracy" and pope["verdict"] == "reproduces" and "always-yes F1 0.667" in pope["note"]
+    assert pope["trivial"]["name"] == "always yes" and pope["seeds"] == 3 and pope["n"] == 100
+    assert claims["locvlm_pope_popular"]["verdict"] == "reversed"
+    # adversarial has no per-seed values: seed 0's rates with the two-proportion interval over the 100 items
+    adv = claims["locvlm_pope_adversarial"]
+    assert adv["interval_over"] == "items (unpaired)" and adv["diff"] == pytest.approx(0.10)
+    # hand: 1.96 * sqrt(0.71 * 0.29 / 100 + 0.61 * 0.39 / 100) = 0.1306
+    assert adv["ci95"] == pytest.approx([0.10 - 0.1306, 0.10 + 0.1306], abs=1e-4)
+    box = claims["locvlm_locpred_vs_mean_box"]
+    assert box["trivial"] == {"name": "mean training box", "value": 0.065} and box["verdict"] == "reproduces"
+    assert claims["locvlm_hallucination_novel"]["note"] == "not run"
 
 
 def test_probe_loss_is_the_mean_over_fixed_batches_in_eval_mode_without_gradients():

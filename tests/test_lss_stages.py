@@ -95,6 +95,25 @@ def test_lss_report_has_every_row_of_the_contract(stages):
     md = (stages["reports"] / "lss.md").read_text()
     assert "thesis ZS (HMDB)" in md and "49.5" in md
     assert (stages["tmp"] / "lss" / "model.safetensors").is_file()
+    claims = {c["id"]: c for c in m["claims"]}
+    assert set(claims) == {"lss_zero_shot_vs_clip_dagger", "lss_udp_prevents_collapse"}
+    zs = claims["lss_zero_shot_vs_clip_dagger"]
+    assert zs["treatment"] == m["zero_shot"]["lss"] and zs["control"] == m["zero_shot"]["clip_dagger"]
+    assert zs["trivial"] == {"name": "majority class", "value": m["trivial"]["majority_class"]}
+    assert zs["split"] == "test"
+    assert claims["lss_udp_prevents_collapse"]["treatment"] == m["zero_shot_unseen"]["lss"]  # Table 3.6's setting
+
+
+def test_lss_claims_are_judged_against_the_majority_class_with_the_two_proportion_interval():
+    from pipeline.lss.report import lss_claims
+
+    m = {"zero_shot": {"lss": 0.6, "clip_dagger": 0.4, "no_udp": 0.3}, "zero_shot_unseen": {"lss": None},
+         "collapse": {"lss_entropy": 0.5, "no_udp_entropy": 0.2}, "trivial": {"majority_class": 0.65, "items": 100}}
+    zs, udp = lss_claims(m)
+    # hand: 1.96 * sqrt(0.6 * 0.4 / 100 + 0.4 * 0.6 / 100) = 0.1358: [0.064, 0.336] above zero, but 0.6 < 0.65
+    assert zs["ci95"] == pytest.approx([0.2 - 0.1358, 0.2 + 0.1358], abs=1e-4)
+    assert zs["verdict"] == "does_not_reproduce"
+    assert udp["treatment"] == 0.6 and udp["control"] == 0.3 and udp["note"].startswith("seen setting")
 
 
 def test_spectral_dedup_keeps_one_label_per_group_of_near_duplicates():

@@ -205,9 +205,9 @@ def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model
     method = ranking["demos"] if choice == "auto" else choice
     demo_estimator = None if method == "exact" else (
         estimators["raft_bf16" if demos_bf16 else "raft"] if method == "raft" else make_estimator(method))
-    # LangToMo's targets: the training and pretrain videos, and the test split that scores System 2's EPE (the
-    # val split ranks the flow estimators above and gets no demo flow)
-    flowed = [e for e in episodes if e["split"] in ("train", "pretrain", "test")]
+    # LangToMo's targets: the training and pretrain videos, the val split its choices read (demos.val_seeds) and
+    # the test split that scores System 2's EPE once
+    flowed = [e for e in episodes if e["split"] in ("train", "pretrain", "val", "test")]
     demo_flows = run_demo_flows(flowed, demos_dir, out_dir, cfg.demos.offset, demo_estimator)
     shown_method = "raft_bf16" if method == "raft" and demos_bf16 else method
     test_benches = list(benches["test"])

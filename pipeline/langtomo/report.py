@@ -6,15 +6,17 @@ from __future__ import annotations
 from typing import Any
 
 from pipeline.langtomo.params import LangToMoConfig
-from pipeline.report import markdown_table
+from pipeline.report import claims_markdown, markdown_table
+
+GUESSES = ("predicted", "zero_flow", "last_flow")
 
 
 def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
     s2, d = cfg.system2, m["data"]
     default = m["default_target"]
     label = {default: f"{default} (the policies')", "pretrain_only": f"{default}, pre-training only (zero-shot)"}
-    rows = [[label.get(target, target), e["predicted"], e["zero_flow"], e["last_flow"], e["pairs"],
-             "yes" if e["predicted"] < min(e["zero_flow"], e["last_flow"]) else "no"]
+    rows = [[label.get(target, target), *[e[w][g] for w in ("valid", "moving") for g in GUESSES],
+             e["predicted"], e["zero_flow"], e["last_flow"], e["pairs"]]
             for target, e in m["epe_by_target"].items()]
     train_rows = []
     for name, t in m["training"].items():
@@ -32,13 +34,18 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
         f"({', '.join(d['pretrain_tasks']) or 'none'}), fine-tuned on {d['finetune_videos']} training videos of the "
         f"evaluation tasks" + (" — **fine-tuning skipped: the pre-training-only (zero-shot) row**" if s2.pretrain_only
                                else "") + ".\n",
+        "## The claim on this run\n",
+        claims_markdown(m["claims"]),
         "## End-point error on held-out seeds\n",
-        "EPE in pixels of the frames against the demos' flow, on evenly spaced "
-        "moving pairs of the test-split episodes, the previous flow given. `epsilon` predicts the noise (the "
+        "EPE in pixels of the frames on evenly spaced moving pairs of the test-split episodes, the previous flow "
+        "given (the true one): against the simulator's exact flow on its valid (non-occluded) pixels and on its "
+        "moving ones (|flow| > 0.5 px, as the flow stage scores), and over every pixel against the demos' flow "
+        "(the training target). `epsilon` predicts the noise (the "
         "public code's target), `sample` the clean motion, `regress` is one pass without diffusion; the row marked "
         "the policies' drives LTM-S and LTM-H (`langtomo.system2.prediction`). The thesis reports no EPE: no "
         "thesis column.\n",
-        markdown_table(["target", "System 2", "zero flow", "last flow", "pairs", "below both"], rows),
+        markdown_table(["target", "valid: System 2", "zero flow", "last flow", "moving: System 2", "zero flow",
+                        "last flow", "every pixel: System 2", "zero flow", "last flow", "pairs"], rows),
         "## Training\n",
         f"LTM-S System 1: {d['system1_demos']} labelled demos ({', '.join(cfg.system1.cameras)}); BC-Scratch: "
         f"{d['bc_demos']}. Loss: System 2 "

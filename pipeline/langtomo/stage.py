@@ -13,6 +13,8 @@ import numpy as np
 import torch
 
 from pipeline.data.demos_params import DemosConfig
+from pipeline.flow.exact import EpisodeGeometry
+from pipeline.flow.metrics import endpoint_error, moving
 from pipeline.io import atomic_dir, check_replaceable
 from pipeline.langtomo.data import (
     DemoVideos,
@@ -25,8 +27,8 @@ from pipeline.langtomo.data import (
 from pipeline.langtomo.modeling_policy import ActionRegressor, flow_tensor, frame_tensor
 from pipeline.langtomo.modeling_system2 import System2
 from pipeline.langtomo.params import LangToMoConfig, PolicyTrainConfig, System2Config
-from pipeline.langtomo.report import langtomo_markdown
-from pipeline.report import write_report
+from pipeline.langtomo.report import GUESSES, langtomo_markdown
+from pipeline.report import make_claim, write_report
 from pipeline.text import load_encoder
 from pipeline.train import fit
 from pipeline.train.device import resolve_device, set_deterministic
@@ -67,22 +69,54 @@ def train_system2(cfg: System2Config, prediction: str, pretrain: DemoVideos | No
     return model.cpu(), pretrained, losses
 
 
-def flow_epe(model: System2, videos: DemoVideos, count: int, seed: int) -> dict[str, float]:
-    """Mean end-point error (px, at the frames' resolution) on `count` evenly spaced held-out moving pairs of
-    System 2's forecast (previous flow given, as in a rolled-out episode), of zero motion and of the last motion
-    (the reversed x_i → x_{i−k} flow)."""
+def flow_epe(model: System2, videos: DemoVideos, count: int, seed: int, demos_dir: Path) -> dict[str, Any]:
+    """End-point error (px, at the frames' resolution) on `count` evenly spaced held-out moving pairs of System 2's
+    forecast (previous flow given, as in a rolled-out episode), of zero motion and of the last motion (the
+    reversed x_i → x_{i−k} flow). Three readings, each the mean over pairs of the pair's mean: every pixel against
+    the demos' flow (`predicted`, `zero_flow`, `last_flow`), and against the simulator's exact flow its valid
+    (non-occluded) pixels and its moving ones (|flow| > 0.5 px, as pipeline/flow/metrics.py); `per_pair_moving`
+    keeps each pair's moving-pixel EPE for the paired interval of the claim."""
     pairs = [(e, i) for e, flow in enumerate(videos.flow) for i in range(videos.k, len(flow))
              if np.abs(flow[i, 0].astype(np.float32)).max() > 0]
     pairs = [pairs[int(j)] for j in np.round(np.linspace(0, len(pairs) - 1, min(count, len(pairs))))]
     g = torch.Generator().manual_seed(seed)
-    sums = {"predicted": 0.0, "zero_flow": 0.0, "last_flow": 0.0}
+    every: dict[str, list[float]] = {key: [] for key in GUESSES}
+    valid_epe: dict[str, list[float]] = {key: [] for key in GUESSES}
+    moving_epe: dict[str, list[float]] = {key: [] for key in GUESSES}
+    geometry: dict[int, EpisodeGeometry] = {}
     for e, i in pairs:
         image = frame_tensor(videos.rgb[e][i])[None]
         truth, prev = flow_tensor(videos.flow[e][i, 0])[None], flow_tensor(videos.flow[e][i, 1])[None]
         pred = model.predict(image, prev, torch.from_numpy(videos.text[e])[None], g)
-        for key, guess in (("predicted", pred), ("zero_flow", torch.zeros_like(truth)), ("last_flow", -prev)):
-            sums[key] += float((guess - truth).norm(dim=1).mean())
-    return {k: v / len(pairs) for k, v in sums.items()} | {"pairs": len(pairs)}
+        if e not in geometry:
+            geometry = {e: EpisodeGeometry.load(Path(demos_dir) / "episodes" / videos.episodes[e]["episode_id"])}
+        exact, valid = geometry[e].flow(i, i + videos.k)
+        mov = moving(exact) & valid
+        for key, guess in zip(GUESSES, (pred, torch.zeros_like(truth), -prev), strict=True):
+            every[key].append(float((guess - truth).norm(dim=1).mean()))
+            err = endpoint_error(guess[0].permute(1, 2, 0).numpy(), exact)
+            valid_epe[key].append(float(err[valid].mean()) if valid.any() else np.nan)
+            moving_epe[key].append(float(err[mov].mean()) if mov.any() else np.nan)
+
+    def mean(values: list[float]) -> float | None:
+        return float(np.nanmean(values)) if not np.isnan(values).all() else None
+
+    return {**{k: float(np.mean(v)) for k, v in every.items()}, "pairs": len(pairs),
+            "valid": {k: mean(v) for k, v in valid_epe.items()}, "moving": {k: mean(v) for k, v in moving_epe.items()},
+            "moving_pairs": int(np.sum(~np.isnan(moving_epe["predicted"]))),
+            "per_pair_moving": {k: [round(x, 5) for x in v if not np.isnan(x)] for k, v in moving_epe.items()}}
+
+
+def system2_claim(e: dict[str, Any], per_pair: dict[str, list[float]]) -> dict[str, Any]:
+    """System 2's forecast against the last observed motion on the moving pixels of the same held-out pairs,
+    paired by pair; zero flow is the trivial predictor."""
+    m = e["moving"]
+    return make_claim("system2_vs_last_flow", "§6.2 (ours: the thesis reports no EPE)", "System 2's forecast of "
+                      "the next k-step motion is closer to the true motion than the last observed motion, on moving "
+                      "pixels", "EPE px, moving pixels", m["predicted"], m["last_flow"], n=len(per_pair["predicted"]),
+                      trivial=("zero flow", m["zero_flow"]), better="lower", over="pairs",
+                      diffs=list(np.subtract(per_pair["predicted"], per_pair["last_flow"])) or None,
+                      note="previous flow: the true one" + ("" if m["predicted"] is not None else "; no moving pixels"))
 
 
 def train_policy(kind: str, cfg: PolicyTrainConfig, videos: DemoVideos, sys1_steps: int, text_dim: int, seed: int,
@@ -136,10 +170,10 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
     for prediction in [default] + [t for t in cfg.system2.extra_targets if t != default]:
         model, pretrained, training[f"system2_{prediction}"] = train_system2(
             cfg.system2, prediction, pretrain, videos, int(encoder.dim), seed, ckpt_dir, live, dev)
-        epe[prediction] = flow_epe(model, held, cfg.system2.eval_pairs, seed)
+        epe[prediction] = flow_epe(model, held, cfg.system2.eval_pairs, seed, demos_dir)
         models[prediction] = model
         if prediction == default and pretrained is not None:
-            epe["pretrain_only"] = flow_epe(pretrained, held, cfg.system2.eval_pairs, seed)
+            epe["pretrain_only"] = flow_epe(pretrained, held, cfg.system2.eval_pairs, seed, demos_dir)
             models["pretrain_only"] = pretrained
     models["system1"], training["system1"] = train_policy("ltm_s", p1, labelled, cfg.sys1_steps, int(encoder.dim),
                                                           seed, ckpt_dir, live, dev)
@@ -171,13 +205,15 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
     # wall times vary run to run: they go to reports/timings/, the metrics stay byte-identical
     train_seconds = {k: sum(p.pop("seconds") for p in v.values()) if k.startswith("system2") else v.pop("seconds")
                      for k, v in training.items()}
+    per_pair = {k: v.pop("per_pair_moving") for k, v in epe.items()}[default]
     metrics = {
-        "epe": {k: epe[default][k] for k in ("predicted", "zero_flow", "last_flow")},
+        "epe": {k: epe[default][k] for k in GUESSES},
         "epe_by_target": epe, "default_target": default, "k": videos.k, "training": training,
         "data": {"pretrain_videos": len(pretrain) if pretrain else 0, "finetune_videos": len(videos),
                  "held_out_videos": len(held), "system1_demos": len(labelled), "bc_demos": len(bc_demos),
                  "pretrain_tasks": list(demos.pretrain.tasks)},
     }
+    metrics["claims"] = [system2_claim(epe[default], per_pair)]
     seconds = time.perf_counter() - start
     write_report(reports_dir, "langtomo", metrics, langtomo_markdown(metrics, cfg),
                  timings={"seconds": round(seconds, 2), "train_seconds": train_seconds})

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.io import atomic_path
-from pipeline.report import markdown_table
+from pipeline.report import claims_markdown, make_claim, markdown_table
 from pipeline.report.claims import t_half_width
 
 # Table 4.3 (left / right and above / below accuracy %, LLaVA against LocVLM-B, COCO-Spatial-27K)
@@ -32,29 +32,78 @@ def interval95(values: list[float]) -> dict[str, Any]:
     return {"mean": float(v.mean()), "ci95": t_half_width(v), "values": v.tolist()}
 
 
-def claim_rows(over: dict[str, Any]) -> list[list[Any]]:
-    """The thesis's claims (Tables 4.3, 4.8, 4.7's Hal-ADE) in words, from the per-seed LocVLM − baseline
-    differences: reproduced when the 95 % interval lies above zero, reversed when below, else undecided."""
-    claims = [(f"{kind.replace('_', '-')} left/right and above/below accuracy (Table 4.3)",
-               (over.get(f"spatial_{kind}_difference") or {}).get("values")) for kind in ("direct", "in_context")]
-    for setting in ("random", "popular", "adversarial", "novel"):
-        a, b = over.get(f"locvlm_pope_{setting}_f1"), over.get(f"baseline_pope_{setting}_f1")
-        name = "Table 4.7 Hal-ADE analog" if setting == "novel" else "Table 4.8"
-        claims.append((f"POPE {setting} F1 ({name})",
-                       np.subtract(a["values"], b["values"]).tolist() if a and b else None))
-    a, b = over.get("locvlm_vqa_accuracy"), over.get("baseline_vqa_accuracy")
-    claims.append(("held-out VQA accuracy (the world's image questions; Table 4.4)",
-                   np.subtract(a["values"], b["values"]).tolist() if a and b else None))
-    rows = []
-    for what, diffs in claims:
-        if not diffs or len(diffs) < 2:
-            continue
-        d = interval95(diffs)
-        low, high = d["mean"] - d["ci95"], d["mean"] + d["ci95"]
-        verdict = "reproduces: LocVLM ahead" if low > 0 else "reversed: the baseline ahead" if high < 0 else \
-            "does not reproduce: the interval holds zero"
-        rows.append([what, f"{d['mean']:+.3f} ± {d['ci95']:.3f}", len(diffs), verdict])
-    return rows
+POPE_FIGURE = {k: "LocVLM-B {} % vs LLaVA {} % accuracy".format(v["LocVLM-B"][0], v["LLaVA"][0])
+               for k, v in THESIS_TABLE_4_8.items()}
+# id, where, statement, the arm's metric path, the over_seeds key (with {arm}), the thesis's figure
+CLAIMS = [
+    *[(f"locvlm_spatial_{kind}", "Table 4.3", f"{kind.replace('_', '-')} left/right accuracy of the LocVLM arm above "
+       "the baseline arm's", ("spatial", kind, "accuracy"), f"{{arm}}_spatial_{kind}_accuracy",
+       "LocVLM-B {} % vs LLaVA {} % (left/right)".format(THESIS_TABLE_4_3[kind]["LocVLM-B"][0],
+                                                        THESIS_TABLE_4_3[kind]["LLaVA"][0]))
+      for kind in ("direct", "in_context")],
+    ("locvlm_image_vqa", "Table 4.4", "held-out image VQA accuracy (likelihood over the candidates) of the LocVLM "
+     "arm above the baseline arm's", ("vqa", "accuracy"), "{arm}_vqa_accuracy",
+     "LocVLM-B 47.3 % vs LLaVA 44.7 % (GQA)"),
+    *[(f"locvlm_pope_{k}", "Table 4.8", f"POPE {k} accuracy of the LocVLM arm above the baseline arm's",
+       ("pope", k, "generation", "accuracy"), f"{{arm}}_pope_{k}_accuracy", POPE_FIGURE[k])
+      for k in ("random", "popular", "adversarial")],
+    ("locvlm_hallucination_novel", "Table 4.7", "accuracy on presence questions about shapes kept out of "
+     "instruction tuning (the Hal-ADE analog) of the LocVLM arm above the baseline arm's",
+     ("pope", "novel", "generation", "accuracy"), "{arm}_pope_novel_accuracy",
+     "LocVLM-B {} % vs LLaVA {} % (Hal-ADE)".format(THESIS_HAL_ADE["LocVLM-B"], THESIS_HAL_ADE["LLaVA"])),
+]
+
+
+def _get(d: Any, path: tuple[str, ...]) -> Any:
+    for p in path:
+        d = d.get(p) if isinstance(d, dict) else None
+    return d
+
+
+def _trivial(block: dict[str, Any] | None, metric: str) -> tuple[str, float | None]:
+    """The best trivial predictor on the items of one scored block: always-yes / always-no for yes-no questions,
+    the majority class for left/right and the 5-way VQA."""
+    if not block:
+        return "majority class", None
+    if "always_yes" in block:
+        yes, no = block["always_yes"][metric], block["always_no"][metric]
+        return ("always yes", yes) if yes >= no else ("always no", no)
+    return "majority class", block.get("majority")
+
+
+def locvlm_claims(m: dict[str, Any], locpred_diffs: list[float]) -> list[dict[str, Any]]:
+    """Tables 4.3, 4.4, 4.7 and 4.8's claims (pipeline/report/claims.py): the LocVLM arm against the baseline arm
+    on the same test items, paired over stage-2 seeds when there are several, else the two-proportion interval
+    over the items; POPE judged on accuracy with F1 in the note. And LocPred against the mean training box (a
+    control of ours), paired over items. `locpred_diffs`: the LocVLM arm's per-item IoU minus the mean box's."""
+    arms, over = m["arms"], m.get("over_seeds", {})
+    seeds = over.get("seeds", 1)
+    out = []
+    for cid, where, statement, path, key, figure in CLAIMS:
+        blocks = {arm: _get(arms[arm], path[:-2] if path[0] == "pope" else path[:-1]) for arm in arms}
+        values = {arm: _get(arms[arm], path) for arm in arms}
+        per_arm = {arm: over.get(key.format(arm=arm)) for arm in arms} if seeds > 1 else {}
+        diffs = None
+        if per_arm and all(per_arm.values()):
+            values = {arm: v["mean"] for arm, v in per_arm.items()}
+            diffs = list(np.subtract(per_arm["locvlm"]["values"], per_arm["baseline"]["values"]))
+        block = blocks["locvlm"] or {}
+        n = block.get("items", 0)
+        note = "" if values["locvlm"] is not None else "not run"
+        if path[0] == "pope" and values["locvlm"] is not None:
+            f1 = {arm: _get(arms[arm], (*path[:-1], "f1")) for arm in arms}
+            note = (f"F1 {f1['locvlm']:.3f} vs {f1['baseline']:.3f} (seed 0), always-yes F1 "
+                    f"{block['always_yes']['f1']:.3f}")
+        out.append(make_claim(cid, where, statement, "accuracy", values["locvlm"], values["baseline"], n=n,
+                              trivial=_trivial(block, "accuracy"), diffs=diffs, seeds=seeds,
+                              rate_counts=(n, n) if diffs is None else None, thesis_figure=figure, note=note))
+    loc = arms["locvlm"]["locpred"]
+    out.append(make_claim("locvlm_locpred_vs_mean_box", "ours (control)", "LocPred's IoU on held-out objects above "
+                          "a constant answer, the mean box of the training objects", "mean IoU", loc["mean_iou"],
+                          loc["mean_box_iou"], n=len(locpred_diffs), trivial=("mean training box", loc["mean_box_iou"]),
+                          diffs=locpred_diffs or None, over="items (seed 0)", seeds=seeds,
+                          note="" if loc["mean_iou"] is not None else "point form: no IoU"))
+    return out
 
 
 def _pct(v: float | None) -> Any:
@@ -66,7 +115,8 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
     train = [[k, v["first_loss"], v["last_loss"], v.get("probe_before", ""), v.get("probe_after", ""), 100 * v["fall"]]
              for k, v in m["training"].items()]
     loc = [[arm, a["locpred"]["items"], _pct(a["locpred"]["parse_rate"]), _pct(a["locpred"]["template_rate"]),
-            a["locpred"]["mean_iou"], _pct(a["negpred"]["rejects"]), _pct(a["region_description"]["meteor"])]
+            a["locpred"]["mean_iou"], a["locpred"].get("mean_box_iou", ""), _pct(a["negpred"]["rejects"]),
+            _pct(a["region_description"]["meteor"])]
            for arm, a in arms.items()]
     synonyms = any(a["region_description"]["wordnet"] for a in arms.values())
     spatial = []
@@ -97,6 +147,10 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         f"{', '.join(m['objectives'])} ({d['localisation_items']} items). Held-out: {d['test_videos']} test "
         "videos of the shapes world. The thesis's figures come from COCO at paper scale: they are in their own "
         "columns and are not this run's.\n",
+        "## The thesis's claims on this run\n",
+        "The LocVLM arm against the baseline arm on the same test items; POPE and Hal-ADE judged on accuracy (Tables "
+        "4.7, 4.8), F1 in the note; the trivial predictor on the same items beside each.\n",
+        claims_markdown(m["claims"]),
         "## Mechanics (fixture acceptance)\n",
         f"Smallest training-loss fall: {100 * mech['min_loss_fall']:.1f} % "
         + (f"(the loss on {mech['probe_batches']} fixed training batches before and after the phase, in eval mode; "
@@ -112,7 +166,8 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         + ("(nltk, with WordNet 3.0 synonyms from /usr/share/wordnet)" if synonyms else
            "(nltk, exact and stem matching only: no WordNet database here)")
         + "; thesis Table 4.9: LocVLM-B 11.0–26.2 on the RefCOCO splits, LLaVA 4.2–13.5.\n",
-        markdown_table(["arm", "LocPred items", "parsed %", "templated %", "mean IoU", "NegPred rejected %",
+        markdown_table(["arm", "LocPred items", "parsed %", "templated %", "mean IoU", "mean training box IoU",
+                        "NegPred rejected %",
                         "region METEOR"], loc),
         "## Spatial reasoning, left / right (§4.5.5)\n",
         "Accuracy % by keyword match of a greedy answer, and by likelihood over the answers `left.` / `right.`; "
@@ -163,11 +218,7 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
                           [[k, v["mean"], "" if v["ci95"] is None else v["ci95"],
                             ", ".join(f"{x:.3f}" for x in v["values"])]
                            for k, v in m["over_seeds"].items() if isinstance(v, dict)]),
-           "### The thesis's claims, in words\n",
-           "LocVLM − baseline per stage-2 seed, mean ± 95 % t-interval; a claim reproduces when the whole interval "
-           "lies above zero.\n",
-           markdown_table(["claim", "LocVLM − baseline", "seeds", "verdict"], claim_rows(m["over_seeds"]))]
-          if m.get("over_seeds", {}).get("seeds", 1) > 1 else []),
+           ] if m.get("over_seeds", {}).get("seeds", 1) > 1 else []),
         "## Left / right in the training corpus (Table 4.13)\n",
         "Training items (question and answer) holding the word, and each phrase's count, per arm; the thesis counts "
         "LLaVA-Instruct-80K: `the {}` 171 left / 1314 right, `{} side` 75 / 110, `to the {}` 80 / 93.\n",

@@ -56,7 +56,7 @@ from pipeline.locvlm.instructions import (
 from pipeline.locvlm.meteor import WordNetSynonyms, load_synonyms, meteor
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.params import LocVLMConfig
-from pipeline.locvlm.report import interval95, locvlm_markdown, write_examples
+from pipeline.locvlm.report import interval95, locvlm_claims, locvlm_markdown, write_examples
 from pipeline.locvlm.templates import PSEUDO_CAPTION_PROMPT, locpred, revloc
 from pipeline.locvlm.tokenizer import train_tokenizer
 from pipeline.report import write_report
@@ -128,7 +128,10 @@ def yes_no_scores(model: LocVLM, world: WorldVideos, items: list[Item], truth: l
     for it in items:
         seen = video_pixels(world, [it], frames) if frames else pixels(world, [it])
         lik.append(["Yes.", "No."][int(model.candidate_nll(seen, it.question, ["Yes.", "No."]).argmin())])
-    return {"items": len(items), "generation": pope_metrics(gen, truth), "likelihood": pope_metrics(lik, truth)}
+    # the trivial predictors on the same items: a model that always says yes, or always no
+    return {"items": len(items), "generation": pope_metrics(gen, truth), "likelihood": pope_metrics(lik, truth),
+            "always_yes": pope_metrics(["yes"] * len(truth), truth),
+            "always_no": pope_metrics(["no"] * len(truth), truth)}
 
 
 def likelihood_pick(model: LocVLM, world: WorldVideos, item: Item, candidates: list[str]) -> str:
@@ -148,6 +151,8 @@ def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVL
     loc = test["locpred"]
     answers = generate_all(model, world, loc, cfg)
     ious, errors, parsed, templated = [], [], 0, 0
+    # the trivial predictor: the mean box of the training objects, the same for every question
+    prior = [box_iou(test["mean_train_box"], box) for box in test["locpred_boxes"]]
     for a, box in zip(answers, test["locpred_boxes"], strict=True):
         templated += a.startswith(LOCATED)
         try:
@@ -171,7 +176,7 @@ def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVL
         targets = [s.target for _, s in items]
         gen = generate_all(model, world, [it for it, _ in items], cfg)
         picks = [likelihood_pick(model, world, it, ["left.", "right."]).rstrip(".") for it, _ in items]
-        spatial[kind] = {"items": len(items),
+        spatial[kind] = {"items": len(items), "majority": max(targets.count(t) for t in set(targets)) / len(targets),
                          "accuracy": float(np.mean([keyword_correct(g, t) for g, t in zip(gen, targets, strict=True)])),
                          "likelihood_accuracy": float(np.mean([p == t for p, t in zip(picks, targets, strict=True)]))}
     pope = {setting: yes_no_scores(model, world, [it for it, _ in items], [t for _, t in items], cfg)
@@ -179,6 +184,8 @@ def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVL
     return {"locpred": {"items": len(loc), "parse_rate": parsed / max(len(loc), 1),
                         "template_rate": templated / max(len(loc), 1),
                         "mean_iou": float(np.mean(ious)) if ious and cfg.form == "box" else None,
+                        "mean_box_iou": float(np.mean(prior)) if prior else None,
+                        "iou_over_mean_box": np.subtract(ious, prior).tolist() if ious and cfg.form == "box" else [],
                         "mean_centre_error_px": float(np.mean(errors)) if errors else None},
             "negpred": {"items": len(neg), "rejects": float(np.mean([a.startswith("There is no such object")
                                                                      for a in neg])) if neg else None},
@@ -196,7 +203,9 @@ def qa_scores(model: LocVLM, seen: list[torch.Tensor], qa: list[dict[str, Any]])
         nll = model.candidate_nll(pix, q["question"], [c + "." for c in q["candidates"]])
         right.setdefault(q["qtype"], []).append(int(nll.argmin()) == q["answer_idx"])
     every = [r for rs in right.values() for r in rs]
+    answers = [q["candidates"][q["answer_idx"]] for q in qa]  # majority class: the most frequent right answer
     return {"items": len(every), "accuracy": float(np.mean(every)) if every else None,
+            "majority": max(answers.count(a) for a in set(answers)) / len(answers) if answers else None,
             "by_type": {k: float(np.mean(v)) for k, v in sorted(right.items())}}
 
 
@@ -223,7 +232,7 @@ def absent_action_scores(model: LocVLM, world: WorldVideos, actions: list[tuple[
 
 def over_seeds(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
     """The claims of Tables 4.3 / 4.8 over stage-2 seeds: LocVLM − baseline spatial accuracy (direct, in context),
-    LocPred IoU, POPE F1 and held-out VQA accuracy per arm, each as mean ± 95 % interval."""
+    LocPred IoU, POPE accuracy and F1 and held-out VQA accuracy per arm, each as mean ± 95 % interval."""
     def get(scores: dict[str, Any], *path: str) -> float | None:
         for p in path:
             scores = scores.get(p) if isinstance(scores, dict) else None
@@ -234,12 +243,17 @@ def over_seeds(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
         diffs = [get(s, "locvlm", "spatial", kind, "accuracy") - get(s, "baseline", "spatial", kind, "accuracy")
                  for s in per_seed if get(s, "locvlm", "spatial", kind, "accuracy") is not None]
         out[f"spatial_{kind}_difference"] = interval95(diffs) if diffs else None
+        for arm in ARMS:
+            acc = [get(s, arm, "spatial", kind, "accuracy") for s in per_seed]
+            out[f"{arm}_spatial_{kind}_accuracy"] = interval95(acc) if None not in acc else None
     for arm in ARMS:
         ious = [get(s, arm, "locpred", "mean_iou") for s in per_seed]
         out[f"{arm}_locpred_iou"] = interval95(ious) if None not in ious else None
         for setting in ("random", "popular", "adversarial", "novel"):
             f1 = [get(s, arm, "pope", setting, "generation", "f1") for s in per_seed]
             out[f"{arm}_pope_{setting}_f1"] = interval95(f1) if None not in f1 else None
+            acc = [get(s, arm, "pope", setting, "generation", "accuracy") for s in per_seed]
+            out[f"{arm}_pope_{setting}_accuracy"] = interval95(acc) if None not in acc else None
         vqa = [get(s, arm, "vqa", "accuracy") for s in per_seed]
         out[f"{arm}_vqa_accuracy"] = interval95(vqa) if None not in vqa else None
     return out
@@ -312,6 +326,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     index = {vid: i for i, vid in enumerate(test_w.ids)}
     test = {"locpred": sample_items(test_w, [s for s in held if s.task == "locpred"]),
             "locpred_boxes": [s.box for s in held if s.task == "locpred"],
+            "mean_train_box": np.mean([s.box for s in loc_samples if s.task == "locpred"], axis=0).tolist(),
             "negpred": sample_items(test_w, [s for s in held if s.task == "negpred"]),
             "revloc": sample_items(test_w, [s for s in held if s.task == "revloc"]),
             "spatial": [(Item(index[s.video_id], s.frame, s.prompt, "", "spatial"), s)
@@ -374,6 +389,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
         for arm, m in models.items():
             m.save_pretrained(tmp / arm)
     seconds = {k: v.pop("seconds") for k, v in training.items()}
+    locpred_diffs = {arm: a["locpred"].pop("iou_over_mean_box") for arm, a in arms.items()}["locvlm"]
     metrics = {"codec": cfg.codec, "form": cfg.form, "adapter": cfg.adapter, "bins": cfg.bins,
                "objectives": list(cfg.objectives),
                "data": {"baseline_items": len(base_items), "localisation_items": len(loc_items),
@@ -388,6 +404,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
                "mechanics": {"min_loss_fall": min(v["fall"] for v in training.values()), "probe_batches": PROBE_BATCHES,
                              "locpred_parse_rate": arms["locvlm"]["locpred"]["parse_rate"],
                              "sampling_reproducible": again[0] == again[1], "temperature": cfg.temperature}}
+    metrics["claims"] = locvlm_claims(metrics, locpred_diffs)
     write_examples(reports_dir / "plots" / "locvlm" / "examples.png", test_w, test, arms["locvlm"], cfg)
     total = time.perf_counter() - start
     write_report(reports_dir, "locvlm", metrics, locvlm_markdown(metrics),

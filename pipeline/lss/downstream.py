@@ -36,10 +36,11 @@ class Downstream:
 
 
 def world_downstream(train: WorldVideos, held: WorldVideos) -> Downstream:
-    """The shapes world: its 11 motion programs as action labels, training videos against val + test."""
+    """The shapes world: its 11 motion programs as action labels, training videos against the held-out ones the
+    caller passes (the test videos)."""
     y = lambda videos: torch.tensor([MOTIONS.index(m) for m in videos.motions])  # noqa: E731
     return Downstream("world", world_action_labels(),
-                      [Split("held-out", train.frames, y(train), held.frames, y(held))])
+                      [Split("test", train.frames, y(train), held.frames, y(held))])
 
 
 def _subset(items: list, limit: int) -> list:

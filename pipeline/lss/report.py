@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from pipeline.lss.params import LSSConfig
-from pipeline.report import markdown_table
+from pipeline.report import claims_markdown, make_claim, markdown_table
 
 
 def _pct(x: float | None) -> str:
@@ -14,7 +14,7 @@ def _pct(x: float | None) -> str:
 
 def _downstream(d: dict[str, Any]) -> str:
     if d["dataset"] == "world":
-        return f"the shapes world's {d['classes']} action labels (its motion programs) on its held-out videos"
+        return f"the shapes world's {d['classes']} action labels (its motion programs) on its test videos"
     return f"{d['dataset']}'s {d['classes']} classes, averaged over its {', '.join(d['splits'])}"
 
 
@@ -26,23 +26,28 @@ def _thesis(x: float | None) -> str:
     return "—" if x is None else f"{x:.1f}"
 
 
-COLLAPSE_MARGIN = 0.05  # "clearly below": an entropy/log n at least this much lower
-
-
-def _claims(zs: dict[str, Any], col: dict[str, Any]) -> list[tuple[str, str, str]]:
-    """Each claim the quality tier tests, with our numbers and a plain yes / no (never tuned to the answer)."""
-    rows = []
-    lss, dagger = zs.get("lss"), zs.get("clip_dagger")
-    if lss is not None and dagger is not None:
-        rows.append(("LSS zero-shot above CLIP† (Tables 3.2, 3.4)", f"{_pct(lss)} vs {_pct(dagger)}",
-                     "yes" if lss > dagger else "no"))
-    for who, with_udp, without in (("teacher", col.get("lss_entropy"), col.get("no_udp_entropy")),
-                                   ("student", col["student"].get("lss"), col["student"].get("no_udp"))):
-        if with_udp is not None and without is not None:
-            rows.append((f"without UDP the {who}'s mean distribution collapses (entropy/log n at least "
-                         f"{COLLAPSE_MARGIN} lower; Table 3.6)", f"{_ent(without)} vs {_ent(with_udp)}",
-                         "yes" if without <= with_udp - COLLAPSE_MARGIN else "no"))
-    return rows or [("(the rows these claims compare were not run)", "—", "—")]
+def lss_claims(m: dict[str, Any]) -> list[dict[str, Any]]:
+    """Tables 3.4 and 3.6's claims on this run's test videos (pipeline/report/claims.py), the best constant answer
+    on the same items (majority class) as the trivial predictor; one seed, so the interval is the two-proportion
+    one over the test items."""
+    zs, zsu, col, triv = m["zero_shot"], m["zero_shot_unseen"], m["collapse"], m["trivial"]
+    n, majority = triv["items"], ("majority class", triv["majority_class"])
+    rate = {"n": n, "trivial": majority, "rate_counts": (n, n), "metric": "zero-shot top-1"}
+    claims = [make_claim("lss_zero_shot_vs_clip_dagger", "Table 3.4", "LSS's zero-shot top-1 above CLIP† (frame "
+                         "mean) on the same videos", treatment=zs.get("lss"), control=zs.get("clip_dagger"),
+                         thesis_figure="LSS 49.5 % vs CLIP† 47.2 % (HMDB-51)", **rate,
+                         note="" if zs.get("lss") is not None else "not run: lss")]
+    # Table 3.6 is the unseen setting; the seen rows stand in when the unseen ones are not run (said in the note)
+    unseen = zsu.get("lss") is not None and zsu.get("no_udp") is not None
+    treat, ctrl = (zsu.get("lss"), zsu.get("no_udp")) if unseen else (zs.get("lss"), zs.get("no_udp"))
+    ent = (col.get("unseen_lss_entropy"), col.get("unseen_no_udp_entropy")) if unseen else \
+        (col.get("lss_entropy"), col.get("no_udp_entropy"))
+    note = ("" if unseen else "seen setting: the unseen rows were not run; ") + \
+        ("teacher entropy/log n with UDP {}, without {}".format(*(_ent(e) for e in ent)))
+    claims.append(make_claim("lss_udp_prevents_collapse", "Table 3.6", "with the uniform prior (UDP) LSS's zero-shot "
+                             "top-1 is above the same training without it", treatment=treat, control=ctrl,
+                             thesis_figure="48.4 % vs 33.4 % without UDP (HMDB-51, unseen)", note=note, **rate))
+    return claims
 
 
 def lss_markdown(m: dict[str, Any], cfg: LSSConfig) -> str:
@@ -79,7 +84,6 @@ def lss_markdown(m: dict[str, Any], cfg: LSSConfig) -> str:
            ("LSS", _pct(ret.get("r1")), _pct(ret.get("r5")), _pct(ret.get("r10")), "33.8", "58.2", "70.3")]
     t33 = [("CLIP† (not transductive)", _pct(tr.get("clip_dagger")), "47.2"),
            ("LSS, further SSL on the unlabelled evaluation videos", _pct(tr.get("lss")), "55.0")]
-    claims = _claims(zs, col)
     not_run = f"\nRows not run (`lss.rows`): {', '.join(m['not_run'])}.\n" if m["not_run"] else ""
     return "\n".join([
         "# LSS: Language-based Self-Supervision\n",
@@ -87,13 +91,14 @@ def lss_markdown(m: dict[str, Any], cfg: LSSConfig) -> str:
         f"{cfg.train.batch_size}, two views of {cfg.views.frames} frames at {cfg.views.size}²), the image tower of "
         f"stage `itp` as initialisation. Zero-shot classification of {_downstream(m['downstream'])} by a text "
         "classifier of the prompted labels, and a linear probe on frozen features trained on the labels of its "
-        f"training videos; text-to-video retrieval with the captions of the world's {n['held_out']} held-out "
-        "videos (val + test). Features average {cfg.eval.crops} crops × {cfg.eval.frames} frames. Ours: top-1 (%) on "
+        f"training videos; text-to-video retrieval with the captions of the world's {n['held_out']} test "
+        "videos (the val videos are kept for selection). Features average "
+        f"{cfg.eval.crops} crops × {cfg.eval.frames} frames. Ours: top-1 (%) on "
         "the fixture; thesis: top-1 (%) on HMDB-51 / UCF-101 (ViT-B/16, Kinetics-400). The fixture's numbers "
         "come from minutes of training on a few dozen videos: read them as a smoke test of the whole method, "
         "not as evidence for or against the thesis's claims (the quality tier, results/quality/lss.md, is that).\n",
         "## The thesis's claims on this run\n",
-        markdown_table(["claim", "ours", "reproduced here"], claims),
+        claims_markdown(m["claims"]),
         "## Table 3.4 analog: SSL objectives (linear probe LP, zero-shot ZS)\n",
         markdown_table(["method", "CD^C", "CD^D", "CA", "ours LP", "ours ZS", "thesis LP (HMDB)", "thesis ZS (HMDB)"],
                        t34),

@@ -32,7 +32,7 @@ from pipeline.lss.losses import (
 )
 from pipeline.lss.modeling_lss import LSSModel, SVTModel, VideoEncoder
 from pipeline.lss.params import ALL_ROWS, LSSConfig
-from pipeline.lss.report import lss_markdown
+from pipeline.lss.report import lss_claims, lss_markdown
 from pipeline.lss.views import view_batch_fn
 from pipeline.report import write_report
 from pipeline.text import load_encoder
@@ -171,7 +171,8 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
     text = load_encoder(tower.config["text"])
     bases = load_safetensors(Path(concepts_dir) / "bases.safetensors")
     _check_bases(bases, Path(concepts_dir), int(text.dim))
-    train, held = WorldVideos.load(world_dir, ("train",)), WorldVideos.load(world_dir, ("val", "test"))
+    # scored on the test videos only: the val videos are kept for choices made by looking at results (docs/design.md §7)
+    train, held = WorldVideos.load(world_dir, ("train",)), WorldVideos.load(world_dir, ("test",))
     videos = ssl_videos(cfg, train)
     entropy_videos = evenly_spaced(videos, cfg.data.entropy_videos)
     ev = cfg.eval
@@ -255,6 +256,7 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
         write_collapse_plot(plots / "collapse.png", distributions["lss"], distributions["no_udp"])
     metrics = _metrics(results, training, cfg, len(videos), down)
     seconds = time.perf_counter() - start
+    metrics["claims"] = lss_claims(metrics)
     write_report(reports_dir, "lss", metrics, lss_markdown(metrics, cfg),
                  timings={"seconds": round(seconds, 2),
                           "train_seconds": {k: round(v["seconds"], 1) for k, v in training.items()}})
@@ -284,8 +286,11 @@ def _metrics(results: dict[str, dict[str, Any]], training: dict[str, dict[str, A
     probe_rows = ("clip", "clip_dagger", "svt", "cd_c", "cd_c_d", "lss", "no_udp", "no_ws", "variant_b",
                   "variant_c", "unseen_lss")
     retrieval = get("lss", "retrieval") or {"r1": None, "r5": None, "r10": None}
+    # the best constant answer on the scored items (the trivial predictor of every zero-shot claim), mean over splits
+    majority = float(np.mean([np.bincount(sp.test_labels.numpy()).max() / len(sp.test_labels) for sp in down.splits]))
     return {
         "videos": {"train": n_train, "held_out": len(down.splits[0].test_frames)},
+        "trivial": {"majority_class": majority, "items": int(sum(len(sp.test_labels) for sp in down.splits))},
         "downstream": {"dataset": down.name, "classes": len(down.labels), "splits": [sp.name for sp in down.splits],
                        "per_split": {k: v["per_split"] for k, v in results.items()}},
         "zero_shot": zero_shot,
