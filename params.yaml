@@ -105,7 +105,8 @@ itp:
 
 lss:
   views: {frames: 4, size: 64, min_span: 0.5, crop_scale: [0.4, 1.0], flip: 0.0, jitter: 0.8, grayscale: 0.2}
-  objective: {lambda_teacher: 0.1, lambda_student: 1.0, tau: 0.5, momentum: 0.9998}
+  # logit_scale: the text classifier's cosines times the tower's learned scale (§3.2.3, Text4Vis's classifier)
+  objective: {lambda_teacher: 0.1, lambda_student: 1.0, tau: 0.5, momentum: 0.9998, logit_scale: tower}
   train:
     steps: 40
     batch_size: 8
@@ -117,7 +118,9 @@ lss:
     log_every: 10
   transductive_steps: 20
   rows: [cd_c, cd_c_d, lss, no_udp, no_ws, variant_b, variant_c, svt, unseen_lss, unseen_no_udp, unseen_no_ws,
-         plus_words, plus_sentences, transductive]
+         plus_words, plus_sentences, transductive, lss_scale_1, no_udp_scale_1]
+  seeds: 1                    # training seeds of seed_rows (quality: 3, the claims' paired intervals)
+  seed_rows: [lss, no_udp, lss_scale_1, no_udp_scale_1]
   eval: {frames: 4, crops: 3, crop_fraction: 0.875, probe_steps: 300, probe_lr: 0.001}
 
 locvlm:

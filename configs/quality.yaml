@@ -16,10 +16,15 @@ flow:
   train: {steps: 1000, bf16: auto, checkpoint_every: 250}  # auto: bf16 where native, as the kept results ran
 
 # LSS group (`make quality STAGES="world concepts itp lss"`): a 10× larger shapes world (world takes seconds; the
-# other stages keep their fixture outputs), the image tower trained 12× longer, every LSS row 10× longer at twice
+# other stages keep their fixture outputs), the image tower trained 12× longer, the LSS rows 10× longer at twice
 # the batch. The thesis's teacher follows the student over 112,500 steps × (1 − 0.9998) ≈ 22 EMA time constants;
 # at 400 steps momentum 0.9998 would leave it at its initialisation (0.08 of one constant), so the quality tier
-# keeps the ratio in reach with 0.99 (4 constants). The fixture keeps the thesis's 0.9998.
+# keeps the ratio in reach with 0.99 (4 constants). The fixture keeps the thesis's 0.9998. The thesis's momentum
+# and lr 1e-5 are not run here, for a measured reason: a row's 400 steps at batch 16 took 170–265 s on this CPU
+# (results/quality/timings/lss.json), so one EMA time constant at 1 − 2e-4 (5,000 steps) is ~45 min a row and
+# the thesis's 22 constants ~16 h a row; lr 1e-4 × 400 steps is still 28× less total step than 1e-5 × 112,500.
+# This run is the logit-scale diagnosis (§3.2.3): lss and no_udp at the tower's scale and at scale 1, 3 seeds
+# each (12 trainings, ~50 min); the other rows are not run until the scale is settled.
 world:
   num_videos: 480
 
@@ -30,6 +35,8 @@ lss:
   objective: {momentum: 0.99}
   train: {steps: 400, batch_size: 16, warmup_steps: 20, checkpoint_every: 100}
   transductive_steps: 150
+  seeds: 3
+  rows: [lss, no_udp, lss_scale_1, no_udp_scale_1]
 
 # LangToMo group (`make quality STAGES="demos langtomo eval_metaworld"`; flow keeps its fixture tier: the demo flows
 # are the simulator's exact flow, flow.demos.estimator: exact). Action-free videos are plentiful (every training

@@ -30,6 +30,8 @@ def _one_line_exit_2(args: list[str], match: str) -> None:
     ("locvlm", {"objectives": []}, "locvlm.objectives"),
     ("lss", {"eval": {"frames": 9}}, "eval.frames = 9 exceeds views.frames = 4"),
     ("lss", {"rows": ["transductive", "svt"]}, "transductive continues training the lss row's model"),
+    ("lss", {"objective": {"logit_scale": 0}}, "logit_scale = 0.0: give tower or a number above 0"),
+    ("lss", {"seed_rows": ["svt", "lss"]}, "seed_rows: ['svt'] cannot be retrained per seed"),
 ])
 def test_inconsistent_params_are_one_line_before_any_work(tmp_path: Path, stage: str, edit: dict,
                                                             match: str) -> None:

@@ -16,16 +16,17 @@ from lss_tiny import TOWER, tiny_cfg, tiny_model
 from safetensors.torch import load_file
 
 from pipeline.itp.modeling_itp import ImageTower
-from pipeline.lss.evaluate import crops, linear_probe, retrieval_recall
+from pipeline.lss.evaluate import crops, linear_probe, retrieval_recall, zero_shot_accuracy
 from pipeline.lss.losses import (
     UniformPrior,
     concept_alignment_loss,
     concept_distillation_loss,
     concept_scores,
+    mean_sharpened_distribution,
     normalized_entropy,
     significance_weight,
 )
-from pipeline.lss.modeling_lss import VideoEncoder
+from pipeline.lss.modeling_lss import MAX_LOGIT_SCALE, LSSModel, TextClassifier, VideoEncoder, tower_logit_scale
 from pipeline.lss.params import EvalConfig, ViewsConfig
 from pipeline.lss.stage import ROWS, lss_loss_fn
 from pipeline.lss.views import interval_indices, view_batch_fn
@@ -93,6 +94,55 @@ def test_uniform_prior_follows_eqs_3_8_and_3_9_and_keeps_a_detached_history():
     assert abs(float(prior(torch.tensor([STUDENT]))) - (-sum(math.log(v) for v in ma2) / 3)) < 1e-6
     # a uniform moving average is the minimum: L_UP = log n
     assert abs(float(UniformPrior(3)(torch.zeros(4, 3))) - math.log(3)) < 1e-6
+
+
+def test_eqs_3_4_to_3_9_at_logit_scale_100_by_hand():
+    # §3.2.3 (Text4Vis's classifier): the scores are s · cos; at s = 100 the λ2 = 1 student is no longer near uniform
+    s = 100.0
+    t, st = torch.tensor([TEACHER]) * s, torch.tensor([STUDENT]) * s
+    # teacher softmax(100 · T / 0.1) = softmax(300, 100, −200): 1 − e^−200 ≈ 1; student softmax(20, 25, 0)
+    q = [math.exp(20 - 25) / (math.exp(-5) + 1 + math.exp(-25)), 1 / (math.exp(-5) + 1 + math.exp(-25)),
+         math.exp(-25) / (math.exp(-5) + 1 + math.exp(-25))]
+    assert float(significance_weight(t)) == pytest.approx(1.0, abs=1e-12)
+    # eq 3.6: −w_s Σ p log q = −log q[run] = 5 + log(1 + e^−5 + e^−25) = 5.006715
+    assert float(concept_distillation_loss(t, st)) == pytest.approx(-math.log(q[0]), abs=1e-5)
+    assert -math.log(q[0]) == pytest.approx(5.006715, abs=1e-6)
+    # eqs 3.8–3.9 on one batch from the uniform history: f_MA = 0.5 q + 0.5 / 3
+    ma = [0.5 * v + 0.5 / 3 for v in q]
+    assert float(UniformPrior(3)(st)) == pytest.approx(-sum(math.log(v) for v in ma) / 3, abs=1e-5)
+    # at scale 1 the same student is near uniform and L_UP sits at log 3: the prior had nothing to push on
+    assert float(UniformPrior(3)(st / s)) == pytest.approx(math.log(3), abs=2e-3)
+    assert float(UniformPrior(3)(st)) > math.log(3) + 0.2  # 1.3247: a gradient to push with
+
+
+def test_the_logit_scale_is_applied_once_and_every_distribution_sees_the_same_scaled_scores():
+    model = tiny_model()
+    scaled = LSSModel(model.student, model.category.basis, model.description.basis, logit_scale=100.0)
+    f = torch.randn(5, TOWER["embed_dim"])
+    cos = concept_scores(f, model.category.basis)
+    assert torch.allclose(scaled.category(f), 100 * cos, atol=1e-5)  # once: not s² or s · s
+    assert torch.allclose(model.category(f), cos)  # the default is 1 (raw cosines)
+    clip = torch.rand(2, 2, 3, 32, 32)
+    with torch.no_grad():
+        out = scaled(clip, clip)
+    # CD, w_s, UP and CA all read the forward's scores: the scaled teacher and student
+    assert torch.allclose(out["teacher_c"], scaled.category(scaled.teacher(clip)), atol=1e-5)
+    assert torch.allclose(out["student_d"], scaled.description(scaled.student(clip)), atol=1e-5)
+    # the collapse entropy's distribution: softmax(s · cos / λ1) averaged over the batch
+    want = torch.softmax(100 * cos / 0.1, dim=-1).mean(0)
+    assert torch.allclose(mean_sharpened_distribution(scaled.category(f), 0.1), want, atol=1e-6)
+    # zero-shot goes through the same TextClassifier and scale: its argmax of s · cos
+    labels = (100 * cos).argmax(1)
+    assert zero_shot_accuracy(f, model.category.basis, labels, logit_scale=100.0) == 1.0
+    assert torch.equal(TextClassifier(model.category.basis, 100.0)(f).argmax(1), labels)
+
+
+def test_the_tower_scale_is_its_learned_temperature_clamped_as_in_training():
+    tower = ImageTower(TOWER)
+    assert tower_logit_scale(tower) == pytest.approx(1 / 0.07, rel=1e-5)  # CLIP's initial exp(log(1 / 0.07))
+    with torch.no_grad():
+        tower.logit_scale.fill_(math.log(500.0))
+    assert tower_logit_scale(tower) == MAX_LOGIT_SCALE == 100.0
 
 
 def test_normalized_entropy():

@@ -46,7 +46,7 @@ def stages(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     itp = ITPConfig.model_validate({"tower": {"image_size": 32, "width": 32, "layers": 2, "heads": 2},
                                     "train": {"steps": 4, "batch_size": 8, "checkpoint_every": 2, "log_every": 1}})
     run_itp(itp, 0, tmp / "world", tmp / "itp", reports, tmp / "ckpt" / "itp", device="cpu")
-    lss = LSSConfig.model_validate({"views": {"frames": 2, "size": 32}, "transductive_steps": 2,
+    lss = LSSConfig.model_validate({"views": {"frames": 2, "size": 32}, "transductive_steps": 2, "seeds": 2,
                                     "train": {"steps": 2, "batch_size": 2, "log_every": 1},
                                     "eval": {"frames": 2, "probe_steps": 5}})
     run_lss(lss, "a video of {label}.", 0, tmp / "world", tmp / "concepts", tmp / "itp", tmp / "lss", reports,
@@ -101,7 +101,24 @@ def test_lss_report_has_every_row_of_the_contract(stages):
     assert zs["treatment"] == m["zero_shot"]["lss"] and zs["control"] == m["zero_shot"]["clip_dagger"]
     assert zs["trivial"] == {"name": "majority class", "value": m["trivial"]["majority_class"]}
     assert zs["split"] == "test"
-    assert claims["lss_udp_prevents_collapse"]["treatment"] == m["zero_shot_unseen"]["lss"]  # Table 3.6's setting
+    # two seeds of the seed rows: both claims paired over them (Table 3.6's on the seen rows, said in its note)
+    udp = claims["lss_udp_prevents_collapse"]
+    assert zs["interval_over"] == udp["interval_over"] == "seeds" and zs["seeds"] == udp["seeds"] == 2
+    assert udp["note"].startswith("seen setting, paired over 2 seeds")
+    over = m["over_seeds"]["rows"]
+    assert set(over) == {"lss", "no_udp", "lss_scale_1", "no_udp_scale_1"} and m["over_seeds"]["seeds"] == 2
+    assert over["lss"]["zero_shot"][0] == m["zero_shot"]["lss"] and len(over["lss"]["teacher_entropy"]) == 2
+    assert zs["treatment"] == pytest.approx(float(np.mean(over["lss"]["zero_shot"])))
+    # the text classifier's scale: the tower's learned one, except the diagnosis rows at 1
+    tower = ImageTower.from_pretrained(stages["tmp"] / "itp")
+    scale = m["logit_scale"]
+    learned = float(tower.logit_scale.detach().exp())
+    assert scale["set"] == "tower" and scale["value"] == pytest.approx(learned, rel=1e-5)
+    assert scale["rows"]["lss_scale_1"] == scale["rows"]["no_udp_scale_1"] == 1.0
+    assert scale["rows"]["lss"] == scale["value"]
+    assert set(m["diagnosis"]) == {"lss", "no_udp", "lss_scale_1", "no_udp_scale_1"}
+    assert set(m["training"]["lss"]["terms"]) == {"cd_c", "up_c"} and len(m["training"]["lss"]["terms"]["up_c"]) == 2
+    assert "## The text classifier's logit scale: a diagnosis" in md
 
 
 def test_lss_claims_are_judged_against_the_majority_class_with_the_two_proportion_interval():

@@ -9,6 +9,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from pipeline.itp.data import to_float
+from pipeline.lss.modeling_lss import TextClassifier
 from pipeline.lss.params import EvalConfig
 from pipeline.train.optim import warmup_cosine
 
@@ -39,9 +40,11 @@ def video_features(encoder: nn.Module, frames: np.ndarray, cfg: EvalConfig, cent
     return torch.cat(out)
 
 
-def zero_shot_accuracy(features: torch.Tensor, class_embeddings: torch.Tensor, labels: torch.Tensor) -> float:
-    """Top-1 of argmax cosine similarity to the class embeddings (CLIP-style zero-shot, §3.3)."""
-    pred = (features @ F.normalize(class_embeddings, dim=-1).T).argmax(1)
+def zero_shot_accuracy(features: torch.Tensor, class_embeddings: torch.Tensor, labels: torch.Tensor,
+                       logit_scale: float = 1.0) -> float:
+    """Top-1 of the text classifier of the class embeddings (CLIP-style zero-shot, §3.3): argmax of the scaled
+    cosine scores, the same TextClassifier (and scale) that training's distributions come from."""
+    pred = TextClassifier(class_embeddings, logit_scale)(features).argmax(1)
     return float((pred == labels).float().mean())
 
 

@@ -68,6 +68,11 @@ def dino_loss(teacher_logits: Tensor, student_logits: Tensor, center: Tensor, te
     return -(target * F.log_softmax(student_logits.float() / student_temp, dim=-1)).sum(dim=-1).mean()
 
 
+def mean_sharpened_distribution(scores: Tensor, lambda_teacher: float = 0.1) -> Tensor:
+    """The collapse measure's distribution: the batch mean of eq 3.4's sharpened (λ1) softmax of the scores (n,)."""
+    return F.softmax(scores.detach().float() / lambda_teacher, dim=-1).mean(dim=0)
+
+
 def normalized_entropy(distribution: Tensor) -> float:
     """Entropy of a distribution over n concepts divided by log n: 1 is uniform, 0 a single concept."""
     p = distribution.double().clamp_min(1e-12)

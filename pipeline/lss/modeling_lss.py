@@ -61,31 +61,44 @@ class VideoEncoder(nn.Module):
         return pooled.reshape(b, t, -1).mean(dim=1)
 
 
-class TextClassifier(nn.Module):
-    """§3.2.3: a linear layer with no bias whose rows are the unit-norm concept vectors; frozen (no gradient)."""
+MAX_LOGIT_SCALE = 100.0  # CLIP's clamp, which the itp stage's training applies too
 
-    def __init__(self, basis: Tensor) -> None:
+
+def tower_logit_scale(tower: ImageTower) -> float:
+    """The image tower's learned image–text logit scale exp(t), clamped at 100 as in its training."""
+    return min(float(tower.logit_scale.detach().exp()), MAX_LOGIT_SCALE)
+
+
+class TextClassifier(nn.Module):
+    """§3.2.3: a linear layer with no bias whose rows are the unit-norm concept vectors, frozen (no gradient),
+    times the logit scale s (Text4Vis's classifier, [274]): scores s · cos(f, b_k)."""
+
+    def __init__(self, basis: Tensor, scale: float = 1.0) -> None:
         super().__init__()
         self.register_buffer("basis", F.normalize(basis.float(), dim=-1))
+        self.register_buffer("scale", torch.tensor(float(scale)))
 
     @property
     def n(self) -> int:
         return self.basis.shape[0]
 
     def forward(self, features: Tensor) -> Tensor:
-        return concept_scores(features, self.basis)
+        return self.scale * concept_scores(features, self.basis)
 
 
 class LSSModel(nn.Module):
     """Student (trained) and EMA teacher video encoders, the category and description text classifiers and one
-    uniform prior per space. forward(view1, view2) -> teacher scores of view 1 and student scores of view 2."""
+    uniform prior per space. forward(view1, view2) -> teacher scores of view 1 and student scores of view 2, both
+    already multiplied by the logit scale, so every distribution made from them (eqs 3.4–3.10, the collapse
+    entropy) sees the same scaled scores."""
 
-    def __init__(self, encoder: VideoEncoder, category: Tensor, description: Tensor, tau: float = 0.5) -> None:
+    def __init__(self, encoder: VideoEncoder, category: Tensor, description: Tensor, tau: float = 0.5,
+                 logit_scale: float = 1.0) -> None:
         super().__init__()
         self.student = encoder
         self.teacher = copy.deepcopy(encoder).requires_grad_(False)
-        self.category = TextClassifier(category)
-        self.description = TextClassifier(description)
+        self.category = TextClassifier(category, logit_scale)
+        self.description = TextClassifier(description, logit_scale)
         self.prior_category = UniformPrior(self.category.n, tau)
         self.prior_description = UniformPrior(self.description.n, tau)
 

@@ -11,7 +11,8 @@ from pipeline.train.params import TrainConfig
 
 # every trained row of the report (Tables 3.4–3.6): name -> (concept space, objective switches); see stage.ROWS
 RowName = Literal["cd_c", "cd_c_d", "lss", "no_udp", "no_ws", "variant_b", "variant_c", "svt", "unseen_lss",
-                  "unseen_no_udp", "unseen_no_ws", "plus_words", "plus_sentences", "transductive"]
+                  "unseen_no_udp", "unseen_no_ws", "plus_words", "plus_sentences", "transductive",
+                  "lss_scale_1", "no_udp_scale_1"]  # the last two: lss and no_udp at logit scale 1 (the diagnosis)
 ALL_ROWS: tuple[str, ...] = RowName.__args__  # type: ignore[attr-defined]
 
 
@@ -35,6 +36,18 @@ class ObjectiveConfig(Section):
     lambda_teacher: float = Field(0.1, gt=0, description="λ1, teacher softmax temperature (eq 3.4)")
     lambda_student: float = Field(1.0, gt=0, description="λ2, student softmax temperature (eq 3.4)")
     tau: float = Field(0.5, gt=0, le=1, description="τ of the uniform prior's moving average (eq 3.8)")
+    # §3.2.3 builds the text classifier "inspired by [274]" (Text4Vis), whose classifier multiplies the cosine
+    # similarities by CLIP's logit scale: read as f̃ = s · b f/‖f‖ before eq 3.4, s the frozen tower's own scale
+    logit_scale: Literal["tower"] | float = Field("tower", description="s multiplying the text classifier's "
+                                                  "cosine scores before eqs 3.4–3.9 and zero-shot: tower (the "
+                                                  "image tower's learned scale, CLIP's at paper scale) or a "
+                                                  "number (1: raw cosines)")
+
+    @model_validator(mode="after")
+    def _positive_scale(self) -> ObjectiveConfig:
+        if self.logit_scale != "tower" and not self.logit_scale > 0:
+            raise ValueError(f"logit_scale = {self.logit_scale}: give tower or a number above 0")
+        return self
     # §3.3: "updated from student weights after each training iteration with a decay ratio of 2e-4", read as
     # momentum 1 − 2e-4 per step
     momentum: float = Field(0.9998, ge=0, lt=1, description="EMA teacher momentum per step")
@@ -89,12 +102,19 @@ class LSSConfig(Section):
     rows: list[RowName] = Field(list(ALL_ROWS), description="trained rows to run (the baselines clip and "
                                 "clip_dagger always run); rows left out are reported as not run")
     eval: EvalConfig = EvalConfig()
+    seeds: int = Field(1, ge=1, description="training seeds of seed_rows (seed, seed + 1, …): the claims' 95 % "
+                       "intervals pair them; every other row trains on the first seed only")
+    seed_rows: list[RowName] = Field(["lss", "no_udp", "lss_scale_1", "no_udp_scale_1"],
+                                     description="rows retrained for every extra seed (those also in rows)")
 
     @model_validator(mode="after")
     def _consistent(self) -> LSSConfig:
         if self.eval.frames > self.views.frames:  # the video encoder's time embedding has views.frames rows
             raise ValueError(f"eval.frames = {self.eval.frames} exceeds views.frames = {self.views.frames}, the "
                              "length of the time embedding; lower lss.eval.frames or raise lss.views.frames")
+        if bad := [r for r in self.seed_rows if r in ("svt", "transductive")]:
+            raise ValueError(f"seed_rows: {bad} cannot be retrained per seed (svt has no concept scores, "
+                             "transductive continues the lss row); drop them from lss.seed_rows")
         if "transductive" in self.rows and "lss" not in self.rows:
             raise ValueError("rows: transductive continues training the lss row's model; add lss to lss.rows or "
                              "drop transductive")

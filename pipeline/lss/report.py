@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from pipeline.lss.params import LSSConfig
 from pipeline.report import claims_markdown, make_claim, markdown_table
+from pipeline.report.claims import interval95
 
 
 def _pct(x: float | None) -> str:
@@ -28,26 +31,63 @@ def _thesis(x: float | None) -> str:
 
 def lss_claims(m: dict[str, Any]) -> list[dict[str, Any]]:
     """Tables 3.4 and 3.6's claims on this run's test videos (pipeline/report/claims.py), the best constant answer
-    on the same items (majority class) as the trivial predictor; one seed, so the interval is the two-proportion
-    one over the test items."""
+    on the same items (majority class) as the trivial predictor. Paired over training seeds where the rows ran
+    on several (lss.seeds), else the two-proportion interval over the test items of one seed."""
     zs, zsu, col, triv = m["zero_shot"], m["zero_shot_unseen"], m["collapse"], m["trivial"]
+    over = m.get("over_seeds", {}).get("rows", {})
     n, majority = triv["items"], ("majority class", triv["majority_class"])
-    rate = {"n": n, "trivial": majority, "rate_counts": (n, n), "metric": "zero-shot top-1"}
+    common = {"n": n, "trivial": majority, "metric": "zero-shot top-1"}
+
+    def seeds(row: str) -> list[float] | None:
+        values = over.get(row, {}).get("zero_shot")
+        return values if values and len(values) > 1 else None
+
+    lss_k, dagger = seeds("lss"), zs.get("clip_dagger")
+    zs_claim = (dict(treatment=float(np.mean(lss_k)), control=dagger, diffs=[v - dagger for v in lss_k])
+                if lss_k and dagger is not None else dict(treatment=zs.get("lss"), control=dagger, rate_counts=(n, n)))
     claims = [make_claim("lss_zero_shot_vs_clip_dagger", "Table 3.4", "LSS's zero-shot top-1 above CLIP† (frame "
-                         "mean) on the same videos", treatment=zs.get("lss"), control=zs.get("clip_dagger"),
-                         thesis_figure="LSS 49.5 % vs CLIP† 47.2 % (HMDB-51)", **rate,
-                         note="" if zs.get("lss") is not None else "not run: lss")]
-    # Table 3.6 is the unseen setting; the seen rows stand in when the unseen ones are not run (said in the note)
-    unseen = zsu.get("lss") is not None and zsu.get("no_udp") is not None
-    treat, ctrl = (zsu.get("lss"), zsu.get("no_udp")) if unseen else (zs.get("lss"), zs.get("no_udp"))
-    ent = (col.get("unseen_lss_entropy"), col.get("unseen_no_udp_entropy")) if unseen else \
-        (col.get("lss_entropy"), col.get("no_udp_entropy"))
-    note = ("" if unseen else "seen setting: the unseen rows were not run; ") + \
-        ("teacher entropy/log n with UDP {}, without {}".format(*(_ent(e) for e in ent)))
+                         "mean) on the same videos", thesis_figure="LSS 49.5 % vs CLIP† 47.2 % (HMDB-51)",
+                         note="" if zs.get("lss") is not None else "not run: lss", **zs_claim, **common)]
+    # Table 3.6 is the unseen setting; with several seeds the seen rows (the seed rows) give the paired interval
+    udp_k, no_k = seeds("lss"), seeds("no_udp")
+    if udp_k and no_k:
+        udp = dict(treatment=float(np.mean(udp_k)), control=float(np.mean(no_k)),
+                   diffs=list(np.subtract(udp_k, no_k)))
+        ent = [float(np.mean(over[r]["teacher_entropy"])) for r in ("lss", "no_udp")]
+        where = f"seen setting, paired over {len(udp_k)} seeds; "
+    else:
+        unseen = zsu.get("lss") is not None and zsu.get("no_udp") is not None
+        udp = dict(treatment=zsu.get("lss") if unseen else zs.get("lss"),
+                   control=zsu.get("no_udp") if unseen else zs.get("no_udp"), rate_counts=(n, n))
+        ent = [col.get("unseen_lss_entropy"), col.get("unseen_no_udp_entropy")] if unseen else \
+            [col.get("lss_entropy"), col.get("no_udp_entropy")]
+        where = "" if unseen else "seen setting: the unseen rows were not run; "
+    note = where + "teacher entropy/log n with UDP {}, without {}".format(*(_ent(e) for e in ent))
     claims.append(make_claim("lss_udp_prevents_collapse", "Table 3.6", "with the uniform prior (UDP) LSS's zero-shot "
-                             "top-1 is above the same training without it", treatment=treat, control=ctrl,
-                             thesis_figure="48.4 % vs 33.4 % without UDP (HMDB-51, unseen)", note=note, **rate))
+                             "top-1 is above the same training without it", note=note,
+                             thesis_figure="48.4 % vs 33.4 % without UDP (HMDB-51, unseen)", **udp, **common))
     return claims
+
+
+def _mean_ci(values: list[float] | None) -> str:
+    if not values:
+        return "not run"
+    mean, ci = interval95(values)
+    return f"{mean:.4f}" + ("" if ci is None else f" ± {(ci[1] - ci[0]) / 2:.4f}")
+
+
+def diagnosis_rows(m: dict[str, Any]) -> list[list[Any]]:
+    """The logit-scale diagnosis: lss and no_udp at the configured scale and at scale 1, with the entropies, the
+    zero-shot and linear probe (mean ± 95 % over the seeds where several ran) and the ends of L_CD^C and L_UP^C."""
+    over, rows = m.get("over_seeds", {}).get("rows", {}), []
+    keys = ("teacher_entropy", "student_entropy", "zero_shot", "linear_probe")
+    for name, d in m.get("diagnosis", {}).items():
+        per = over.get(name) or {q: [d[q]] for q in keys}
+        terms = m["training"].get(name, {}).get("terms", {})
+        ends = ["—" if not terms.get(t) else f"{terms[t][0]:.3f} → {terms[t][1]:.3f}" for t in ("cd_c", "up_c")]
+        rows.append([name, _ent(m["logit_scale"]["rows"].get(name)), "no" if "no_udp" in name else "yes",
+                     *[_mean_ci(per[q]) for q in keys], *ends, len(per["zero_shot"])])
+    return rows
 
 
 def lss_markdown(m: dict[str, Any], cfg: LSSConfig) -> str:
@@ -116,6 +156,15 @@ def lss_markdown(m: dict[str, Any], cfg: LSSConfig) -> str:
         f"{_ent(col.get('no_udp_entropy'))}; of the students (which collapse first; the teacher follows at the "
         f"EMA's pace, momentum {cfg.objective.momentum} over {cfg.train.steps} steps): with UDP "
         f"{_ent(col['student'].get('lss'))}, without {_ent(col['student'].get('no_udp'))}.\n",
+        "## The text classifier's logit scale: a diagnosis (§3.2.3)\n",
+        f"Scale s multiplies the cosine scores before every softmax (`lss.objective.logit_scale: "
+        f"{m['logit_scale']['set']}` = {m['logit_scale']['value']:.4g}); the `_scale_1` rows train at s = 1 (raw "
+        "cosines, the reading before this param). Entropy / log n of the teacher's and the students' mean "
+        "distribution over the training videos (1: uniform, 0: one concept); L_CD^C and L_UP^C: first → last "
+        "logged value of the seed-0 curves (reports/train/lss/<row>/); mean ± 95 % over the seeds where several "
+        "ran.\n",
+        markdown_table(["row", "s", "UDP", "teacher entropy", "student entropy", "ZS", "LP", "L_CD^C", "L_UP^C",
+                        "seeds"], diagnosis_rows(m)) if m.get("diagnosis") else "(no diagnosis row ran)\n",
         "## Static labels: zero-shot on the actor's colour and shape (36 classes)\n",
         "Not a thesis table: a label one frame shows (as much of HMDB-51 and UCF-101 is recognisable from one frame), "
         "beside the motion labels above, which no single frame shows.\n",

@@ -28,9 +28,10 @@ from pipeline.lss.losses import (
     concept_alignment_loss,
     concept_distillation_loss,
     dino_loss,
+    mean_sharpened_distribution,
     normalized_entropy,
 )
-from pipeline.lss.modeling_lss import LSSModel, SVTModel, VideoEncoder
+from pipeline.lss.modeling_lss import LSSModel, SVTModel, VideoEncoder, tower_logit_scale
 from pipeline.lss.params import ALL_ROWS, LSSConfig
 from pipeline.lss.report import lss_claims, lss_markdown
 from pipeline.lss.views import view_batch_fn
@@ -52,6 +53,7 @@ class Row:
     ws: bool = True                 # the significance weight (eq 3.5)
     extra_category: str | None = None     # Table 3.5: words added to the category space (CD, UP only)
     extra_description: str | None = None  # Table 3.5: sentences added to the description space
+    logit_scale: float | None = None      # the text classifier's scale; None: lss.objective.logit_scale
 
 
 ROWS: dict[str, Row] = {
@@ -60,7 +62,9 @@ ROWS: dict[str, Row] = {
     "unseen_lss": Row(space="unseen"), "unseen_no_udp": Row(space="unseen", udp=False),
     "unseen_no_ws": Row(space="unseen", ws=False), "plus_words": Row(space="unseen", extra_category="words"),
     "plus_sentences": Row(space="unseen", extra_description="sentences"),
+    "lss_scale_1": Row(logit_scale=1.0), "no_udp_scale_1": Row(udp=False, logit_scale=1.0),
 }
+DIAGNOSIS = ("lss", "no_udp", "lss_scale_1", "no_udp_scale_1")  # the logit-scale diagnosis: scale × UDP
 
 
 def lss_loss_fn(row: Row, cfg: LSSConfig, n_base: int):
@@ -116,6 +120,17 @@ def train_row(name: str, model: torch.nn.Module, loss_fn, frames: np.ndarray | V
                               "videos": len(frames)},
                  device=device, after_step=lambda m, _: m.momentum_update(cfg.objective.momentum))
     return {"first_loss": result.losses[0], "last_loss": result.losses[-1], "seconds": result.seconds}
+
+
+def term_ends(live_dir: Path, terms: tuple[str, ...] = ("cd_c", "up_c")) -> dict[str, list[float]]:
+    """[first, last] logged value of each loss term of one row's curves (dvclive's plots/metrics/train/*.tsv)."""
+    out = {}
+    for term in terms:
+        path = live_dir / "plots" / "metrics" / "train" / f"{term}.tsv"
+        if path.is_file():
+            rows = [line.split("\t") for line in path.read_text().splitlines()[1:] if line.strip()]
+            out[term] = [float(rows[0][1]), float(rows[-1][1])] if rows else []
+    return out
 
 
 def _fresh_encoder(tower_dir: Path, frames: int, device: torch.device) -> VideoEncoder:
@@ -194,21 +209,43 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
         for split in down.splits:
             f_train = video_features(encoder, split.train_frames, ev, centre_frame)
             f_test = video_features(encoder, split.test_frames, ev, centre_frame)
-            zero_shot.append(zero_shot_accuracy(f_test, classes, split.test_labels))
+            zero_shot.append(zero_shot_accuracy(f_test, classes, split.test_labels, scale))
             probe.append(linear_probe(f_train, split.train_labels, f_test, split.test_labels, len(down.labels),
                                       ev, seed))
         f_held = f_test if world_eval else video_features(encoder, held.frames, ev, centre_frame)
         return {"zero_shot": float(np.mean(zero_shot)), "linear_probe": float(np.mean(probe)),
                 "per_split": {"zero_shot": zero_shot, "linear_probe": probe},
-                "zero_shot_objects": zero_shot_accuracy(f_held, object_classes, y_objects),
+                "zero_shot_objects": zero_shot_accuracy(f_held, object_classes, y_objects, scale),
                 "retrieval": retrieval_recall(captions, f_held)}
 
     def mean_distribution(model: LSSModel, encoder: VideoEncoder) -> torch.Tensor:
-        """The mean over the training videos of the sharpened (λ1) category score distribution."""
+        """The mean over the training videos of the sharpened (λ1) distribution of the model's own (scaled) category
+        scores."""
         f = video_features(encoder, entropy_videos, ev)
-        return torch.softmax(model.category(f.to(dev)) / cfg.objective.lambda_teacher, dim=-1).mean(0).cpu()
+        return mean_sharpened_distribution(model.category(f.to(dev)), cfg.objective.lambda_teacher).cpu()
+
+    def train_scored(name: str, k: int) -> tuple[LSSModel, dict[str, Any], dict[str, Any], torch.Tensor]:
+        """Row `name` trained from seed + k and scored: (model, scores with the two entropies, training ends,
+        the teacher's mean distribution). Seed 0 keeps its curves and checkpoints under the row's name."""
+        row = ROWS[name]
+        cat, desc, n_base = _space(bases, row)
+        torch.manual_seed(seed + k)
+        model = LSSModel(_fresh_encoder(tower_dir, cfg.views.frames, dev), cat, desc, cfg.objective.tau,
+                         scale if row.logit_scale is None else row.logit_scale)
+        trained = train_row(name if k == 0 else f"{name}_seed{k}", model, lss_loss_fn(row, cfg, n_base), videos, cfg,
+                            seed + k, ckpt_dir, live / name if k == 0 else None, device)
+        model = model.to(dev)
+        # the student is what we evaluate: at momentum 1 − 2e-4 the teacher stays close to its initialisation
+        scores = score(model.student)
+        teacher = mean_distribution(model, model.teacher)
+        scores["teacher_entropy"] = normalized_entropy(teacher)
+        # the student collapses first; the teacher follows at the EMA's pace (slow at few steps)
+        scores["student_entropy"] = normalized_entropy(mean_distribution(model, model.student))
+        return model, scores, trained, teacher
 
     results: dict[str, dict[str, Any]] = {}
+    # §3.2.3: the text classifier's scale (Text4Vis's, [274]): the tower's own, or a number (1: raw cosines)
+    scale = tower_logit_scale(tower) if cfg.objective.logit_scale == "tower" else float(cfg.objective.logit_scale)
     base_encoder = _fresh_encoder(tower_dir, cfg.views.frames, dev)
     # CLIP: the centre frame alone; at step 0 the video encoder of one frame is exactly the image tower
     results["clip"] = score(base_encoder, centre_frame=True)
@@ -217,22 +254,14 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
     distributions: dict[str, torch.Tensor] = {}
     lss_model: LSSModel | None = None
     lss_student: VideoEncoder | None = None
+    per_seed: dict[str, list[dict[str, Any]]] = {}
     for name in [r for r in ALL_ROWS if r in cfg.rows and r in ROWS]:
-        row = ROWS[name]
-        cat, desc, n_base = _space(bases, row)
-        torch.manual_seed(seed)
-        model = LSSModel(_fresh_encoder(tower_dir, cfg.views.frames, dev), cat, desc, cfg.objective.tau)
-        training[name] = train_row(name, model, lss_loss_fn(row, cfg, n_base), videos, cfg, seed, ckpt_dir,
-                                   live / name, device)
-        model = model.to(dev)
-        # the student is what we evaluate: at momentum 1 − 2e-4 the teacher stays close to its initialisation
-        results[name] = score(model.student)
-        distributions[name] = mean_distribution(model, model.teacher)
-        results[name]["teacher_entropy"] = normalized_entropy(distributions[name])
-        # the student collapses first; the teacher follows at the EMA's pace (slow at few steps)
-        results[name]["student_entropy"] = normalized_entropy(mean_distribution(model, model.student))
+        model, results[name], training[name], distributions[name] = train_scored(name, 0)
+        training[name]["terms"] = term_ends(live / name)
         if name == "lss":
             lss_model, lss_student = model, copy.deepcopy(model.student).cpu()
+        if cfg.seeds > 1 and name in cfg.seed_rows:  # the claims' rows again from seed + 1, …: paired intervals
+            per_seed[name] = [results[name]] + [train_scored(name, k)[1] for k in range(1, cfg.seeds)]
     if "svt" in cfg.rows:
         torch.manual_seed(seed)
         svt = SVTModel(_fresh_encoder(tower_dir, cfg.views.frames, dev), int(text.dim))
@@ -255,6 +284,12 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
     if {"lss", "no_udp"} <= distributions.keys():
         write_collapse_plot(plots / "collapse.png", distributions["lss"], distributions["no_udp"])
     metrics = _metrics(results, training, cfg, len(videos), down)
+    metrics["logit_scale"] = {"set": cfg.objective.logit_scale, "value": scale,
+                              "rows": {k: scale if ROWS[k].logit_scale is None else ROWS[k].logit_scale
+                                       for k in training if k in ROWS}}
+    keys = ("zero_shot", "linear_probe", "teacher_entropy", "student_entropy")
+    metrics["over_seeds"] = {"seeds": cfg.seeds, "rows": {k: {q: [s[q] for s in v] for q in keys}
+                                                          for k, v in per_seed.items()}}
     seconds = time.perf_counter() - start
     metrics["claims"] = lss_claims(metrics)
     write_report(reports_dir, "lss", metrics, lss_markdown(metrics, cfg),
@@ -304,6 +339,10 @@ def _metrics(results: dict[str, dict[str, Any]], training: dict[str, dict[str, A
                      "unseen_no_udp_entropy": get("unseen_no_udp", "teacher_entropy"),
                      "student": {k: get(k, "student_entropy") for k in ("lss", "no_udp", "unseen_lss",
                                                                           "unseen_no_udp")}},
+        "diagnosis": {k: {q: get(k, q) for q in ("zero_shot", "linear_probe", "teacher_entropy", "student_entropy")}
+                      for k in DIAGNOSIS if k in results},
         "not_run": [r for r in ALL_ROWS if r not in cfg.rows],
-        "training": {k: {"first_loss": v["first_loss"], "last_loss": v["last_loss"]} for k, v in training.items()},
+        "training": {k: {"first_loss": v["first_loss"], "last_loss": v["last_loss"], **({"terms": v["terms"]}
+                                                                                        if "terms" in v else {})}
+                     for k, v in training.items()},
     }
