@@ -73,6 +73,7 @@ lint: setup
 # experiment; its reports are copied under results/quality/ with the command and commit.
 # STAGES="concepts itp lss": only that stage group at the quality tier, on the fixture outputs above it
 quality: setup
+	mkdir -p .dvc/tmp
 	$(PY) -m pipeline tier-args configs/quality.yaml --stages "$(STAGES)" > .dvc/tmp/quality.args
 	xargs -a .dvc/tmp/quality.args $(VENV)/bin/dvc exp run $(STAGES)  # xargs undoes tier-args' shell quotes
 	$(PY) -m pipeline keep-results quality --stages "$(STAGES)"
