@@ -27,6 +27,11 @@ flow:
 # each (12 trainings, ~50 min); the other rows are not run until the scale is settled.
 world:
   num_videos: 480
+  # half the actors are their motion's typical one, so the typical-actor labels are a label set appearance partly
+  # shows: chosen on the val videos with bench/lss_label_set.py (the quality tower of the untied world, 2026-12-17):
+  # CLIP† 11.1 / 13.9 / 19.4 / 26.4 / 31.9 % at shares 0 / 0.25 / 0.5 / 0.75 / 1 (chance 9.1, majority 12.5);
+  # 0.5 leaves room both ways. Not yet run at this tier: the kept world, itp, lss and locvlm results predate it
+  typical_actor: 0.5
 
 itp:
   train: {steps: 3000, checkpoint_every: 500}

@@ -96,9 +96,9 @@ def test_lss_report_has_every_row_of_the_contract(stages):
     assert "thesis ZS (HMDB)" in md and "49.5" in md
     assert (stages["tmp"] / "lss" / "model.safetensors").is_file()
     claims = {c["id"]: c for c in m["claims"]}
-    assert set(claims) == {"lss_zero_shot_vs_clip_dagger", "lss_udp_prevents_collapse"}
+    assert set(claims) == {"lss_zero_shot_vs_clip_dagger", "lss_udp_prevents_collapse",
+                           "lss_zero_shot_vs_clip_dagger_motion"}
     zs = claims["lss_zero_shot_vs_clip_dagger"]
-    assert zs["treatment"] == m["zero_shot"]["lss"] and zs["control"] == m["zero_shot"]["clip_dagger"]
     assert zs["trivial"] == {"name": "majority class", "value": m["trivial"]["majority_class"]}
     assert zs["split"] == "test"
     # two seeds of the seed rows: both claims paired over them (Table 3.6's on the seen rows, said in its note)
@@ -108,7 +108,8 @@ def test_lss_report_has_every_row_of_the_contract(stages):
     over = m["over_seeds"]["rows"]
     assert set(over) == {"lss", "no_udp", "lss_scale_1", "no_udp_scale_1"} and m["over_seeds"]["seeds"] == 2
     assert over["lss"]["zero_shot"][0] == m["zero_shot"]["lss"] and len(over["lss"]["teacher_entropy"]) == 2
-    assert zs["treatment"] == pytest.approx(float(np.mean(over["lss"]["zero_shot"])))
+    assert over["lss"]["zero_shot_typical"][0] == m["zero_shot_typical"]["lss"]
+    assert zs["treatment"] == pytest.approx(float(np.mean(over["lss"]["zero_shot_typical"])))
     # the text classifier's scale: the tower's learned one, except the diagnosis rows at 1
     tower = ImageTower.from_pretrained(stages["tmp"] / "itp")
     scale = m["logit_scale"]
@@ -119,6 +120,14 @@ def test_lss_report_has_every_row_of_the_contract(stages):
     assert set(m["diagnosis"]) == {"lss", "no_udp", "lss_scale_1", "no_udp_scale_1"}
     assert set(m["training"]["lss"]["terms"]) == {"cd_c", "up_c"} and len(m["training"]["lss"]["terms"]["up_c"]) == 2
     assert "## The text classifier's logit scale: a diagnosis" in md
+    # the shapes world's typical-actor labels: every row that scores zero-shot, and the claims read them
+    assert set(m["zero_shot_typical"]) >= {"clip", "clip_dagger", "lss", "no_udp", "unseen_lss"}
+    assert zs["statement"].endswith("(the typical-actor labels)") and zs["control"] == m["zero_shot_typical"][
+        "clip_dagger"]
+    motion = claims["lss_zero_shot_vs_clip_dagger_motion"]
+    assert motion["control"] == m["zero_shot"]["clip_dagger"] and "limitation" in motion["thesis"]
+    assert motion["treatment"] == pytest.approx(float(np.mean(over["lss"]["zero_shot"])))
+    assert 0 <= m["downstream"]["typical_actor_share"] <= 1 and "typical-actor labels" in md
 
 
 def test_lss_claims_are_judged_against_the_majority_class_with_the_two_proportion_interval():

@@ -18,6 +18,7 @@ from pipeline.data.world import (
     flow_and_occlusion,
     render,
     run_world,
+    sample_video,
     split_of,
     video_seed,
 )
@@ -310,3 +311,29 @@ def test_bad_fractions_and_a_foreign_output_folder_are_refused(tmp_path: Path) -
         run_world(CFG, 0, tmp_path / "mine", tmp_path)
     assert (tmp_path / "mine" / "notes.txt").read_text() == "keep me"
 
+
+
+def test_typical_actor_ties_each_motion_to_its_colour_and_shape_and_zero_leaves_the_world_as_it_was() -> None:
+    from pipeline.concepts.labels import world_typical_label
+    from pipeline.data.world_qa import TYPICAL_ACTORS
+
+    assert len(set(TYPICAL_ACTORS.values())) == len(MOTIONS) and TYPICAL_ACTORS["rotate"][1] != "circle"
+    assert world_typical_label("move left") == "a red circle that moves to the left"
+    assert world_typical_label("shrink") == "an orange heart that shrinks"
+    assert world_typical_label("swap") == "a blue star that swaps places with another shape"
+    base, zero, tied = WorldConfig(), WorldConfig(typical_actor=0.0), WorldConfig(typical_actor=1.0)
+    half = WorldConfig(typical_actor=0.5)
+    hits = 0
+    for index in range(44):
+        a, b, c = (sample_video(cfg, 0, index) for cfg in (base, zero, tied))
+        assert [(o.category, o.color, o.radius) for o in a.objects] == [(o.category, o.color, o.radius)
+                                                                        for o in b.objects]
+        actor = c.objects[c.actor]
+        assert (actor.color, actor.category) == TYPICAL_ACTORS[c.motion]
+        names = [(o.color, o.category) for o in c.objects]
+        assert len({n[0] for n in names}) == len({n[1] for n in names}) == len(names)  # names stay unique
+        # the rest of the video (motion, placement draws) is the untied one's
+        assert c.motion == a.motion and len(c.objects) == len(a.objects) and c.actor == a.actor
+        h = sample_video(half, 0, index)
+        hits += (h.objects[h.actor].color, h.objects[h.actor].category) == TYPICAL_ACTORS[h.motion]
+    assert 12 <= hits <= 32  # about half of 44 (and the untied world's chance hits)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 
-from pipeline.data.world_qa import CAPTION_VERBS, MOTIONS
+from pipeline.data.world_qa import CAPTION_VERBS, MOTIONS, TYPICAL_ACTORS
 
 # §3.5.1, quoted exactly: the two prompts whose answers make an action's description vector
 DESCRIPTION_PROMPTS = (
@@ -28,6 +28,21 @@ def world_action_label(motion: str) -> str:
 def world_action_labels() -> list[str]:
     """The downstream classes of the shapes world, in MOTIONS order."""
     return [world_action_label(m) for m in MOTIONS]
+
+
+def world_typical_label(motion: str) -> str:
+    """A motion named with its typical actor (world.typical_actor), e.g. "move left" -> "a red circle that moves to
+    the left": a label that appearance partly shows, as "ride horse" does in HMDB-51."""
+    colour, shape = TYPICAL_ACTORS[motion]
+    actor = f"{'an' if colour[0] in 'aeiou' else 'a'} {colour} {shape}"
+    if motion == "swap":
+        return f"{actor} that swaps places with another shape"
+    return f"{actor} that {CAPTION_VERBS[motion]}"
+
+
+def world_typical_labels() -> list[str]:
+    """The typical-actor label set, in MOTIONS order (the same classes as world_action_labels)."""
+    return [world_typical_label(m) for m in MOTIONS]
 
 
 def description_prompts(label: str) -> list[str]:

@@ -18,7 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from pipeline.data.world_params import WorldConfig
-from pipeline.data.world_qa import CATEGORIES, COLORS, MOTIONS, caption, make_qa
+from pipeline.data.world_qa import CATEGORIES, COLORS, MOTIONS, TYPICAL_ACTORS, caption, make_qa
 from pipeline.errors import ConfigError
 from pipeline.io import atomic_dir, save_npy, write_table
 from pipeline.report import markdown_table, write_report
@@ -188,6 +188,13 @@ def sample_video(cfg: WorldConfig, seed: int, index: int) -> VideoSpec:
     partner = int((actor + 1 + rng.integers(n - 1)) % n) if motion == "swap" else None
     if motion == "rotate" and cats[actor] == "circle":
         cats[actor] = next(c for c in CATEGORIES if c not in cats)  # a turning circle shows only by texture
+    # a draw of its own (typical_actor 0 leaves every video as it was): the motion's typical colour and shape go to
+    # the actor, swapped with any object that held one, so names stay unique
+    if cfg.typical_actor and np.random.default_rng([vseed, 7]).random() < cfg.typical_actor:
+        for values, want in zip((colors, cats), TYPICAL_ACTORS[motion], strict=True):
+            if want in values:
+                values[values.index(want)] = values[actor]
+            values[actor] = want
     tau = np.arange(T) / (T - 1)
 
     objects: list[WorldObject] = []

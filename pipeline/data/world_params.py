@@ -19,6 +19,9 @@ class WorldConfig(Section):
     test_fraction: float = Field(0.15, ge=0, lt=1, description="share of videos in the test split")
     drift_speed: float = Field(0.3, ge=0, description="largest drift of non-actor objects in pixels per frame")
     texture_contrast: float = Field(40.0, ge=0, le=100, description="background texture amplitude in grey levels")
+    typical_actor: float = Field(0.0, ge=0, le=1, description="probability that a video's actor has its motion's "
+                                 "typical colour and shape (TYPICAL_ACTORS), so appearance carries part of the "
+                                 "action label, as in HMDB-51 and UCF-101; 0: actors independent of motions")
 
 
 class WorldParams(StageParams):

@@ -20,6 +20,10 @@ COLORS = {
 }
 MOTIONS = ("move left", "move right", "move up", "move down", "grow", "shrink", "rotate", "stay", "swap",
            "appear", "disappear")  # the motion programs = action labels
+# each motion's typical actor (world.typical_actor): motion i's colour i mod 6 and shape (i + i // 6) mod 6, eleven
+# distinct pairs; rotate's is a square, since a turning circle shows only by its texture
+TYPICAL_ACTORS = {m: (list(COLORS)[i % len(COLORS)], CATEGORIES[(i + i // len(COLORS)) % len(CATEGORIES)])
+                  for i, m in enumerate(MOTIONS)}
 CAPTION_VERBS = {
     "move left": "moves to the left", "move right": "moves to the right", "move up": "moves up",
     "move down": "moves down", "grow": "grows", "shrink": "shrinks", "rotate": "rotates",

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pipeline.concepts.labels import world_action_labels
+from pipeline.concepts.labels import world_action_labels, world_typical_labels
 from pipeline.data.world_qa import MOTIONS
 from pipeline.itp.data import WorldVideos
 from pipeline.lss.params import DownstreamConfig
@@ -28,11 +28,13 @@ class Split:
 
 @dataclass
 class Downstream:
-    """Class names as text and the splits scored (zero-shot and linear probe are averaged over them)."""
+    """Class names as text and the splits scored (zero-shot and linear probe are averaged over them); the shapes
+    world adds a second name per class, its motion with its typical actor."""
 
     name: str
     labels: list[str]
     splits: list[Split]
+    typical_labels: list[str] | None = None
 
 
 def world_downstream(train: WorldVideos, held: WorldVideos) -> Downstream:
@@ -40,7 +42,7 @@ def world_downstream(train: WorldVideos, held: WorldVideos) -> Downstream:
     caller passes (the test videos)."""
     y = lambda videos: torch.tensor([MOTIONS.index(m) for m in videos.motions])  # noqa: E731
     return Downstream("world", world_action_labels(),
-                      [Split("test", train.frames, y(train), held.frames, y(held))])
+                      [Split("test", train.frames, y(train), held.frames, y(held))], world_typical_labels())
 
 
 def _subset(items: list, limit: int) -> list:

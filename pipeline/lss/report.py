@@ -29,43 +29,62 @@ def _thesis(x: float | None) -> str:
     return "—" if x is None else f"{x:.1f}"
 
 
+def _zero_shot(m: dict[str, Any], key: str, row: str) -> float | None:
+    """A row's zero-shot on one label set: `zero_shot` (the dataset's labels; unseen_* rows from zero_shot_unseen)
+    or `zero_shot_typical` (every row)."""
+    if key == "zero_shot" and row.startswith("unseen_"):
+        return m["zero_shot_unseen"].get(row.removeprefix("unseen_"))
+    return (m.get(key) or {}).get(row)
+
+
+def _paired(m: dict[str, Any], key: str, treatment: str, control: str) -> dict[str, Any]:
+    """make_claim's treatment / control / interval arguments: paired over the seed rows' seeds when both rows ran on
+    several (the control may be seed-free, as CLIP† is), else one seed's two-proportion interval."""
+    over = m.get("over_seeds", {}).get("rows", {})
+    n = m["trivial"]["items"]
+    t_k = over.get(treatment, {}).get(key) or []
+    c_k = over.get(control, {}).get(key) or ([_zero_shot(m, key, control)] * len(t_k) if control == "clip_dagger"
+                                             else [])
+    if len(t_k) > 1 and len(c_k) == len(t_k) and None not in c_k:
+        return {"treatment": float(np.mean(t_k)), "control": float(np.mean(c_k)), "diffs": list(np.subtract(t_k, c_k))}
+    return {"treatment": _zero_shot(m, key, treatment), "control": _zero_shot(m, key, control), "rate_counts": (n, n)}
+
+
 def lss_claims(m: dict[str, Any]) -> list[dict[str, Any]]:
     """Tables 3.4 and 3.6's claims on this run's test videos (pipeline/report/claims.py), the best constant answer
-    on the same items (majority class) as the trivial predictor. Paired over training seeds where the rows ran
-    on several (lss.seeds), else the two-proportion interval over the test items of one seed."""
-    zs, zsu, col, triv = m["zero_shot"], m["zero_shot_unseen"], m["collapse"], m["trivial"]
-    over = m.get("over_seeds", {}).get("rows", {})
-    n, majority = triv["items"], ("majority class", triv["majority_class"])
-    common = {"n": n, "trivial": majority, "metric": "zero-shot top-1"}
-
-    def seeds(row: str) -> list[float] | None:
-        values = over.get(row, {}).get("zero_shot")
-        return values if values and len(values) > 1 else None
-
-    lss_k, dagger = seeds("lss"), zs.get("clip_dagger")
-    zs_claim = (dict(treatment=float(np.mean(lss_k)), control=dagger, diffs=[v - dagger for v in lss_k])
-                if lss_k and dagger is not None else dict(treatment=zs.get("lss"), control=dagger, rate_counts=(n, n)))
-    claims = [make_claim("lss_zero_shot_vs_clip_dagger", "Table 3.4", "LSS's zero-shot top-1 above CLIP† (frame "
-                         "mean) on the same videos", thesis_figure="LSS 49.5 % vs CLIP† 47.2 % (HMDB-51)",
-                         note="" if zs.get("lss") is not None else "not run: lss", **zs_claim, **common)]
+    on the same items (majority class) as the trivial predictor; paired over training seeds where the rows ran on
+    several (lss.seeds), else the two-proportion interval over one seed's test items. On the shapes world the
+    claims read the typical-actor labels (appearance carries part of the label, world.typical_actor), and Table
+    3.4's claim is repeated on the pure-motion labels: the thesis's own limitation case (§3.4)."""
+    col = m["collapse"]
+    typical = m.get("zero_shot_typical") is not None
+    key = "zero_shot_typical" if typical else "zero_shot"
+    labels = " (the typical-actor labels)" if typical else ""
+    common = {"n": m["trivial"]["items"], "trivial": ("majority class", m["trivial"]["majority_class"]),
+              "metric": "zero-shot top-1"}
+    figure = "LSS 49.5 % vs CLIP† 47.2 % (HMDB-51)"
+    not_run = "" if m["zero_shot"].get("lss") is not None else "not run: lss"
+    claims = [make_claim("lss_zero_shot_vs_clip_dagger", "Table 3.4", "LSS's zero-shot top-1 above CLIP† (frame mean) "
+                         f"on the same videos{labels}", thesis_figure=figure, note=not_run,
+                         **_paired(m, key, "lss", "clip_dagger"), **common)]
     # Table 3.6 is the unseen setting; with several seeds the seen rows (the seed rows) give the paired interval
-    udp_k, no_k = seeds("lss"), seeds("no_udp")
-    if udp_k and no_k:
-        udp = dict(treatment=float(np.mean(udp_k)), control=float(np.mean(no_k)),
-                   diffs=list(np.subtract(udp_k, no_k)))
-        ent = [float(np.mean(over[r]["teacher_entropy"])) for r in ("lss", "no_udp")]
-        where = f"seen setting, paired over {len(udp_k)} seeds; "
-    else:
-        unseen = zsu.get("lss") is not None and zsu.get("no_udp") is not None
-        udp = dict(treatment=zsu.get("lss") if unseen else zs.get("lss"),
-                   control=zsu.get("no_udp") if unseen else zs.get("no_udp"), rate_counts=(n, n))
-        ent = [col.get("unseen_lss_entropy"), col.get("unseen_no_udp_entropy")] if unseen else \
-            [col.get("lss_entropy"), col.get("no_udp_entropy")]
-        where = "" if unseen else "seen setting: the unseen rows were not run; "
-    note = where + "teacher entropy/log n with UDP {}, without {}".format(*(_ent(e) for e in ent))
+    seeded = len(m.get("over_seeds", {}).get("rows", {}).get("no_udp", {}).get(key) or []) > 1
+    unseen = not seeded and _zero_shot(m, key, "unseen_lss") is not None and \
+        _zero_shot(m, key, "unseen_no_udp") is not None
+    rows = ("unseen_lss", "unseen_no_udp") if unseen else ("lss", "no_udp")
+    ent = [col.get(f"{r}_entropy") for r in (("unseen_lss", "unseen_no_udp") if unseen else ("lss", "no_udp"))]
+    where = f"seen setting, paired over {m['over_seeds']['seeds']} seeds; " if seeded else \
+        "" if unseen else "seen setting: the unseen rows were not run; "
     claims.append(make_claim("lss_udp_prevents_collapse", "Table 3.6", "with the uniform prior (UDP) LSS's zero-shot "
-                             "top-1 is above the same training without it", note=note,
-                             thesis_figure="48.4 % vs 33.4 % without UDP (HMDB-51, unseen)", **udp, **common))
+                             f"top-1 is above the same training without it{labels}",
+                             note=where + "teacher entropy/log n with UDP {}, without {}".format(*map(_ent, ent)),
+                             thesis_figure="48.4 % vs 33.4 % without UDP (HMDB-51, unseen)",
+                             **_paired(m, key, *rows), **common))
+    if typical:
+        claims.append(make_claim("lss_zero_shot_vs_clip_dagger_motion", "Table 3.4, §3.4 (limitation)", "the same "
+                                 "on the pure-motion labels, which no single frame shows: the thesis's limitation "
+                                 "case", thesis_figure=figure, note=not_run,
+                                 **_paired(m, "zero_shot", "lss", "clip_dagger"), **common))
     return claims
 
 
@@ -142,6 +161,16 @@ def lss_markdown(m: dict[str, Any], cfg: LSSConfig) -> str:
         "## Table 3.4 analog: SSL objectives (linear probe LP, zero-shot ZS)\n",
         markdown_table(["method", "CD^C", "CD^D", "CA", "ours LP", "ours ZS", "thesis LP (HMDB)", "thesis ZS (HMDB)"],
                        t34),
+        *(["## Table 3.4's zero-shot on the typical-actor labels\n",
+           "Each motion named with its typical actor (\"a red circle that moves to the left\"): appearance carries "
+           "part of such a label, as in HMDB-51 and UCF-101; the test videos whose actor is the typical one: "
+           f"{_pct(m['downstream'].get('typical_actor_share'))} % (world.typical_actor). The claims read these labels; "
+           "the table above, the pure-motion labels, is the thesis's limitation case (§3.4).\n",
+           markdown_table(["method", "ours ZS, typical-actor labels", "ours ZS, motion labels"],
+                          [[k, _pct(m["zero_shot_typical"].get(k)), _pct(zs.get(k))]
+                           for k in ("clip", "clip_dagger", "cd_c", "cd_c_d", "lss", "no_udp", "no_ws",
+                                     "lss_scale_1", "no_udp_scale_1") if k in m["zero_shot_typical"]])]
+          if m.get("zero_shot_typical") else []),
         "## Table 3.2 analog: concept-space variants, zero-shot\n",
         markdown_table(["method", "ours ZS", "ours LP", "thesis ZS HMDB", "thesis ZS UCF"], t32),
         "## Table 3.5 analog: concept spaces without the evaluation labels (unseen), zero-shot\n",

@@ -16,7 +16,7 @@ from safetensors.torch import save_file
 
 from pipeline.concepts.labels import static_scene_caption
 from pipeline.data.adapters import VideoFolder
-from pipeline.data.world_qa import CATEGORIES, COLORS
+from pipeline.data.world_qa import CATEGORIES, COLORS, TYPICAL_ACTORS
 from pipeline.errors import ArtifactError, ConfigError
 from pipeline.io import atomic_dir, check_replaceable, load_safetensors
 from pipeline.itp.data import WorldVideos, with_article
@@ -195,25 +195,33 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
     down = world_downstream(train, held) if world_eval else \
         action_downstream(ev.downstream, ev.frames, round(cfg.views.size / ev.crop_fraction))
     classes = torch.from_numpy(text.encode([prompt.format(label=lab) for lab in down.labels]))
+    typical = None if down.typical_labels is None else \
+        torch.from_numpy(text.encode([prompt.format(label=lab) for lab in down.typical_labels]))
     captions = torch.from_numpy(text.encode(held.captions))
     # a static label beside the action labels: the actor's colour and shape, which one frame shows
     objects = [with_article(f"{c} {k}") for c in COLORS for k in CATEGORIES]
     object_classes = torch.from_numpy(text.encode([prompt.format(label=o) for o in objects]))
     y_objects = torch.tensor([objects.index(static_scene_caption(c)) for c in held.captions])
+    # the share of test videos whose actor is its motion's typical one (world.typical_actor at work)
+    typical_share = float(np.mean([static_scene_caption(c) == with_article(" ".join(TYPICAL_ACTORS[mo]))
+                                   for c, mo in zip(held.captions, held.motions, strict=True)]))
     live = reports_dir / "train" / "lss"
 
     def score(encoder: torch.nn.Module, centre_frame: bool = False) -> dict[str, Any]:
         """Zero-shot and linear probe on the downstream set (mean over its splits); retrieval and the static
         labels on the world's held-out videos."""
-        zero_shot, probe = [], []
+        zero_shot, probe, zero_shot_typical = [], [], []
         for split in down.splits:
             f_train = video_features(encoder, split.train_frames, ev, centre_frame)
             f_test = video_features(encoder, split.test_frames, ev, centre_frame)
             zero_shot.append(zero_shot_accuracy(f_test, classes, split.test_labels, scale))
+            if typical is not None:
+                zero_shot_typical.append(zero_shot_accuracy(f_test, typical, split.test_labels, scale))
             probe.append(linear_probe(f_train, split.train_labels, f_test, split.test_labels, len(down.labels),
                                       ev, seed))
         f_held = f_test if world_eval else video_features(encoder, held.frames, ev, centre_frame)
         return {"zero_shot": float(np.mean(zero_shot)), "linear_probe": float(np.mean(probe)),
+                "zero_shot_typical": float(np.mean(zero_shot_typical)) if zero_shot_typical else None,
                 "per_split": {"zero_shot": zero_shot, "linear_probe": probe},
                 "zero_shot_objects": zero_shot_accuracy(f_held, object_classes, y_objects, scale),
                 "retrieval": retrieval_recall(captions, f_held)}
@@ -267,7 +275,7 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
         svt = SVTModel(_fresh_encoder(tower_dir, cfg.views.frames, dev), int(text.dim))
         training["svt"] = train_row("svt", svt, svt_loss_fn, videos, cfg, seed, ckpt_dir, live / "svt", device)
         results["svt"] = score(svt.to(dev).student["encoder"])
-        results["svt"]["zero_shot"] = None  # SVT's head breaks the language alignment: linear probe only (§3.3.3)
+        results["svt"]["zero_shot"] = results["svt"]["zero_shot_typical"] = None  # no language alignment (§3.3.3)
         results["svt"]["retrieval"] = results["svt"]["zero_shot_objects"] = None
         results["svt"]["per_split"]["zero_shot"] = None
     if "transductive" in cfg.rows and lss_model is not None:
@@ -284,10 +292,12 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
     if {"lss", "no_udp"} <= distributions.keys():
         write_collapse_plot(plots / "collapse.png", distributions["lss"], distributions["no_udp"])
     metrics = _metrics(results, training, cfg, len(videos), down)
+    if world_eval:
+        metrics["downstream"]["typical_actor_share"] = typical_share
     metrics["logit_scale"] = {"set": cfg.objective.logit_scale, "value": scale,
                               "rows": {k: scale if ROWS[k].logit_scale is None else ROWS[k].logit_scale
                                        for k in training if k in ROWS}}
-    keys = ("zero_shot", "linear_probe", "teacher_entropy", "student_entropy")
+    keys = ("zero_shot", "zero_shot_typical", "linear_probe", "teacher_entropy", "student_entropy")
     metrics["over_seeds"] = {"seeds": cfg.seeds, "rows": {k: {q: [s[q] for s in v] for q in keys}
                                                           for k, v in per_seed.items()}}
     seconds = time.perf_counter() - start
@@ -330,6 +340,9 @@ def _metrics(results: dict[str, dict[str, Any]], training: dict[str, dict[str, A
                        "per_split": {k: v["per_split"] for k, v in results.items()}},
         "zero_shot": zero_shot,
         "zero_shot_unseen": {k: get(row, "zero_shot") for k, row in UNSEEN.items()},
+        # the typical-actor labels (the shapes world only), every row that scores zero-shot
+        "zero_shot_typical": {k: v["zero_shot_typical"] for k, v in results.items() if k != "svt"}
+        if down.typical_labels else None,
         "linear_probe": {k: get(k, "linear_probe") for k in probe_rows},
         "retrieval": {**retrieval, "clip": get("clip", "retrieval"), "clip_dagger": get("clip_dagger", "retrieval")},
         "transductive": {"clip_dagger": get("clip_dagger", "zero_shot"), "lss": get("transductive", "zero_shot")},
