@@ -112,7 +112,9 @@ def test_tier_args_of_one_stage_group_touch_only_its_sections(root: Path, monkey
 
     monkeypatch.chdir(root)
     words = tier_args(root / "configs" / "quality.yaml", root / "params.yaml", stages=["concepts", "itp", "lss"])
-    keys = {w.split("=")[0].strip("'+").removeprefix("++") for w in words.split() if w != "-S"}
+    import shlex
+
+    keys = {w.split("=")[0].removeprefix("++") for w in shlex.split(words) if w != "-S"}  # as xargs reads them
     assert keys and all(k.split(".")[0] in {"itp", "lss"} for k in keys), keys  # quality sets no concepts key
     assert not any(k.startswith(("flow.", "world.", "demos.")) for k in keys)
     with pytest.raises(LangvideoError, match="unknown stage"):
