@@ -141,19 +141,20 @@ def _epe_column(rows: list[dict[str, str]]) -> str:
 def test_experiments_carry_their_metrics_and_plots(repo: Path, tmp_path: Path) -> None:
     """`dvc exp run -S` then `dvc exp show` / `dvc metrics diff` / `dvc plots diff` compare the revisions."""
     _git(repo, "checkout", "-q", "--", "reports/timings")  # the forced rerun above changed only the timings
-    _run([sys.executable, "-m", "dvc", "exp", "run", "-n", "more-videos", "-S", "world.num_videos=8"], repo)
+    # a flow-stage param: flow reruns, its demo flows come out identical, so nothing downstream reruns (seconds)
+    _run([sys.executable, "-m", "dvc", "exp", "run", "-n", "more-pairs", "-S", "flow.eval_pairs=6"], repo)
     shown = _run([sys.executable, "-m", "dvc", "exp", "show", "--csv"], repo).stdout
     rows = list(csv.DictReader(io.StringIO(shown)))
     epe = _epe_column(rows)
     baseline = [r for r in rows if r["typ"] == "baseline" and r["rev"] != "workspace"]  # the branch's commit
-    experiment = [r for r in rows if r["Experiment"] == "more-videos"]
+    experiment = [r for r in rows if r["Experiment"] == "more-pairs"]
     assert baseline and experiment, shown
     for row in (*baseline, *experiment):
         assert float(row[epe]) >= 0, (row["rev"], row[epe])  # a number, not "!" or empty
-    diff = _run([sys.executable, "-m", "dvc", "metrics", "diff", "HEAD", "more-videos"], repo).stdout
-    assert "benchmarks.test.shapes.raft.epe" in diff and "videos" in diff, diff
+    diff = _run([sys.executable, "-m", "dvc", "metrics", "diff", "HEAD", "more-pairs"], repo).stdout
+    assert "benchmarks.test.shapes.raft.epe" in diff and "pairs.test.shapes" in diff, diff
     out = tmp_path / "plots"
-    plots = _run([sys.executable, "-m", "dvc", "plots", "diff", "HEAD", "more-videos", "--json", "-o", str(out)],
+    plots = _run([sys.executable, "-m", "dvc", "plots", "diff", "HEAD", "more-pairs", "--json", "-o", str(out)],
                  repo).stdout
     data = json.loads(plots)["data"]
     curves = [k for k in data if "loss.tsv" in k]
@@ -161,7 +162,7 @@ def test_experiments_carry_their_metrics_and_plots(repo: Path, tmp_path: Path) -
     assert curves and images, list(data)
     for key in (*curves, *images):  # both revisions rendered
         revisions = {r for item in data[key] for r in item.get("revisions", [item.get("revision")])}
-        assert {"HEAD", "more-videos"} <= revisions, (key, data[key])
+        assert {"HEAD", "more-pairs"} <= revisions, (key, data[key])
 
 
 @pytest.mark.slow
