@@ -16,15 +16,16 @@ flow:
   train: {steps: 1000, bf16: auto, checkpoint_every: 250}  # auto: bf16 where native, as the kept results ran
 
 # LSS group (`make quality STAGES="world concepts itp lss"`): a 10× larger shapes world (world takes seconds; the
-# other stages keep their fixture outputs), the image tower trained 12× longer, the LSS rows 10× longer at twice
-# the batch. The thesis's teacher follows the student over 112,500 steps × (1 − 0.9998) ≈ 22 EMA time constants;
-# at 400 steps momentum 0.9998 would leave it at its initialisation (0.08 of one constant), so the quality tier
-# keeps the ratio in reach with 0.99 (4 constants). The fixture keeps the thesis's 0.9998. The thesis's momentum
-# and lr 1e-5 are not run here, for a measured reason: a row's 400 steps at batch 16 took 170–265 s on this CPU
-# (results/quality/timings/lss.json), so one EMA time constant at 1 − 2e-4 (5,000 steps) is ~45 min a row and
-# the thesis's 22 constants ~16 h a row; lr 1e-4 × 400 steps is still 28× less total step than 1e-5 × 112,500.
-# This run is the logit-scale diagnosis (§3.2.3): lss and no_udp at the tower's scale and at scale 1, 3 seeds
-# each (12 trainings, ~50 min); the other rows are not run until the scale is settled.
+# other stages keep their fixture outputs), the image tower trained 12× longer, the LSS rows 20× longer at twice
+# the batch. The thesis's teacher follows the student at momentum 1 − 2e-4 with lr 1e-5 (§3.3): the student moves
+# lr × 5,000 = 0.05 per EMA time constant. One time constant at 1 − 2e-4 is 5,000 steps, ~40 min a row on this CPU
+# (a row's 400 steps at batch 16 took 170–182 s, results/quality/timings/lss.json at 7a967a1), so the quality tier
+# runs both 10× faster, momentum 1 − 2e-3 and lr 1e-4: the same 0.05 per time constant, in 800 steps = 1.6
+# constants. Measured reason not to keep the previous 0.99 (4 constants, 0.01 per constant: a teacher 5× quicker
+# than the thesis's relative to its student): at the tower's scale both rows collapsed to one class (teacher
+# entropy / log n 0.015 with UDP, 0.000 without; the 3-seed diagnosis at 7a967a1, docs/findings.md).
+# Rows: lss and no_udp with 3 seeds (the claims), lss_scale_1 and no_udp_scale_1 with one (the scale diagnosis
+# beside them; its 3-seed run on the untied world is kept in docs/findings.md).
 world:
   num_videos: 480
   # half the actors are their motion's typical one, so the typical-actor labels are a label set appearance partly
@@ -37,11 +38,12 @@ itp:
   train: {steps: 3000, checkpoint_every: 500}
 
 lss:
-  objective: {momentum: 0.99}
-  train: {steps: 400, batch_size: 16, warmup_steps: 20, checkpoint_every: 100}
+  objective: {momentum: 0.998}
+  train: {steps: 800, batch_size: 16, lr: 0.0001, warmup_steps: 40, checkpoint_every: 200}
   transductive_steps: 150
   seeds: 3
   rows: [lss, no_udp, lss_scale_1, no_udp_scale_1]
+  seed_rows: [lss, no_udp]
 
 # LangToMo group (`make quality STAGES="demos langtomo eval_metaworld"`; flow keeps its fixture tier: the demo flows
 # are the simulator's exact flow, flow.demos.estimator: exact). Action-free videos are plentiful (every training
