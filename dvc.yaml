@@ -287,6 +287,62 @@ stages:
       - reports/locvlm.json:
           cache: false
 
+  mvu:
+    cmd: python -m pipeline mvu
+    deps:
+      - pipeline/__init__.py
+      - pipeline/__main__.py
+      - pipeline/commands/__init__.py
+      - pipeline/commands/mvu.py
+      - pipeline/config.py
+      - pipeline/errors.py
+      - pipeline/boxes
+      - pipeline/data/__init__.py
+      - pipeline/data/world.py
+      - pipeline/data/world_params.py
+      - pipeline/data/world_qa.py
+      - pipeline/io
+      - pipeline/itp/__init__.py
+      - pipeline/itp/data.py
+      - pipeline/itp/modeling_itp.py
+      - pipeline/locvlm/__init__.py
+      - pipeline/locvlm/codecs.py
+      - pipeline/locvlm/data.py
+      - pipeline/locvlm/instructions.py
+      - pipeline/locvlm/modeling_locvlm.py
+      - pipeline/locvlm/templates.py
+      - pipeline/locvlm/tokenizer.py
+      - pipeline/mvu/__init__.py
+      - pipeline/mvu/extract.py
+      - pipeline/mvu/likelihood.py
+      - pipeline/mvu/params.py
+      - pipeline/mvu/report.py
+      - pipeline/mvu/stage.py
+      - pipeline/mvu/templates.py
+      - pipeline/mvu/tracker.py
+      - pipeline/mvu/vlm.py
+      - pipeline/report
+      - pipeline/text
+      - pipeline/train
+      - data/world
+      - data/demos
+      - models/locvlm
+    params:
+      - seed
+      - device
+      - deterministic
+      - mvu
+    outs:
+      - data/mvu
+      - models/mvu
+      - reports/mvu.md:
+          cache: false
+      - reports/train/mvu:  # one dvclive folder of losses per fine-tune seed
+          cache: false
+    metrics:
+      - reports/mvu.json:
+          cache: false
+
   langtomo:
     cmd: python -m pipeline langtomo
     deps:

@@ -153,6 +153,20 @@ locvlm:
             checkpoint_every: 100, log_every: 10}
   pretrained: ""              # paper: a local LLaVA checkpoint folder
 
+# MVU (thesis chapter 5): the V-LLM (models/locvlm/<vlm>) fine-tuned once on world QA over the row configurations,
+# then every row answers by likelihood selection; fixture: OSL / OMT on 8 frames, the ablations on motion questions
+mvu:
+  vlm: baseline
+  tools: {caption_frames: 8, detect_frames: 8, detector: colour, goi_source: captioner}
+  max_positions: 1024
+  train: {steps: 160, batch_size: 8, lr: 0.001, weight_decay: 0.0, schedule: cosine, warmup_steps: 16,
+          checkpoint_every: 80, log_every: 10}
+  seeds: 1
+  eval_split: test
+  ablation_qtypes: [motion]
+  metaworld: true
+  metaworld_frames: 8
+
 langtomo:
   system2:
     unet: {resolution: 32, block_out_channels: [16, 32], layers_per_block: 1, attention_head_dim: 8,

@@ -16,6 +16,7 @@ from pipeline.langtomo.eval_params import EvalMetaWorldConfig
 from pipeline.langtomo.params import LangToMoConfig
 from pipeline.locvlm.params import LocVLMConfig
 from pipeline.lss.params import LSSConfig
+from pipeline.mvu.params import MVUConfig
 
 
 class Params(StageParams):
@@ -30,6 +31,7 @@ class Params(StageParams):
     itp: ITPConfig = ITPConfig()
     lss: LSSConfig = LSSConfig()
     locvlm: LocVLMConfig = LocVLMConfig()
+    mvu: MVUConfig = MVUConfig()
     langtomo: LangToMoConfig = LangToMoConfig()
     eval_metaworld: EvalMetaWorldConfig = EvalMetaWorldConfig()
 

@@ -42,6 +42,9 @@ CI_SIZES = {  # overrides of params.yaml: sizes only; every other setting (augme
                         "train": {"steps": 2, "batch_size": 4, "checkpoint_every": 2, "log_every": 1}}},
     "eval_metaworld": {"seeds": 1, "max_steps": 12, "batch_episodes": 2},
     "boxes": {"frames": 2},
+    "mvu": {"tools": {"caption_frames": 2, "detect_frames": 3}, "max_positions": 2048, "max_new_tokens": 4,
+            "metaworld": False,  # the CI demos hold 2 instructions; the QA needs 5 (tests/test_mvu.py runs it)
+            "train": {"steps": 2, "batch_size": 2, "checkpoint_every": 2, "log_every": 1}},
     "locvlm": {"vocab_size": 300, "eval_frames": 1, "max_new_tokens": 8,
                "lm": {"hidden_size": 32, "intermediate_size": 64, "num_hidden_layers": 1, "num_attention_heads": 2,
                       "num_key_value_heads": 2},
@@ -100,7 +103,8 @@ def repo(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.slow
 def test_repro_builds_every_stage_in_order(repo: Path) -> None:
-    for stage in ("world", "demos", "flow", "boxes", "concepts", "itp", "lss", "locvlm", "langtomo", "metaworld"):
+    for stage in ("world", "demos", "flow", "boxes", "concepts", "itp", "lss", "locvlm", "mvu", "langtomo",
+                  "metaworld"):
         assert json.loads((repo / "reports" / f"{stage}.json").read_text())
         assert (repo / "reports" / f"{stage}.md").read_text().strip()
     status = _run([sys.executable, "-m", "dvc", "repro"], repo)

@@ -1,0 +1,154 @@
+"""reports/mvu.md (shaped like Tables 5.1, 5.5, 5.6, 5.10, 5.17, the thesis's figures in their own column) and the
+`claims` of stage mvu (pipeline/report/claims.py's schema)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from pipeline.report import markdown_table
+from pipeline.report.claims import claims_markdown, interval95, make_claim, verdict
+
+THESIS = {  # the thesis's figures (ES-S accuracy %, Tables 5.1 / 5.5 / 5.6 / 5.12), for their own column
+    "just_llm": "45.8", "sf_vlm": "55.8", "goi": "56.4", "osl": "58.6", "omt": "60.3", "ls_naive": "58.2",
+    "generation": "56.4",
+}
+LABELS = {
+    "just_llm": "Just-LLM (no image)", "sf_vlm": "SF-VLM (centre frame)", "goi": "+GOI", "osl": "+OSL",
+    "omt": "+OMT (MVU, LS)", "ls_naive": "MVU, LS-Naive (candidates not in the prompt)",
+    "omt_other_video": "control: OMT of another video", "frame_other_video": "control: another video's frame",
+    "oracle_osl": "oracle OSL (the world's exact boxes)", "oracle_omt": "oracle OMT (the world's exact boxes)",
+    "generation": "MVU, generation-and-match (MiniLM)", "zero_shot": "thesis protocol, zero-shot (untuned model)",
+}
+EQUIVALENCE_MARGIN = 0.10  # ours: "near chance" = Just-LLM's accuracy within 10 points of 1/5
+
+
+def _pct(x: float | None) -> str:
+    return "—" if x is None else f"{100 * x:.1f}"
+
+
+def _ci(r: dict[str, Any]) -> str:
+    return "—" if r.get("ci95") is None else f"[{_pct(r['ci95'][0])}, {_pct(r['ci95'][1])}]"
+
+
+def _paired_questions(m: dict[str, Any], treatment: str, control: str, qtype: str | None = None) -> list[float]:
+    """Per-question differences treatment − control on the ablation questions (of `qtype` only when given), each
+    averaged over the fine-tune seeds."""
+    keep = [i for i, q in enumerate(m["ablation_question_qtypes"]) if qtype is None or q == qtype]
+    t = np.mean(np.asarray(m["correct"][treatment], float), 0)[keep]
+    c = np.mean(np.asarray(m["correct"][control], float), 0)[keep]
+    return list(t - c)
+
+
+def _near_chance(mw: dict[str, Any]) -> dict[str, Any]:
+    """Table 5.10's claim that Just-LLM is at chance on robotics QA, as an equivalence: diff = margin − |acc − 1/5|
+    (positive inside the margin), its interval from the accuracy's."""
+    r, chance = mw["rows"]["just_llm"], mw["chance"]
+    acc, ci = r["accuracy"], r["ci95"]
+    claim = make_claim("mvu_just_llm_metaworld_chance", "Table 5.10",
+                       f"Just-LLM is at chance on the MetaWorld instruction QA (ours: within ±{EQUIVALENCE_MARGIN:g} "
+                       "of 1/5)", "accuracy", acc, chance, n=r["n"], trivial=("random choice", chance),
+                       thesis_figure="Just-LLM 21.9 % vs random 22.1 %",
+                       note="an equivalence claim: diff = margin − |accuracy − chance|")
+    if acc is not None:
+        claim["diff"] = EQUIVALENCE_MARGIN - abs(acc - chance)
+        if ci is not None:
+            far = max(abs(ci[0] - chance), abs(ci[1] - chance))
+            near = 0.0 if ci[0] <= chance <= ci[1] else min(abs(ci[0] - chance), abs(ci[1] - chance))
+            claim["ci95"], claim["interval_over"] = [EQUIVALENCE_MARGIN - far, EQUIVALENCE_MARGIN - near], "items"
+        claim["verdict"] = verdict(claim["ci95"], None if ci is None else acc, None, "higher")
+    return claim
+
+
+def mvu_claims(m: dict[str, Any]) -> list[dict[str, Any]]:
+    """+OMT against SF-VLM on motion questions (Tables 5.5 / 5.15), LS against generation-and-match (Table 5.6),
+    paired per question (averaged over seeds); Just-LLM at chance on MetaWorld (Table 5.10)."""
+    rows, triv = m["rows"], m["trivial_ablation"]
+    best = max(triv["majority_answer"] or 0.0, triv["best_position"])
+    common = {"n": m["questions"]["ablation"], "seeds": m["seeds"], "over": "questions", "split": m["split"],
+              "trivial": ("best of majority answer / constant position", best)}
+    omt_diffs = _paired_questions(m, "omt", "sf_vlm", "motion")
+    motion_n = len(omt_diffs)
+    claims = [
+        make_claim("mvu_omt_motion", "Tables 5.5 / 5.15", "+OMT answers the world's motion questions better than "
+                   "SF-VLM (the same model, the centre frame alone)", "accuracy",
+                   rows["omt"]["per_qtype"].get("motion", {}).get("accuracy"),
+                   rows["sf_vlm"]["per_qtype"].get("motion", {}).get("accuracy"),
+                   diffs=omt_diffs, thesis_figure="+OMT 60.3 vs SF-VLM 55.8 (ES-S); 7.2 vs 3.6 (SSv2)",
+                   **{**common, "n": motion_n}),
+        make_claim("mvu_ls_vs_generation", "Table 5.6", "likelihood selection beats generation-and-match on the same "
+                   "inputs", "accuracy", rows["omt"]["accuracy"], rows["generation"]["accuracy"],
+                   diffs=_paired_questions(m, "omt", "generation"),
+                   thesis_figure="LS 60.3 vs generation 56.4 (ES-S); 2.42 s vs 12.7 s",
+                   note=f"forward passes a question: LS 1, generation {m['forward_passes']['generation']:.1f}",
+                   **common),
+    ]
+    if m.get("metaworld"):
+        claims.append(_near_chance(m["metaworld"]))
+    return claims
+
+
+def _row_table(m: dict[str, Any], names: list[str], qtypes: list[str]) -> str:
+    rows = []
+    for r in names:
+        v = m["rows"][r]
+        rows.append([LABELS[r], THESIS.get(r, "—"), _pct(v["accuracy"]), _ci(v), v["n"],
+                     *[_pct(v["per_qtype"].get(q, {}).get("accuracy")) for q in qtypes]])
+    return markdown_table(["row", "thesis ES-S %", "ours %", "95 % interval", "n", *qtypes], rows)
+
+
+def mvu_markdown(m: dict[str, Any]) -> str:
+    qtypes = list(m["qtypes"])
+    t, ta = m["trivial"], m["trivial_ablation"]
+    counts = ", ".join(f"{k} {v}" for k, v in m["qtypes"].items())
+    md = ["# Stage mvu: object-centric modalities as text, likelihood selection (thesis chapter 5)\n",
+          f"World QA, {m['split']} split: {m['questions']['all']} questions ({counts}); the controls and ablations "
+          f"on the {', '.join(m['ablation_qtypes'])} questions ({m['questions']['ablation']}). Every row is the same "
+          f"V-LLM, fine-tuned once ({m['seeds']} seed(s)) on {m['questions']['train']} training "
+          "questions with inputs drawn uniformly over the row configurations — a deviation: the thesis injects the "
+          "modalities into a pretrained VLM with no training (§5.4), and no pretrained VLM exists at this tier. The "
+          "thesis column is EgoSchema-S (natural videos), beside ours on the shapes world: read them side by side, "
+          "not as the same benchmark.\n",
+          f"Trivial predictors, all questions: chance {_pct(t['chance'])} %, majority answer "
+          f"{_pct(t['majority_answer'])} %, best constant position {_pct(t['best_position'])} %; on the "
+          f"ablation questions {_pct(ta['chance'])} / {_pct(ta['majority_answer'])} / {_pct(ta['best_position'])} %.\n",
+          "## Modality-constrained variants and the modalities (Tables 5.1, 5.5)\n",
+          _row_table(m, ["just_llm", "sf_vlm", "goi", "osl", "omt"], qtypes),
+          "\n## Controls, oracles, prompt forms and generation (Tables 5.6, 5.12), "
+          f"{', '.join(m['ablation_qtypes'])} questions\n",
+          _row_table(m, ["sf_vlm", "omt", "ls_naive", "omt_other_video", "frame_other_video", "oracle_osl",
+                         "oracle_omt", "generation", "zero_shot"], m["ablation_qtypes"]),
+          f"\nForward passes a question: likelihood selection 1 (the M candidates batched), generation "
+          f"{m['forward_passes']['generation']:.1f} (one a generated token); wall times and questions / s in "
+          "reports/timings/mvu.json.\n"]
+    tok = m["tokens"]
+    md += ["\n## Context length (Table 5.17; thesis: LLoVi 1940, MVU 1124 tokens on ES-F)\n",
+           markdown_table(["row", "mean tokens (text + visual)"], [[LABELS[r], f"{tok[r]:.0f}"] for r in tok])]
+    tools = m["tools"]
+    goi = tools["goi"]
+    tr = tools["tracker"]
+    md += ["\n## Tools (§5.3.1)\n",
+           f"GOI names from `{tools['goi_source']}`. GOI against the world's objects on the captioned frames: "
+           f"captioner precision {goi['captioner']['precision']:.3f} / recall {goi['captioner']['recall']:.3f}; "
+           f"detector categories {goi['detector']['precision']:.3f} / {goi['detector']['recall']:.3f}. "
+           f"Tracker (ours: Hungarian assignment of detections to tracks by appearance and 1 − IoU against a "
+           f"constant-velocity prediction, in place of the single-object SiamMask [260]) against the world's exact "
+           f"tracks: IDF1 {tr['idf1']:.3f}, {tr['num_switches']} identity switches.\n"]
+    mw = m.get("metaworld")
+    if mw:
+        names = ["just_llm", "sf_vlm", "omt", "omt_anonymous"]
+        labels = {"just_llm": "Just-LLM", "sf_vlm": "SF-VLM", "omt": "MVU (OMT, segmentation tracks)",
+                  "omt_anonymous": "MVU, object named \"object\" (no name leak)"}
+        thesis = {"just_llm": "21.9", "sf_vlm": "23.5", "omt": "30.4"}
+        rows = [[labels[r], thesis.get(r, "—"), _pct(mw["rows"][r]["accuracy"]), _ci(mw["rows"][r]),
+                 mw["rows"][r]["n"], *[_pct(mw["per_camera"][c][r]["accuracy"]) for c in mw["per_camera"]]]
+                for r in names]
+        md += [f"\n## MetaWorld instruction QA (Tables 5.4 / 5.10; {mw['episodes']} demo episodes, 5 options, "
+               f"chance {_pct(mw['chance'])} %, evaluation only)\n",
+               markdown_table(["row", "thesis OpenX %", "ours %", "95 % interval", "n", *mw["per_camera"]], rows)]
+    md += ["\n## Claims\n", claims_markdown(m["claims"])]
+    return "\n".join(md)
+
+
+__all__ = ["mvu_claims", "mvu_markdown", "interval95"]

@@ -1,0 +1,407 @@
+"""Stage `mvu` (thesis chapter 5): the vision tools extract GOI / OSL / OMT from every shapes-world video
+(data/mvu/modalities.parquet), one V-LLM is fine-tuned once on training-video QA drawn uniformly over the row
+configurations (a deviation: no pretrained VLM exists here, §5.4 uses one untrained), and every row is that same
+model given different inputs, answering by likelihood selection (eqs 5.4–5.5) on held-out videos; plus the
+MetaWorld instruction QA (Tables 5.4 / 5.10), evaluation only."""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipeline.boxes.detect import ColourShapeDetector, OwlViTDetector, segmentation_boxes
+from pipeline.boxes.stage import uniform_frames
+from pipeline.data.world import SPLITS
+from pipeline.errors import ArtifactError
+from pipeline.io import atomic_dir, check_replaceable, load_npy, read_table
+from pipeline.itp.data import WorldVideos
+from pipeline.locvlm.data import CAPTION_QUESTION
+from pipeline.mvu.extract import (
+    Modalities,
+    Timer,
+    caption_objects,
+    oracle_modalities,
+    tool_modalities,
+    track_modalities,
+    write_modalities,
+)
+from pipeline.mvu.likelihood import likelihood_scores_vlm
+from pipeline.mvu.params import MVUConfig
+from pipeline.mvu.report import mvu_claims, mvu_markdown
+from pipeline.mvu.templates import PAPER_CAPTIONER_PROMPT, listed, ls_prompt, naive_prompt, with_modality
+from pipeline.mvu.tracker import Track, Tracker, idf1_many
+from pipeline.mvu.vlm import Captioner, Trainee, frames_to_pixels, load_vlm
+from pipeline.report import write_report
+from pipeline.report.claims import interval95
+from pipeline.train import fit
+from pipeline.train.device import resolve_device, set_deterministic
+
+# the public MVU code's robotics question (§5.6.4), asked with 5 instructions as candidates
+METAWORLD_QUESTION = ("Taking into account all the actions performed by the robot, what can you deduce about the "
+                      "primary objective and focus within the video content?")
+
+
+@dataclass(frozen=True)
+class Row:
+    """One row's inputs to the same model: which frame, which modality list from where, which prompt form."""
+
+    image: str | None = "centre"   # None: Just-LLM; centre: the video's centre frame; other: another video's
+    modality: str | None = None    # goi | osl | omt (eq 5.1: each replaces the previous list, §5.3.3)
+    source: str = "tools"          # tools | oracle (the world's exact boxes) | other (another video's tools)
+    form: str = "ls"               # ls: Table 5.11, candidates listed; naive: LS-Naive (Table 5.12)
+    trained: bool = True           # a configuration the fine-tune draws from
+
+
+ROWS: dict[str, Row] = {
+    "just_llm": Row(image=None), "sf_vlm": Row(), "goi": Row(modality="goi"), "osl": Row(modality="osl"),
+    "omt": Row(modality="omt"), "ls_naive": Row(modality="omt", form="naive"),
+    "omt_other_video": Row(modality="omt", source="other", trained=False),
+    "frame_other_video": Row(image="other", modality="omt", trained=False),
+    "oracle_osl": Row(modality="osl", source="oracle", trained=False),
+    "oracle_omt": Row(modality="omt", source="oracle", trained=False),
+}
+MAIN_ROWS = ("just_llm", "sf_vlm", "goi", "osl", "omt")  # Tables 5.1 / 5.5, on every question type
+TRAIN_ROWS = tuple(k for k, r in ROWS.items() if r.trained)
+
+
+@dataclass(frozen=True)
+class Question:
+    video_id: str
+    question: str
+    candidates: tuple[str, ...]
+    answer_idx: int
+    qtype: str
+
+
+def read_questions(path: Path) -> list[Question]:
+    """qa.parquet's items, each checked: a question, at least two candidates and an answer index among them."""
+    out = []
+    for i, q in enumerate(read_table(path, "qa").to_pylist()):
+        cands = q["candidates"] or []
+        if not q["question"] or len(cands) < 2 or q["answer_idx"] is None or not 0 <= q["answer_idx"] < len(cands):
+            raise ArtifactError(f"{path}: row {i} (video {q['video_id']}) has question {q['question']!r}, "
+                                f"{len(cands)} candidates and answer_idx {q['answer_idx']}; each item needs a "
+                                "question, two or more candidates and an answer index among them (regenerate with "
+                                "`dvc repro world`)")
+        out.append(Question(q["video_id"], q["question"], tuple(cands), int(q["answer_idx"]), q["qtype"]))
+    return out
+
+
+@dataclass
+class Context:
+    """What a row's inputs are read from: frames, modality lists and the 'other video' of each video."""
+
+    frames: dict[str, np.ndarray]           # video_id -> its centre frame (H, W, 3)
+    tools: dict[str, Modalities]
+    oracle: dict[str, Modalities]
+    other: dict[str, str]                   # video_id -> another video (the controls' source)
+
+
+def row_input(row: Row, q: Question, ctx: Context) -> tuple[np.ndarray | None, str, list[str]]:
+    """(centre frame or None, prompt, the candidates as scored) of one question under one row."""
+    vid = ctx.other[q.video_id] if row.source == "other" else q.video_id
+    mods = (ctx.oracle if row.source == "oracle" else ctx.tools)[vid]
+    items = {"goi": mods.goi, "osl": mods.osl, "omt": mods.omt}.get(row.modality or "", [])
+    qs = with_modality(row.modality, items, q.question)
+    frame = None if row.image is None else ctx.frames[ctx.other[q.video_id] if row.image == "other" else q.video_id]
+    if row.form == "naive":
+        return frame, naive_prompt(qs, len(q.candidates)), list(q.candidates)
+    return frame, ls_prompt(qs, q.candidates), listed(q.candidates)
+
+
+def score_row(vlm: Any, row: Row, questions: Sequence[Question], ctx: Context, batch: int = 8) -> list[bool]:
+    """Likelihood selection (eqs 5.4–5.5) of every question under `row`: correct or not, in order."""
+    correct = []
+    for i in range(0, len(questions), batch):
+        chunk = [row_input(row, q, ctx) for q in questions[i:i + batch]]
+        pixels = None if row.image is None else frames_to_pixels(np.stack([c[0] for c in chunk]))
+        scores = likelihood_scores_vlm(vlm, pixels, [c[1] for c in chunk], [c[2] for c in chunk])
+        correct += [int(np.argmin(s)) == q.answer_idx for s, q in zip(scores, questions[i:i + batch], strict=True)]
+    return correct
+
+
+def generate_and_match(vlm: Any, encoder: Any, questions: Sequence[Question], ctx: Context, max_new_tokens: int,
+                       batch: int = 8) -> tuple[list[bool], int]:
+    """The generation baseline (Table 5.6): generate an answer to MVU's prompt, match it to the listed candidates by
+    sentence-embedding cosine (MiniLM); also the generated tokens in all (each one a forward pass)."""
+    correct, tokens = [], 0
+    for i in range(0, len(questions), batch):
+        qs = questions[i:i + batch]
+        chunk = [row_input(ROWS["omt"], q, ctx) for q in qs]
+        texts = vlm.generate(frames_to_pixels(np.stack([c[0] for c in chunk])), [c[1] for c in chunk], max_new_tokens)
+        for text, (_, _, cands), q in zip(texts, chunk, qs, strict=True):
+            emb = encoder.encode([text, *cands])
+            correct.append(int(np.argmax(emb[1:] @ emb[0])) == q.answer_idx)
+            tokens += len(vlm.tokenizer(text, add_special_tokens=False)["input_ids"]) + 1
+    return correct, tokens
+
+
+def prompt_tokens(vlm: Any, row: Row, questions: Sequence[Question], ctx: Context, visual: int) -> float:
+    """Mean context length of a row's prompts, visual tokens included (Table 5.17)."""
+    n = [len(vlm.tokenizer(row_input(row, q, ctx)[1], add_special_tokens=False)["input_ids"]) for q in questions]
+    return float(np.mean(n)) + (0 if row.image is None else visual)
+
+
+def accuracy(correct: Sequence[bool]) -> dict[str, Any]:
+    if not correct:
+        return {"accuracy": None, "ci95": None, "n": 0}
+    mean, ci = interval95([float(c) for c in correct])
+    return {"accuracy": mean, "ci95": ci, "n": len(correct)}
+
+
+def trivial_accuracy(train: Sequence[Question], items: Sequence[Question]) -> dict[str, Any]:
+    """The best trivial predictors on `items`: the candidate most often right on the training questions of its
+    type (majority answer), and the best constant position."""
+    common: dict[str, Counter] = {}
+    for q in train:
+        common.setdefault(q.qtype, Counter())[q.candidates[q.answer_idx]] += 1
+    majority = []
+    for q in items:
+        counts = common.get(q.qtype, Counter())
+        majority.append(int(np.argmax([counts.get(c, 0) for c in q.candidates])) == q.answer_idx)
+    positions = [float(np.mean([q.answer_idx == k for q in items])) for k in range(5)] if items else [0.0]
+    return {"majority_answer": float(np.mean(majority)) if items else None, "best_position": max(positions),
+            "chance": float(np.mean([1 / len(q.candidates) for q in items])) if items else None}
+
+
+# --- the tools on the world --------------------------------------------------------------------------------------
+
+def world_modalities(world: WorldVideos, cfg: MVUConfig, captioner: Captioner, detector: Any, tracker: Tracker,
+                     timer: Timer) -> tuple[dict[str, Modalities], dict[str, Modalities], dict[str, Any]]:
+    """Tool and oracle modalities of every video, and the tools' accuracy: GOI precision / recall of each name
+    source against the world's objects, and the tracker's IDF1 against the exact tracks."""
+    t = world.frames.shape[1]
+    h, w = world.frames.shape[2:4]
+    cap_idx, det_idx = uniform_frames(t, cfg.tools.caption_frames), uniform_frames(t, cfg.tools.detect_frames)
+    tools, oracle, pairs, goi_hits = {}, {}, [], {"captioner": [0, 0, 0], "detector": [0, 0, 0]}
+    for i, vid in enumerate(world.ids):
+        start = time.perf_counter()
+        names = caption_objects(captioner, world.frames[i][cap_idx])  # each frame captioned once
+        timer.add("captioner", start, len(cap_idx))
+        oracle[vid] = oracle_modalities(world.objects[i], det_idx, w, h, cap_idx)
+        truth = set(oracle[vid].goi)
+        detected = list(dict.fromkeys(d.category for f in cap_idx for d in ColourShapeDetector()(world.frames[i][f]))) \
+            if isinstance(detector, ColourShapeDetector) else []
+        for source, got in (("captioner", {n for per in names for n in per}), ("detector", set(detected))):
+            goi_hits[source][0] += len(got & truth)
+            goi_hits[source][1] += len(got)
+            goi_hits[source][2] += len(truth)
+        goi = {"captioner": None, "detector": detected, "oracle": oracle[vid].goi}[cfg.tools.goi_source]
+        tools[vid] = tool_modalities(world.frames[i], names, detector, tracker, cfg.tools.detect_frames, timer, goi)
+        pairs.append((list(tools[vid].tracks), _truth_tracks(oracle[vid].tracks, det_idx)))
+    goi_acc = {s: {"precision": tp / max(n, 1), "recall": tp / max(m, 1)} for s, (tp, n, m) in goi_hits.items()}
+    return tools, oracle, {"goi": goi_acc, "tracker": idf1_many(pairs), "goi_source": cfg.tools.goi_source}
+
+
+def _truth_tracks(tracks: Sequence[Track], frames: Sequence[int]) -> dict[int, dict[int, tuple]]:
+    """Exact tracks in the tracker's frame numbering (0..len(frames)-1)."""
+    pos = {f: k for k, f in enumerate(frames)}
+    return {t.track_id: {pos[f]: b for f, b in zip(t.frames, t.boxes, strict=True)} for t in tracks}
+
+
+# --- MetaWorld instruction QA (§5.6.4) ------------------------------------------------------------------------------
+
+def metaworld_items(demos_dir: Path, frames: int, seed: int) -> list[dict[str, Any]]:
+    """One question per demo episode: its instruction among 4 others drawn from other tasks' instructions (the answer
+    at a uniform position), the centre frame and segmentation tracks (task object and gripper) on `frames`."""
+    episodes = read_table(Path(demos_dir) / "episodes.parquet", "episodes").to_pylist()
+    instructions = sorted({e["instruction"] for e in episodes})
+    if len(instructions) < 5:
+        raise ArtifactError(f"{demos_dir}/episodes.parquet: {len(instructions)} distinct instructions; the MetaWorld "
+                            "QA needs 5 (add demos.tasks) or set mvu.metaworld: false")
+    rng = np.random.default_rng(seed)
+    out = []
+    for e in sorted(episodes, key=lambda e: e["episode_id"]):
+        folder = Path(demos_dir) / "episodes" / e["episode_id"]
+        rgb = load_npy(folder / "rgb.npy", np.uint8, 4, mmap=True)
+        seg = load_npy(folder / "seg.npy", np.uint8, 3, mmap=True)
+        idx = uniform_frames(len(rgb), frames)
+        tracks: dict[str, Track] = {}
+        for k, f in enumerate(idx):
+            for d in segmentation_boxes(np.asarray(seg[f]), e["object_name"]):
+                t = tracks.setdefault(d.category, Track(len(tracks), d.category, [], []))
+                t.frames.append(k)
+                t.boxes.append(d.box)
+        others = [i for i in instructions if i != e["instruction"]]
+        wrong = [str(x) for x in rng.choice(others, 4, replace=False)]
+        pos = int(rng.integers(5))
+        out.append({"episode_id": e["episode_id"], "camera": e["camera"], "frame": np.asarray(rgb[len(rgb) // 2]),
+                    "tracks": list(tracks.values()), "object": next(iter(tracks), None),
+                    "question": Question(e["episode_id"], METAWORLD_QUESTION,
+                                         tuple(wrong[:pos] + [e["instruction"]] + wrong[pos:]), pos, "metaworld"),
+                    "width": int(rgb.shape[2]), "height": int(rgb.shape[1])})
+    return out
+
+
+def metaworld_context(items: Sequence[dict[str, Any]], anonymous: bool) -> Context:
+    """OMT of the segmentation tracks; `anonymous` names the task object "object" (its MuJoCo name is the
+    instruction's noun, e.g. "door" in "open the door")."""
+    tools = {}
+    for it in items:
+        tracks = [Track(t.track_id, "object" if anonymous and t.category != "gripper" else t.category, t.frames,
+                        t.boxes) for t in it["tracks"]]
+        osl, omt = track_modalities(tracks, it["width"], it["height"])
+        tools[it["episode_id"]] = Modalities([t.category for t in tracks], osl, omt)
+    ids = [it["episode_id"] for it in items]
+    return Context({it["episode_id"]: it["frame"] for it in items}, tools, tools,
+                   {v: ids[(k + 1) % len(ids)] for k, v in enumerate(ids)})
+
+
+def score_metaworld(vlm: Any, items: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Just-LLM, SF-VLM and MVU (OMT) on the instruction QA, per camera and weighted by size (Tables 5.4 / 5.10)."""
+    questions = [it["question"] for it in items]
+    named, anon = metaworld_context(items, False), metaworld_context(items, True)
+    rows: dict[str, list[bool]] = {
+        "just_llm": score_row(vlm, ROWS["just_llm"], questions, named),
+        "sf_vlm": score_row(vlm, ROWS["sf_vlm"], questions, named),
+        "omt": score_row(vlm, ROWS["omt"], questions, named),
+        "omt_anonymous": score_row(vlm, ROWS["omt"], questions, anon),
+    }
+    cameras = sorted({it["camera"] for it in items})
+    per_camera = {c: {r: accuracy([ok for ok, it in zip(v, items, strict=True) if it["camera"] == c])
+                      for r, v in rows.items()} for c in cameras}
+    return {"rows": {r: accuracy(v) for r, v in rows.items()}, "per_camera": per_camera, "chance": 0.2,
+            "correct": {r: [int(c) for c in v] for r, v in rows.items()}, "episodes": len(items)}
+
+
+# --- the stage -----------------------------------------------------------------------------------------------------
+
+def _batch_fn(train: Sequence[Question], ctx: Context, batch_size: int):
+    """The fine-tune's batches: one row configuration per step, drawn uniformly (TRAIN_ROWS), then questions."""
+
+    def batch(step: int, g: torch.Generator) -> dict[str, Any]:
+        row = ROWS[TRAIN_ROWS[int(torch.randint(len(TRAIN_ROWS), (1,), generator=g))]]
+        picked = [train[i] for i in torch.randint(len(train), (batch_size,), generator=g).tolist()]
+        inputs = [row_input(row, q, ctx) for q in picked]
+        pixels = None if row.image is None else frames_to_pixels(np.stack([x[0] for x in inputs]))
+        return {"pixels": pixels, "prompts": [x[1] for x in inputs],
+                "answers": [x[2][q.answer_idx] for x, q in zip(inputs, picked, strict=True)]}
+
+    return batch
+
+
+def _loss(model: torch.nn.Module, b: dict[str, Any]) -> dict[str, torch.Tensor]:
+    return {"loss": model(b["pixels"], b["prompts"], b["answers"])}
+
+
+def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_dir: Path, out_dir: Path,
+            model_dir: Path, reports_dir: Path, ckpt_dir: Path, *, device: str = "auto", deterministic: bool = True
+            ) -> dict[str, Any]:
+    """Stage entry point: data/mvu/modalities.parquet, models/mvu/seed<k> and reports/mvu.{json,md}."""
+    start = time.perf_counter()
+    set_deterministic(deterministic)
+    check_replaceable(out_dir, "mvu")
+    check_replaceable(model_dir, "mvu")
+    dev = str(resolve_device(device))
+    timer = Timer()
+    base = load_vlm(Path(locvlm_dir) / cfg.vlm, cfg.max_positions)
+    questions = read_questions(Path(world_dir) / "qa.parquet")
+    world = WorldVideos.load(world_dir, SPLITS)
+    splits = {v["video_id"]: v["split"] for v in read_table(Path(world_dir) / "videos.parquet", "videos").to_pylist()}
+
+    prompt = PAPER_CAPTIONER_PROMPT if base.config.get("kind") == "llava" else CAPTION_QUESTION
+    detector = OwlViTDetector(cfg.tools.owlvit_dir, dev) if cfg.tools.detector == "owlvit" else ColourShapeDetector()
+    tracker = Tracker(cfg.tools.feature_weight, cfg.tools.iou_weight, cfg.tools.max_cost, cfg.tools.max_age)
+    tools, oracle, tool_metrics = world_modalities(world, cfg, Captioner(base, prompt), detector, tracker, timer)
+    t = world.frames.shape[1]
+    ids = list(world.ids)
+    by_split = {s: [v for v in ids if splits[v] == s] for s in SPLITS}
+    other = {v: vs[(k + 1) % len(vs)] for vs in by_split.values() for k, v in enumerate(vs)}  # same split
+    ctx = Context({v: world.frames[i][t // 2] for i, v in enumerate(ids)}, tools, oracle, other)
+
+    train = [q for q in questions if splits.get(q.video_id) == "train"]
+    items = [q for q in questions if splits.get(q.video_id) == cfg.eval_split]
+    abl_idx = [i for i, q in enumerate(items) if q.qtype in cfg.ablation_qtypes]
+    ablation = [items[i] for i in abl_idx]
+    if not train or not ablation:
+        raise ArtifactError(f"{world_dir}/qa.parquet: {len(train)} training questions and {len(ablation)} "
+                            f"{cfg.eval_split} questions of types {cfg.ablation_qtypes}; make world.num_videos larger")
+
+    from pipeline.text import load_encoder
+
+    encoder = load_encoder()
+    per_seed: list[dict[str, list[bool]]] = []
+    training, live = {}, Path(reports_dir) / "train" / "mvu"
+    gen_tokens = 0
+    with atomic_dir(model_dir, "mvu") as models_tmp:
+        for k in range(cfg.seeds):
+            vlm = copy.deepcopy(base)
+            for p in vlm.vision.parameters():
+                p.requires_grad_(False)  # the vision tower stays frozen; the adapter and the LM are tuned
+            s = time.perf_counter()
+            result = fit(Trainee(vlm), _batch_fn(train, ctx, cfg.train.batch_size), _loss, cfg.train, seed=seed + k,
+                         ckpt_dir=Path(ckpt_dir) / f"seed{k}", live_dir=live / f"seed{k}", desc=f"mvu seed {k}",
+                         fingerprint={"mvu": cfg.model_dump(), "train": len(train)}, device=dev)
+            timer.add("fine_tune", s)
+            vlm = result.model.vlm.cpu().eval()
+            training[f"seed{k}"] = {"first_loss": float(np.mean(result.losses[:5])),
+                                    "last_loss": float(np.mean(result.losses[-5:]))}
+            s = time.perf_counter()
+            scored = {r: score_row(vlm, ROWS[r], items if r in MAIN_ROWS else ablation, ctx) for r in ROWS}
+            timer.add("likelihood_selection", s, sum(len(items if r in MAIN_ROWS else ablation) for r in ROWS))
+            s = time.perf_counter()
+            scored["generation"], tokens = generate_and_match(vlm, encoder, ablation, ctx, cfg.max_new_tokens)
+            timer.add("generation", s, len(ablation))
+            gen_tokens += tokens
+            per_seed.append(scored)
+            vlm.save_pretrained(models_tmp / f"seed{k}")
+        base.eval()
+        zero_shot = score_row(base, ROWS["omt"], ablation, ctx)  # the thesis protocol: the untuned model
+        metaworld = None
+        if cfg.metaworld:
+            mw_items = metaworld_items(Path(demos_dir), cfg.metaworld_frames, seed)
+            metaworld = score_metaworld(vlm, mw_items)
+        rows_out = {}
+        for r in [*ROWS, "generation"]:
+            qs = items if r in MAIN_ROWS else ablation
+            rows_out[r] = _row_metrics(per_seed, r, qs)
+        rows_out["zero_shot"] = _row_metrics([{"zero_shot": zero_shot}], "zero_shot", ablation)
+        visual = int(base.visual_tokens(frames_to_pixels(ctx.frames[ids[0]][None])).shape[1])
+        metrics = {
+            "split": cfg.eval_split, "questions": {"all": len(items), "ablation": len(ablation),
+                                                   "train": len(train)},
+            "qtypes": dict(sorted(Counter(q.qtype for q in items).items())),
+            "rows": rows_out, "trivial": trivial_accuracy(train, items),
+            "trivial_ablation": trivial_accuracy(train, ablation),
+            # every row's correctness on the ablation questions (seeds × questions), the claims' pairs
+            "correct": {r: [[int(s[r][i]) for i in abl_idx] if r in MAIN_ROWS else [int(c) for c in s[r]]
+                            for s in per_seed] for r in [*ROWS, "generation"]},
+            "ablation_question_qtypes": [q.qtype for q in ablation],
+            "seeds": cfg.seeds, "tools": tool_metrics, "training": training,
+            "tokens": {r: prompt_tokens(base, ROWS[r], ablation, ctx, visual) for r in ROWS},
+            "forward_passes": {"likelihood_selection": 1.0,
+                               "generation": gen_tokens / max(cfg.seeds * len(ablation), 1)},
+            "metaworld": metaworld, "ablation_qtypes": list(cfg.ablation_qtypes),
+        }
+        metrics["claims"] = mvu_claims(metrics)
+    with atomic_dir(out_dir, "mvu") as tmp:
+        write_modalities(tmp / "modalities.parquet",
+                         [(v, "tools", tools[v]) for v in ids] + [(v, "oracle", oracle[v]) for v in ids])
+    total = time.perf_counter() - start
+    timings = {"seconds": round(total, 2), "tools": {k: round(v, 3) for k, v in timer.seconds.items()},
+               "calls": timer.calls,
+               "questions_per_s": {k: timer.calls[k] / max(timer.seconds[k], 1e-9)
+                                   for k in ("likelihood_selection", "generation") if k in timer.calls}}
+    write_report(reports_dir, "mvu", metrics, mvu_markdown(metrics), timings=timings)
+    main = rows_out["omt"]["accuracy"]
+    print(f"mvu: {len(items)} {cfg.eval_split} questions; SF-VLM {rows_out['sf_vlm']['accuracy']:.3f}, MVU (OMT) "
+          f"{main:.3f}; {total:.1f} s")
+    return metrics
+
+
+def _row_metrics(per_seed: Sequence[dict[str, list[bool]]], row: str, qs: Sequence[Question]) -> dict[str, Any]:
+    """Accuracy over seeds and questions, and per question type."""
+    flat = [c for s in per_seed for c in s[row]]
+    out = accuracy(flat)
+    out["per_seed"] = [float(np.mean(s[row])) for s in per_seed]
+    out["per_qtype"] = {qt: accuracy([c for s in per_seed for c, q in zip(s[row], qs, strict=True) if q.qtype == qt])
+                        for qt in sorted({q.qtype for q in qs})}
+    return out

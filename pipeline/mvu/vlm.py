@@ -1,0 +1,59 @@
+"""The answering V-LLM of every MVU row: the LocVLM model (`models/locvlm/<arm>`, the LLaVA analog; a LLaVA
+checkpoint at paper scale) with Just-LLM's no-image input, its fine-tuning loss and its captioner."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from pipeline.itp.data import to_float
+from pipeline.locvlm.modeling_locvlm import LocVLM
+
+
+def load_vlm(folder: str | Path, max_positions: int) -> LocVLM:
+    """LocVLM.from_pretrained with the LM's context widened to max_positions (RoPE: no new weights; long OMT lists
+    need it). A folder of MVU's own fine-tune (models/mvu/seed<k>) loads the same way."""
+    vlm = LocVLM.from_pretrained(folder)
+    cfg = vlm.lm.config
+    cfg.max_position_embeddings = max(int(getattr(cfg, "max_position_embeddings", 0) or 0), max_positions)
+    return vlm
+
+
+def visual_tokens(vlm: LocVLM, pixels: torch.Tensor | None, batch: int) -> torch.Tensor:
+    """The visual tokens of pixels, or none (B, 0, d) for Just-LLM."""
+    if pixels is None:
+        width = vlm.lm.get_input_embeddings().embedding_dim
+        return torch.zeros(batch, 0, width, device=next(vlm.lm.parameters()).device)
+    return vlm.visual_tokens(pixels)
+
+
+class Trainee(nn.Module):
+    """The fine-tune's module: teacher-forcing loss on the answers' tokens (LocVLM.sequences' labels), with or
+    without the image (a batch is one row configuration, so all or none of it has pixels)."""
+
+    def __init__(self, vlm: LocVLM) -> None:
+        super().__init__()
+        self.vlm = vlm
+
+    def forward(self, pixels: torch.Tensor | None, prompts: Sequence[str], answers: Sequence[str]) -> torch.Tensor:
+        seq = self.vlm.sequences(visual_tokens(self.vlm, pixels, len(prompts)), prompts, answers)
+        return self.vlm.lm(**seq).loss
+
+
+def frames_to_pixels(frames: np.ndarray) -> torch.Tensor:
+    """(B, H, W, 3) uint8 -> (B, 3, H, W) float in [0, 1]."""
+    return to_float(np.asarray(frames))
+
+
+class Captioner:
+    """The V-LLM as the image captioner listing objects (§5.3.1), greedy, one prompt for every frame."""
+
+    def __init__(self, vlm: LocVLM, prompt: str, max_new_tokens: int = 32) -> None:
+        self.vlm, self.prompt, self.max_new_tokens = vlm, prompt, max_new_tokens
+
+    def __call__(self, frames: np.ndarray) -> list[str]:
+        return self.vlm.generate(frames_to_pixels(frames), [self.prompt] * len(frames), self.max_new_tokens)

@@ -1,0 +1,194 @@
+"""Stage mvu: the templates of Tables 5.8 / 5.9 / 5.11 as exact strings, the rows' inputs, bad QA files, and the
+stage end to end on a tiny world and tiny synthetic demos."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import torch
+
+from pipeline.data.world import run_world
+from pipeline.data.world_params import WorldConfig
+from pipeline.errors import ArtifactError
+from pipeline.io import write_table
+from pipeline.mvu.extract import Modalities, track_modalities
+from pipeline.mvu.params import MVUConfig
+from pipeline.mvu.stage import ROWS, Context, Question, read_questions, row_input, run_mvu
+from pipeline.mvu.templates import (
+    listed,
+    ls_prompt,
+    naive_prompt,
+    omt_item,
+    osl_item,
+    parse_object_list,
+    with_modality,
+)
+from pipeline.mvu.tracker import Track
+
+
+def test_modality_items_are_table_5_9s_strings():
+    assert osl_item("stove", (0.5212, 0.6371, 0.59549)) == "stove located at (0.52, 0.64, 0.595)"
+    assert osl_item("dishwasher", (0.5, 0.5, 0.991)) == "dishwasher located at (0.5, 0.5, 0.991)"
+    assert omt_item("stove", [(0.5, 0.5, 0.991), (0.51, 0.69, 0.397)]) == \
+        "stove trajectory: (0.5,0.5,0.991)->(0.51,0.69,0.397)"
+    assert omt_item("dish", [(0.41, 0.75, 0.077)]) == "dish trajectory: (0.41,0.75,0.077)"
+
+
+def test_templates_are_table_5_8_and_5_11_as_written():
+    q = "What is the red circle doing?"
+    assert with_modality(None, ["x"], q) == q
+    assert with_modality("goi", ["person", "oven"], q) == \
+        "Consider following objects in video to answer the question:person, oven. What is the red circle doing?"
+    assert with_modality("osl", ["a located at (0.1, 0.2, 0.3)"], q) == (
+        "Consider following objects with spatial location as (x, y, area) coordinates in video to answer the "
+        "question:a located at (0.1, 0.2, 0.3). What is the red circle doing?")
+    assert with_modality("omt", ["a trajectory: (0.1,0.2,0.3)", "b trajectory: (0.4,0.5,0.6)"], q) == (
+        "Consider following objects moving along (x, y, area) trajectories in video to answer the question:"
+        "a trajectory: (0.1,0.2,0.3), b trajectory: (0.4,0.5,0.6). What is the red circle doing?")
+    assert listed(["grow", "stay"]) == ["Response 0:grow", "Response 1:stay"]
+    assert ls_prompt("Q?", ["a", "b", "c", "d", "e"]) == (
+        "Considering given frames of a long video, select the most suitable response to the following question "
+        "from the five options provided. Question: Q? Response 0:a Response 1:b Response 2:c Response 3:d "
+        "Response 4:e The correct response best answering the question about the given video is")
+    assert naive_prompt("Q?", 5) == (
+        "Considering given frames of a long video, select the most suitable response to the following question "
+        "from the five options provided. Question: Q? The correct response best answering the question about the "
+        "given video is")
+
+
+def test_captioner_answers_parse_into_object_names():
+    assert parse_object_list("a red circle, a blue star and an orange cross.") == \
+        ["red circle", "blue star", "orange cross"]
+    assert parse_object_list("red circle, red circle, sink") == ["red circle", "sink"]
+    assert parse_object_list("an empty scene.") == []
+
+
+def test_osl_is_the_mean_and_omt_the_sequence_of_a_tracks_locations():
+    t = Track(0, "red circle", [0, 1], [(0, 0, 10, 10), (10, 0, 20, 10)])
+    osl, omt = track_modalities([t], 20, 10)
+    assert osl == ["red circle located at (0.5, 0.5, 0.5)"]
+    assert omt == ["red circle trajectory: (0.25,0.5,0.5)->(0.75,0.5,0.5)"]
+
+
+def _context() -> Context:
+    frame = np.zeros((8, 8, 3), np.uint8)
+    a = Modalities(["red circle"], ["red circle located at (0.1, 0.2, 0.3)"], ["red circle trajectory: (0.1,0.2,0.3)"])
+    b = Modalities(["blue star"], ["blue star located at (0.5, 0.5, 0.5)"], ["blue star trajectory: (0.5,0.5,0.5)"])
+    return Context({"a": frame, "b": frame + 1}, {"a": a, "b": b}, {"a": b, "b": a}, {"a": "b", "b": "a"})
+
+
+def test_each_row_reads_its_own_inputs():
+    ctx, q = _context(), Question("a", "What is the red circle doing?", ("grow", "stay"), 1, "motion")
+    frame, prompt, cands = row_input(ROWS["just_llm"], q, ctx)
+    assert frame is None and "Consider following" not in prompt and cands == ["Response 0:grow", "Response 1:stay"]
+    frame, prompt, _ = row_input(ROWS["omt"], q, ctx)
+    assert frame.max() == 0 and "red circle trajectory: (0.1,0.2,0.3). What is" in prompt
+    assert "blue star trajectory" in row_input(ROWS["omt_other_video"], q, ctx)[1]
+    assert "blue star located" in row_input(ROWS["oracle_osl"], q, ctx)[1]  # the oracle source of this context
+    frame, prompt, _ = row_input(ROWS["frame_other_video"], q, ctx)
+    assert frame.max() == 1 and "red circle trajectory" in prompt
+    _, prompt, cands = row_input(ROWS["ls_naive"], q, ctx)
+    assert cands == ["grow", "stay"] and "Response 0" not in prompt
+
+
+@pytest.mark.parametrize("answer_idx, why", [(None, "answer_idx None"), (7, "answer_idx 7")])
+def test_a_qa_file_with_a_missing_or_out_of_range_answer_is_refused_with_one_line(tmp_path, answer_idx, why):
+    rows = [{"video_id": "v0", "question": "What?", "candidates": ["a", "b"], "answer_idx": answer_idx,
+             "qtype": "motion"}]
+    write_table(tmp_path / "qa.parquet", rows, "qa")
+    with pytest.raises(ArtifactError, match=why) as err:
+        read_questions(tmp_path / "qa.parquet")
+    assert "\n" not in str(err.value) and "qa.parquet" in str(err.value)
+
+
+def _demos(root, tasks=("open the door", "close the door", "press the button", "turn the faucet", "pick the nut",
+                        "slide the plate")):
+    """Synthetic demos in the demos stage's layout: episodes.parquet and rgb / seg arrays (object 1, gripper 2)."""
+    rows = []
+    for i, instruction in enumerate(tasks):
+        eid = f"task{i}-v3__corner__0000"
+        folder = root / "episodes" / eid
+        folder.mkdir(parents=True)
+        seg = np.zeros((6, 32, 32), np.uint8)
+        for t in range(6):
+            seg[t, 4:10, 2 + 3 * t:8 + 3 * t] = 1
+            seg[t, 20:26, 20:26] = 2
+        np.save(folder / "rgb.npy", np.full((6, 32, 32, 3), 40 * i, np.uint8))
+        np.save(folder / "seg.npy", seg)
+        rows.append({"episode_id": eid, "task": f"task{i}-v3", "camera": "corner", "seed": 0, "split": "train",
+                     "num_steps": 6, "success": True, "first_success_step": 5, "height": 32, "width": 32,
+                     "instruction": instruction, "object_name": "door_link"})
+    write_table(root / "episodes.parquet", rows, "episodes")
+    return root
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    from locvlm_tiny import tiny_model
+
+    root = tmp_path_factory.mktemp("mvu")
+    run_world(WorldConfig(num_videos=10, num_frames=6, val_fraction=0.1, test_fraction=0.3), 0, root / "world",
+              root / "reports")
+    tiny_model().save_pretrained(root / "locvlm" / "baseline")
+    cfg = MVUConfig.model_validate({
+        "tools": {"caption_frames": 2, "detect_frames": 3}, "max_positions": 2048, "max_new_tokens": 4,
+        "metaworld_frames": 3, "seeds": 2,
+        "train": {"steps": 4, "batch_size": 2, "lr": 1e-3, "schedule": "constant", "checkpoint_every": 4,
+                  "log_every": 2}})
+    m = run_mvu(cfg, 0, root / "world", _demos(root / "demos"), root / "locvlm", root / "data", root / "models",
+                root / "reports", root / "ckpt", device="cpu")
+    return root, cfg, m
+
+
+def test_the_stage_scores_every_row_with_one_model_and_writes_its_outputs(tiny):
+    root, cfg, m = tiny
+    n, n_abl = m["questions"]["all"], m["questions"]["ablation"]
+    assert n > 0 and 0 < n_abl <= n and m["split"] == "test"
+    for r in ("just_llm", "sf_vlm", "goi", "osl", "omt"):
+        assert m["rows"][r]["n"] == n * cfg.seeds and 0 <= m["rows"][r]["accuracy"] <= 1
+    for r in ("ls_naive", "omt_other_video", "frame_other_video", "oracle_osl", "oracle_omt", "generation"):
+        assert m["rows"][r]["n"] == n_abl * cfg.seeds
+    assert len(m["rows"]["omt"]["per_seed"]) == cfg.seeds and m["rows"]["zero_shot"]["n"] == n_abl
+    assert all(np.asarray(v).shape == (cfg.seeds, n_abl) for v in m["correct"].values())
+    assert m["tokens"]["oracle_omt"] > m["tokens"]["sf_vlm"] > m["tokens"]["just_llm"]  # OMT lists cost tokens
+    assert {c["id"] for c in m["claims"]} == {"mvu_omt_motion", "mvu_ls_vs_generation",
+                                              "mvu_just_llm_metaworld_chance"}
+    assert m["metaworld"]["episodes"] == 6 and m["metaworld"]["rows"]["omt"]["n"] == 6
+    assert 0 <= m["tools"]["tracker"]["idf1"] <= 1 and set(m["tools"]["goi"]) == {"captioner", "detector"}
+    table = pq.read_table(root / "data" / "modalities.parquet").to_pylist()
+    assert {r["source"] for r in table} == {"tools", "oracle"} and len(table) == 2 * 10
+    oracle = [r for r in table if r["source"] == "oracle"][0]
+    assert all(s.count("->") == 2 for s in oracle["omt"] if "->" in s)  # 3 detect frames, one point each
+    assert (root / "models" / "seed0" / "locvlm.json").is_file() and (root / "models" / "seed1").is_dir()
+    report = json.loads((root / "reports" / "mvu.json").read_text())
+    assert report["claims"] == m["claims"]
+    md = (root / "reports" / "mvu.md").read_text()
+    assert "thesis ES-S %" in md and "MetaWorld instruction QA" in md
+    timings = json.loads((root / "reports" / "timings" / "mvu.json").read_text())
+    assert {"captioner", "detector", "tracker", "fine_tune", "likelihood_selection", "generation"} <= \
+        set(timings["tools"])
+
+
+def test_metaworld_questions_hold_the_episodes_instruction_among_four_others(tiny):
+    from pipeline.mvu.stage import metaworld_items
+
+    root, _, _ = tiny
+    items = metaworld_items(root / "demos", 3, 0)
+    for it in items:
+        q = it["question"]
+        assert len(set(q.candidates)) == 5 and q.candidates[q.answer_idx] in q.candidates
+        assert [t.category for t in it["tracks"]] == ["door", "gripper"] and len(it["tracks"][0].frames) == 3
+
+
+def test_the_fine_tuned_model_reloads_and_scores_like_the_stage(tiny):
+    from pipeline.mvu.likelihood import likelihood_select_vlm
+    from pipeline.mvu.vlm import load_vlm
+
+    root, cfg, _ = tiny
+    vlm = load_vlm(root / "models" / "seed0", cfg.max_positions)
+    choice, scores = likelihood_select_vlm(vlm, torch.rand(1, 3, 32, 32), ls_prompt("Q?", ["a", "b"]),
+                                           listed(["a", "b"]))
+    assert choice in (0, 1) and len(scores) == 2 and all(np.isfinite(scores))
