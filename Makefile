@@ -61,6 +61,7 @@ bench: setup
 	$(PY) bench/flow.py
 	$(PY) bench/langtomo.py
 	$(PY) bench/locvlm.py
+	$(PY) bench/mvu.py
 
 # every model of the pipeline trained and evaluated a few steps on `DEVICE` (auto: CUDA when present)
 device-smoke: setup

@@ -71,6 +71,34 @@ def claims(
     typer.echo("up to date" if check else "wrote " + (", ".join(map(str, files)) or "nothing (up to date)"))
 
 
+@app.command("ask")
+@clean_errors
+def ask(
+    video: Annotated[Path, typer.Argument(help="any video file OpenCV decodes")],
+    question: Annotated[str, typer.Option("--question", help="the question")] = "",
+    option: Annotated[list[str] | None, typer.Option("--option", help="a candidate answer (two or more)")] = None,
+    row: Annotated[str, typer.Option(help="the MVU variant: just_llm, sf_vlm, goi, osl, omt, ls_naive")] = "omt",
+    model: Annotated[Path, typer.Option(help="the answering V-LLM (stage mvu)")] = Path("models/mvu/seed0"),
+    captioner: Annotated[Path | None, typer.Option(help="the captioner (default models/locvlm/<mvu.vlm>)")] = None,
+    params: Annotated[Path, typer.Option("--params", help="params file (its mvu section: the tools)")] = Path(
+        "params.yaml"),
+) -> None:
+    """MVU's answer to a multiple-choice question about a video: the chosen option, every option's score and the
+    modality text it used (thesis chapter 5, likelihood selection)."""
+    from pipeline.config import load_params
+    from pipeline.mvu.ask import ask as run
+    from pipeline.mvu.params import MVUParams
+
+    cfg = load_params(params, MVUParams).mvu
+    out = run(video, question, option or [], cfg, row=row, model=model, captioner=captioner)
+    typer.echo(f"answer: {out['option']} (option {out['choice']})")
+    typer.echo("scores (mean cross-entropy of each option, lower is likelier):")
+    for k, (o, s) in enumerate(zip(option or [], out["scores"], strict=True)):
+        typer.echo(f"  {k}  {s:.4f}  {o}")
+    typer.echo(f"row {row}: GOI {out['goi']}; OSL {out['osl']}; OMT {out['omt']}")
+    typer.echo(f"prompt: {out['prompt']}")
+
+
 @app.command("concept-vocab")
 @clean_errors
 def concept_vocab(

@@ -4,6 +4,7 @@ stage end to end on a tiny world and tiny synthetic demos."""
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -192,3 +193,39 @@ def test_the_fine_tuned_model_reloads_and_scores_like_the_stage(tiny):
     choice, scores = likelihood_select_vlm(vlm, torch.rand(1, 3, 32, 32), ls_prompt("Q?", ["a", "b"]),
                                            listed(["a", "b"]))
     assert choice in (0, 1) and len(scores) == 2 and all(np.isfinite(scores))
+
+
+def _video(path, frames=8, size=64):
+    import cv2
+
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 8, (size, size))
+    for t in range(frames):
+        img = np.full((size, size, 3), 90, np.uint8)
+        img[20:36, 4 + 4 * t:20 + 4 * t] = (40, 40, 220)  # BGR: a red square moving right
+        writer.write(img)
+    writer.release()
+    return path
+
+
+def test_ask_answers_a_video_file_with_every_options_score(tiny, tmp_path):
+    from typer.testing import CliRunner
+
+    from pipeline.cli import app
+
+    root, cfg, _ = tiny
+    params = tmp_path / "params.yaml"
+    params.write_text(json.dumps({"mvu": cfg.model_dump()}))
+    args = [str(_video(tmp_path / "clip.mp4")), "--question", "What is the red square doing?", "--option", "grow",
+            "--option", "move right", "--option", "stay", "--model", str(root / "models" / "seed0"), "--captioner",
+            str(root / "locvlm" / "baseline"), "--params", str(params)]
+    result = CliRunner().invoke(app, ["ask", *args])
+    assert result.exit_code == 0, result.output
+    out = result.stdout.replace("\r", "\n")  # transformers' progress bars share the stream
+    answer = re.findall(r"answer: (.+) \(option (\d)\)", out)
+    assert len(answer) == 1 and answer[0][0] == ["grow", "move right", "stay"][int(answer[0][1])], out
+    assert len(re.findall(r"^  [012]  \d+\.\d{4}  ", out, re.M)) == 3, out
+    assert "row omt: GOI" in out and "prompt: Considering given frames" in out
+    for bad, why in ((["missing.mp4", *args[1:]], "missing.mp4"), ([*args[:-12], *args[-8:]], "option"),
+                     ([args[0], "--question", " ", *args[3:]], "question is empty")):
+        out = CliRunner().invoke(app, ["ask", *bad])
+        assert out.exit_code == 2 and why in out.output and out.output.count("error:") == 1, out.output
