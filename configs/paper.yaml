@@ -111,3 +111,11 @@ eval_metaworld:
   cameras: [corner, corner2, corner3]
   seeds: 25
   workers: 8
+
+mvu:                                    # MVU (§5.6.2): LLaVA-1.5-13B answers every row untrained, OWL-ViT on 16 frames
+  pretrained: models/pretrained/llava-1.5-13b-hf
+  finetune: false
+  tools: {detector: owlvit, owlvit_dir: models/pretrained/owlvit-base-patch32, caption_frames: 8, detect_frames: 16}
+  max_positions: 4096
+  ablation_qtypes: [motion, static, spatial, presence]
+  metaworld_frames: 16

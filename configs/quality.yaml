@@ -45,6 +45,18 @@ lss:
   rows: [lss, no_udp, lss_scale_1, no_udp_scale_1]
   seed_rows: [lss, no_udp]
 
+# MVU group (`make quality STAGES="world boxes locvlm mvu"`; not yet run: it needs the quality LocVLM baseline arm,
+# ~96 min, results/quality/timings/locvlm.json, whose model is not kept in git): the fine-tune 12× longer at twice
+# the batch, 3 seeds for the claims' paired intervals, OSL / OMT on the thesis's 16 frames, every question type in the
+# ablations (GOI should move static / presence, OSL spatial, OMT motion), MVU's MetaWorld QA on 16 frames (Table 5.4)
+mvu:
+  tools: {detect_frames: 16}
+  frame_counts: [4, 8]
+  train: {steps: 2000, batch_size: 16, warmup_steps: 200, checkpoint_every: 500}
+  seeds: 3
+  ablation_qtypes: [motion, static, spatial, presence]
+  metaworld_frames: 16
+
 # LangToMo group (`make quality STAGES="demos langtomo eval_metaworld"`; flow keeps its fixture tier: the demo flows
 # are the simulator's exact flow, flow.demos.estimator: exact). Action-free videos are plentiful (every training
 # seed, all three cameras, 12 other tasks for pre-training) while labelled demos are scarce: LTM-S and BC-Scratch

@@ -17,7 +17,7 @@ from pipeline.errors import ArtifactError
 from pipeline.io import write_table
 from pipeline.mvu.extract import Modalities, track_modalities
 from pipeline.mvu.params import MVUConfig
-from pipeline.mvu.stage import ROWS, Context, Question, read_questions, row_input, run_mvu
+from pipeline.mvu.stage import ROWS, Context, Question, Row, read_questions, row_input, run_mvu
 from pipeline.mvu.templates import (
     listed,
     ls_prompt,
@@ -83,16 +83,26 @@ def _context() -> Context:
 
 def test_each_row_reads_its_own_inputs():
     ctx, q = _context(), Question("a", "What is the red circle doing?", ("grow", "stay"), 1, "motion")
-    frame, prompt, cands = row_input(ROWS["just_llm"], q, ctx)
+    frame, prompt, cands, answer = row_input(ROWS["just_llm"], q, ctx)
     assert frame is None and "Consider following" not in prompt and cands == ["Response 0:grow", "Response 1:stay"]
-    frame, prompt, _ = row_input(ROWS["omt"], q, ctx)
+    assert answer == 1
+    frame, prompt, _, _ = row_input(ROWS["omt"], q, ctx)
     assert frame.max() == 0 and "red circle trajectory: (0.1,0.2,0.3). What is" in prompt
     assert "blue star trajectory" in row_input(ROWS["omt_other_video"], q, ctx)[1]
     assert "blue star located" in row_input(ROWS["oracle_osl"], q, ctx)[1]  # the oracle source of this context
-    frame, prompt, _ = row_input(ROWS["frame_other_video"], q, ctx)
+    frame, prompt, _, _ = row_input(ROWS["frame_other_video"], q, ctx)
     assert frame.max() == 1 and "red circle trajectory" in prompt
-    _, prompt, cands = row_input(ROWS["ls_naive"], q, ctx)
+    _, prompt, cands, _ = row_input(ROWS["ls_naive"], q, ctx)
     assert cands == ["grow", "stay"] and "Response 0" not in prompt
+    _, prompt, cands, answer = row_input(ROWS["nway_omt"], q, ctx)  # every motion label, the generic question
+    assert len(cands) == 11 and cands[answer] == "Response 7:stay" and "What happens in the video?" in prompt
+    ctx.videos = {"a": np.arange(6)[:, None, None, None] * np.ones((6, 8, 8, 3), np.uint8)}
+    ctx.captions = {"a": {f: f"a red circle in frame {f}." for f in range(6)}}
+    _, prompt, _, _ = row_input(Row(modality="frames", frames=3), q, ctx)
+    assert "descriptions of video frames to answer the question:Frame 0: a red circle in frame 0, Frame 1: a red " \
+           "circle in frame 2, Frame 2: a red circle in frame 5. What is" in prompt
+    frames, _, _, _ = row_input(Row(image="video", frames=3), q, ctx)
+    assert frames.shape == (3, 8, 8, 3) and list(frames[:, 0, 0, 0]) == [0, 2, 5]
 
 
 @pytest.mark.parametrize("answer_idx, why", [(None, "answer_idx None"), (7, "answer_idx 7")])
@@ -150,11 +160,16 @@ def test_the_stage_scores_every_row_with_one_model_and_writes_its_outputs(tiny):
     assert n > 0 and 0 < n_abl <= n and m["split"] == "test"
     for r in ("just_llm", "sf_vlm", "goi", "osl", "omt"):
         assert m["rows"][r]["n"] == n * cfg.seeds and 0 <= m["rows"][r]["accuracy"] <= 1
-    for r in ("ls_naive", "omt_other_video", "frame_other_video", "oracle_osl", "oracle_omt", "generation"):
-        assert m["rows"][r]["n"] == n_abl * cfg.seeds
-    assert len(m["rows"]["omt"]["per_seed"]) == cfg.seeds and m["rows"]["zero_shot"]["n"] == n_abl
+    for r in ("ls_naive", "omt_other_video", "frame_other_video", "oracle_osl", "oracle_omt", "generation",
+              "omt_4f", "omt_16f", "llovi_8", "llovi_16"):
+        assert m["rows"][r]["n"] == n_abl * cfg.seeds, r
+    for r in ("zero_shot", "multi_frame_1", "multi_frame_8", "multi_frame_16"):  # the untuned model, scored once
+        assert m["rows"][r]["n"] == n_abl, r
+    assert m["rows"]["nway_omt"]["n"] == cfg.seeds * sum(q == "motion" for q in m["ablation_question_qtypes"])
+    assert len(m["rows"]["omt"]["per_seed"]) == cfg.seeds
     assert all(np.asarray(v).shape == (cfg.seeds, n_abl) for v in m["correct"].values())
     assert m["tokens"]["oracle_omt"] > m["tokens"]["sf_vlm"] > m["tokens"]["just_llm"]  # OMT lists cost tokens
+    assert m["tokens"]["multi_frame_16"] > m["tokens"]["multi_frame_1"]
     assert {c["id"] for c in m["claims"]} == {"mvu_omt_motion", "mvu_ls_vs_generation",
                                               "mvu_just_llm_metaworld_chance"}
     assert m["metaworld"]["episodes"] == 6 and m["metaworld"]["rows"]["omt"]["n"] == 6
@@ -229,3 +244,13 @@ def test_ask_answers_a_video_file_with_every_options_score(tiny, tmp_path):
                      ([args[0], "--question", " ", *args[3:]], "question is empty")):
         out = CliRunner().invoke(app, ["ask", *bad])
         assert out.exit_code == 2 and why in out.output and out.output.count("error:") == 1, out.output
+
+
+def test_without_the_fine_tune_every_row_is_the_untuned_model(tiny, tmp_path):
+    root, cfg, m = tiny
+    plain = cfg.model_copy(update={"finetune": False, "metaworld": False})
+    out = run_mvu(plain, 0, root / "world", root / "demos", root / "locvlm", tmp_path / "data", tmp_path / "models",
+                  tmp_path / "reports", tmp_path / "ckpt", device="cpu")
+    assert out["seeds"] == 1 and out["training"] == {} and not list((tmp_path / "models").glob("seed*"))
+    assert out["correct"]["omt"] == out["correct"]["zero_shot"]  # the same model given the same inputs
+    assert "untrained, as the thesis" in (tmp_path / "reports" / "mvu.md").read_text()

@@ -22,7 +22,9 @@ from pipeline.mvu.templates import PAPER_CAPTIONER_PROMPT
 from pipeline.mvu.tracker import Tracker
 from pipeline.mvu.vlm import Captioner, frames_to_pixels, load_vlm
 
-ASK_ROWS = tuple(k for k, r in ROWS.items() if r.source == "tools" and r.image != "other")  # no ground truth needed
+# the rows a bare video can feed: no ground truth, no other video, the given options, the fine-tuned model
+ASK_ROWS = tuple(k for k, r in ROWS.items() if r.source == "tools" and r.image != "other" and r.form != "nway"
+                 and not r.base)
 
 
 def ask(video: Path, question: str, options: Sequence[str], cfg: MVUConfig, *, row: str = "omt",
@@ -48,7 +50,7 @@ def ask(video: Path, question: str, options: Sequence[str], cfg: MVUConfig, *, r
     tracker = Tracker(cfg.tools.feature_weight, cfg.tools.iou_weight, cfg.tools.max_cost, cfg.tools.max_age)
     mods = tool_modalities(clip, names, detector, tracker, cfg.tools.detect_frames, Timer())
     ctx = Context({"video": clip[len(clip) // 2]}, {"video": mods}, {"video": mods}, {"video": "video"})
-    frame, text, scored = row_input(ROWS[row], Question("video", question, tuple(options), 0, "ask"), ctx)
+    frame, text, scored, _ = row_input(ROWS[row], Question("video", question, tuple(options), 0, "ask"), ctx)
     pixels = None if frame is None else frames_to_pixels(frame[None])
     scores = likelihood_scores_vlm(vlm.eval(), pixels, [text], [scored])[0]
     choice = int(np.argmin(scores))

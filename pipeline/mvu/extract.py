@@ -46,13 +46,18 @@ class Modalities:
     tracks: tuple[Track, ...] = ()
 
 
-def caption_objects(generate: Callable[[np.ndarray], list[str]], frames: np.ndarray, batch: int = 32
-                    ) -> list[list[str]]:
-    """The captioner on each frame (K, H, W, 3) once: its object names per frame."""
+def caption_texts(generate: Callable[[np.ndarray], list[str]], frames: np.ndarray, batch: int = 32) -> list[str]:
+    """The captioner's answer on each frame (K, H, W, 3), each frame once."""
     texts: list[str] = []
     for i in range(0, len(frames), batch):
         texts += generate(frames[i:i + batch])
-    return [parse_object_list(t) for t in texts]
+    return texts
+
+
+def caption_objects(generate: Callable[[np.ndarray], list[str]], frames: np.ndarray, batch: int = 32
+                    ) -> list[list[str]]:
+    """The captioner on each frame once: its object names per frame."""
+    return [parse_object_list(t) for t in caption_texts(generate, frames, batch)]
 
 
 def colour_feature(frame: np.ndarray, box: tuple[float, float, float, float], min_saturation: float = 45.0

@@ -34,6 +34,10 @@ class MVUConfig(Section):
 
     vlm: str = Field("baseline", description="models/locvlm/<arm> answering every row (baseline: the LLaVA "
                      "analog)")
+    pretrained: str | None = Field(None, description="paper scale: a local LLaVA-1.5 folder answering every row "
+                                   "instead of models/locvlm/<vlm> (§5.6.2: LLaVA-1.5-13B)")
+    finetune: bool = Field(True, description="fine-tune the V-LLM once on world QA (the fixture / quality "
+                           "deviation); false: every row is the untuned model, as the thesis (paper preset)")
     tools: ToolsConfig = ToolsConfig()
     max_positions: int = Field(1024, ge=64, description="the LM's context after the fine-tune (RoPE positions "
                                "need no new weights; OMT lists are long)")
@@ -44,6 +48,12 @@ class MVUConfig(Section):
     ablation_qtypes: list[str] = Field(["motion"], description="question types the control / ablation rows run "
                                        "on (every qtype for the main rows)")
     max_new_tokens: int = Field(12, ge=1, description="generation-and-match: tokens generated per answer")
+    frame_counts: list[int] = Field([4, 16], description="OMT rows at these detector / tracker frame counts "
+                                    "besides tools.detect_frames (Table 5.16), on the ablation questions")
+    llovi_frames: list[int] = Field([8, 16], description="LLoVi-style rows: the captioner's descriptions of this "
+                                    "many uniform frames replace the modality list (Table 5.7)")
+    multi_frame: list[int] = Field([1, 8, 16], description="the untuned V-LLM on this many frames pooled (§4.5.4), "
+                                   "no modality list (Table 5.18)")
     metaworld: bool = Field(True, description="also the MetaWorld instruction QA (Tables 5.4 / 5.10) on data/demos")
     metaworld_frames: int = Field(8, ge=1, description="MetaWorld QA: frames per episode (§5.6.4: 8; MVU 16)")
 

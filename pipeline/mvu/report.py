@@ -20,7 +20,18 @@ LABELS = {
     "omt_other_video": "control: OMT of another video", "frame_other_video": "control: another video's frame",
     "oracle_osl": "oracle OSL (the world's exact boxes)", "oracle_omt": "oracle OMT (the world's exact boxes)",
     "generation": "MVU, generation-and-match (MiniLM)", "zero_shot": "thesis protocol, zero-shot (untuned model)",
+    "nway_sf_vlm": "N-way, SF-VLM (11 motion labels)", "nway_omt": "N-way, +OMT (11 motion labels)",
 }
+
+
+def label(row: str) -> str:
+    """A row's name in the tables, the parametrised rows included."""
+    if row in LABELS:
+        return LABELS[row]
+    kind, n = row.rsplit("_", 1)
+    n = n.removesuffix("f")
+    return {"omt": f"+OMT on {n} frames", "llovi": f"LLoVi-style descriptions of {n} frames",
+            "multi_frame": f"multi-frame V-LLM, {n} frames pooled, untuned"}[kind]
 EQUIVALENCE_MARGIN = 0.10  # ours: "near chance" = Just-LLM's accuracy within 10 points of 1/5
 
 
@@ -93,7 +104,7 @@ def _row_table(m: dict[str, Any], names: list[str], qtypes: list[str]) -> str:
     rows = []
     for r in names:
         v = m["rows"][r]
-        rows.append([LABELS[r], THESIS.get(r, "—"), _pct(v["accuracy"]), _ci(v), v["n"],
+        rows.append([label(r), THESIS.get(r, "—"), _pct(v["accuracy"]), _ci(v), v["n"],
                      *[_pct(v["per_qtype"].get(q, {}).get("accuracy")) for q in qtypes]])
     return markdown_table(["row", "thesis ES-S %", "ours %", "95 % interval", "n", *qtypes], rows)
 
@@ -104,12 +115,14 @@ def mvu_markdown(m: dict[str, Any]) -> str:
     counts = ", ".join(f"{k} {v}" for k, v in m["qtypes"].items())
     md = ["# Stage mvu: object-centric modalities as text, likelihood selection (thesis chapter 5)\n",
           f"World QA, {m['split']} split: {m['questions']['all']} questions ({counts}); the controls and ablations "
-          f"on the {', '.join(m['ablation_qtypes'])} questions ({m['questions']['ablation']}). Every row is the same "
-          f"V-LLM, fine-tuned once ({m['seeds']} seed(s)) on {m['questions']['train']} training "
-          "questions with inputs drawn uniformly over the row configurations — a deviation: the thesis injects the "
-          "modalities into a pretrained VLM with no training (§5.4), and no pretrained VLM exists at this tier. The "
-          "thesis column is EgoSchema-S (natural videos), beside ours on the shapes world: read them side by side, "
-          "not as the same benchmark.\n",
+          f"on the {', '.join(m['ablation_qtypes'])} questions ({m['questions']['ablation']}). " + (
+              f"Every row is the same V-LLM, fine-tuned once ({m['seeds']} seed(s)) on {m['questions']['train']} "
+              "training questions with inputs drawn uniformly over the row configurations — a deviation: the thesis "
+              "injects the modalities into a pretrained VLM with no training (§5.4), and no pretrained VLM exists at "
+              "this tier." if m.get("finetune", True) else
+              "Every row is the same pretrained V-LLM, untrained, as the thesis (§5.4).") +
+          " The thesis column is EgoSchema-S (natural videos), beside ours on the shapes world: read them side by "
+          "side, not as the same benchmark.\n",
           f"Trivial predictors, all questions: chance {_pct(t['chance'])} %, majority answer "
           f"{_pct(t['majority_answer'])} %, best constant position {_pct(t['best_position'])} %; on the "
           f"ablation questions {_pct(ta['chance'])} / {_pct(ta['majority_answer'])} / {_pct(ta['best_position'])} %.\n",
@@ -122,9 +135,24 @@ def mvu_markdown(m: dict[str, Any]) -> str:
           f"\nForward passes a question: likelihood selection 1 (the M candidates batched), generation "
           f"{m['forward_passes']['generation']:.1f} (one a generated token); wall times and questions / s in "
           "reports/timings/mvu.json.\n"]
+    rows = m["rows"]
+    frames = [f"omt_{n}f" for n in m["frame_counts"]["others"]]
+    counts = sorted([(m["frame_counts"]["omt"], "omt"), *[(int(r[4:-1]), r) for r in frames]])
+    llovi = sorted((r for r in rows if r.startswith("llovi_")), key=lambda r: int(r.split("_")[1]))
+    multi = sorted((r for r in rows if r.startswith("multi_frame_")), key=lambda r: int(r.split("_")[2]))
+    md += ["\n## Frame counts (Table 5.16; thesis MVU 60.3 / 60.4 / 60.4 / 61.2 % at 16 / 32 / 64 / 128 frames)\n",
+           markdown_table(["frames", "+OMT %", "95 % interval", "n"],
+                          [[n, _pct(rows[r]["accuracy"]), _ci(rows[r]), rows[r]["n"]] for n, r in counts]),
+           "\n## LLoVi-style frame descriptions in place of the modality list (Table 5.7; thesis 55.8 / 56.2 % at "
+           "8 / 16 frames against MVU's 60.3)\n",
+           _row_table(m, ["omt", *llovi], m["ablation_qtypes"]),
+           "\n## N-way: every motion label a candidate, a generic question (Table 5.15; chance 1/11)\n",
+           _row_table(m, ["nway_sf_vlm", "nway_omt"], ["motion"]),
+           "\n## The multi-frame V-LLM, untuned (Table 5.18; thesis LLaVA 55.8 / 53.4 / 46.2 % at 1 / 8 / 16 frames)\n",
+           _row_table(m, multi, m["ablation_qtypes"])]
     tok = m["tokens"]
     md += ["\n## Context length (Table 5.17; thesis: LLoVi 1940, MVU 1124 tokens on ES-F)\n",
-           markdown_table(["row", "mean tokens (text + visual)"], [[LABELS[r], f"{tok[r]:.0f}"] for r in tok])]
+           markdown_table(["row", "mean tokens (text + visual)"], [[label(r), f"{tok[r]:.0f}"] for r in tok])]
     tools = m["tools"]
     goi = tools["goi"]
     tr = tools["tracker"]

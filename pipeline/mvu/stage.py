@@ -10,7 +10,7 @@ import copy
 import time
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -20,14 +20,16 @@ import torch
 from pipeline.boxes.detect import ColourShapeDetector, OwlViTDetector, segmentation_boxes
 from pipeline.boxes.stage import uniform_frames
 from pipeline.data.world import SPLITS
+from pipeline.data.world_qa import MOTIONS
 from pipeline.errors import ArtifactError
 from pipeline.io import atomic_dir, check_replaceable, load_npy, read_table
 from pipeline.itp.data import WorldVideos
 from pipeline.locvlm.data import CAPTION_QUESTION
+from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.mvu.extract import (
     Modalities,
     Timer,
-    caption_objects,
+    caption_texts,
     oracle_modalities,
     tool_modalities,
     track_modalities,
@@ -36,9 +38,18 @@ from pipeline.mvu.extract import (
 from pipeline.mvu.likelihood import likelihood_scores_vlm
 from pipeline.mvu.params import MVUConfig
 from pipeline.mvu.report import mvu_claims, mvu_markdown
-from pipeline.mvu.templates import PAPER_CAPTIONER_PROMPT, listed, ls_prompt, naive_prompt, with_modality
+from pipeline.mvu.templates import (
+    NWAY_QUESTION,
+    PAPER_CAPTIONER_PROMPT,
+    frame_item,
+    listed,
+    ls_prompt,
+    naive_prompt,
+    parse_object_list,
+    with_modality,
+)
 from pipeline.mvu.tracker import Track, Tracker, idf1_many
-from pipeline.mvu.vlm import Captioner, Trainee, frames_to_pixels, load_vlm
+from pipeline.mvu.vlm import Captioner, Trainee, frames_to_pixels, load_vlm, widen
 from pipeline.report import write_report
 from pipeline.report.claims import interval95
 from pipeline.train import fit
@@ -51,25 +62,42 @@ METAWORLD_QUESTION = ("Taking into account all the actions performed by the robo
 
 @dataclass(frozen=True)
 class Row:
-    """One row's inputs to the same model: which frame, which modality list from where, which prompt form."""
+    """One row's inputs to the same model: which frames, which modality list from where, which prompt form."""
 
-    image: str | None = "centre"   # None: Just-LLM; centre: the video's centre frame; other: another video's
-    modality: str | None = None    # goi | osl | omt (eq 5.1: each replaces the previous list, §5.3.3)
-    source: str = "tools"          # tools | oracle (the world's exact boxes) | other (another video's tools)
-    form: str = "ls"               # ls: Table 5.11, candidates listed; naive: LS-Naive (Table 5.12)
+    image: str | None = "centre"   # None: Just-LLM; centre: the video's centre frame; other: another video's;
+    #                                video: `frames` uniform frames pooled (§4.5.4, the multi-frame VLM)
+    modality: str | None = None    # goi | osl | omt (eq 5.1: each replaces the previous list, §5.3.3) | frames
+    source: str = "tools"          # tools | oracle (the world's exact boxes) | other (another video's tools) |
+    #                                f<n> (the tools on n frames, Table 5.16)
+    form: str = "ls"               # ls: Table 5.11, candidates listed; naive: LS-Naive (Table 5.12); nway: every
+    #                                motion label a candidate under a generic question (§5.2.1, Table 5.15)
+    frames: int = 0                # frames of the LLoVi descriptions or of the pooled video
     trained: bool = True           # a configuration the fine-tune draws from
+    base: bool = False             # scored with the untuned V-LLM (the thesis's protocol)
 
 
 ROWS: dict[str, Row] = {
     "just_llm": Row(image=None), "sf_vlm": Row(), "goi": Row(modality="goi"), "osl": Row(modality="osl"),
     "omt": Row(modality="omt"), "ls_naive": Row(modality="omt", form="naive"),
+    "nway_sf_vlm": Row(form="nway"), "nway_omt": Row(modality="omt", form="nway"),
     "omt_other_video": Row(modality="omt", source="other", trained=False),
     "frame_other_video": Row(image="other", modality="omt", trained=False),
     "oracle_osl": Row(modality="osl", source="oracle", trained=False),
     "oracle_omt": Row(modality="omt", source="oracle", trained=False),
+    "zero_shot": Row(modality="omt", trained=False, base=True),
 }
 MAIN_ROWS = ("just_llm", "sf_vlm", "goi", "osl", "omt")  # Tables 5.1 / 5.5, on every question type
-TRAIN_ROWS = tuple(k for k, r in ROWS.items() if r.trained)
+
+
+def all_rows(cfg: MVUConfig) -> dict[str, Row]:
+    """ROWS and the rows whose frame counts are params: OMT at other frame counts (Table 5.16), LLoVi-style
+    descriptions (Table 5.7, trained: the same final model answers from them) and the untuned multi-frame V-LLM
+    (Table 5.18)."""
+    rows = dict(ROWS)
+    rows |= {f"omt_{n}f": Row(modality="omt", source=f"f{n}", trained=False) for n in cfg.frame_counts}
+    rows |= {f"llovi_{n}": Row(modality="frames", frames=n) for n in cfg.llovi_frames}
+    rows |= {f"multi_frame_{n}": Row(image="video", frames=n, trained=False, base=True) for n in cfg.multi_frame}
+    return rows
 
 
 @dataclass(frozen=True)
@@ -103,18 +131,36 @@ class Context:
     tools: dict[str, Modalities]
     oracle: dict[str, Modalities]
     other: dict[str, str]                   # video_id -> another video (the controls' source)
+    videos: dict[str, np.ndarray] = field(default_factory=dict)         # video_id -> (T, H, W, 3)
+    captions: dict[str, dict[int, str]] = field(default_factory=dict)   # video_id -> frame -> captioner's text
+    by_frames: dict[int, dict[str, Modalities]] = field(default_factory=dict)  # the tools on n frames
 
 
-def row_input(row: Row, q: Question, ctx: Context) -> tuple[np.ndarray | None, str, list[str]]:
-    """(centre frame or None, prompt, the candidates as scored) of one question under one row."""
+def row_input(row: Row, q: Question, ctx: Context) -> tuple[np.ndarray | None, str, list[str], int]:
+    """(frame(s) or None, prompt, the candidates as scored, the answer's index among them) of one question."""
     vid = ctx.other[q.video_id] if row.source == "other" else q.video_id
-    mods = (ctx.oracle if row.source == "oracle" else ctx.tools)[vid]
-    items = {"goi": mods.goi, "osl": mods.osl, "omt": mods.omt}.get(row.modality or "", [])
-    qs = with_modality(row.modality, items, q.question)
-    frame = None if row.image is None else ctx.frames[ctx.other[q.video_id] if row.image == "other" else q.video_id]
+    if row.modality == "frames":
+        picked = uniform_frames(len(ctx.videos[vid]), row.frames)
+        items = [frame_item(k, ctx.captions[vid][f]) for k, f in enumerate(picked)]
+    else:
+        mods = ctx.oracle[vid] if row.source == "oracle" else \
+            ctx.by_frames[int(row.source[1:])][vid] if row.source.startswith("f") else ctx.tools[vid]
+        items = {"goi": mods.goi, "osl": mods.osl, "omt": mods.omt}.get(row.modality or "", [])
+    question, candidates, answer = q.question, list(q.candidates), q.answer_idx
+    if row.form == "nway":  # every motion label, the generic question (§5.2.1)
+        question, candidates, answer = NWAY_QUESTION, list(MOTIONS), MOTIONS.index(q.candidates[q.answer_idx])
+    qs = with_modality(row.modality, items, question)
+    seen = ctx.other[q.video_id] if row.image == "other" else q.video_id
+    frame = None if row.image is None else ctx.frames[seen] if row.image != "video" else \
+        ctx.videos[seen][uniform_frames(len(ctx.videos[seen]), row.frames)]
     if row.form == "naive":
-        return frame, naive_prompt(qs, len(q.candidates)), list(q.candidates)
-    return frame, ls_prompt(qs, q.candidates), listed(q.candidates)
+        return frame, naive_prompt(qs, len(candidates)), candidates, answer
+    return frame, ls_prompt(qs, candidates), listed(candidates), answer
+
+
+def row_questions(row: Row, questions: Sequence[Question]) -> list[Question]:
+    """The N-way form asks only the motion questions (its candidates are the motion labels)."""
+    return [q for q in questions if q.qtype == "motion"] if row.form == "nway" else list(questions)
 
 
 def score_row(vlm: Any, row: Row, questions: Sequence[Question], ctx: Context, batch: int = 8) -> list[bool]:
@@ -124,7 +170,7 @@ def score_row(vlm: Any, row: Row, questions: Sequence[Question], ctx: Context, b
         chunk = [row_input(row, q, ctx) for q in questions[i:i + batch]]
         pixels = None if row.image is None else frames_to_pixels(np.stack([c[0] for c in chunk]))
         scores = likelihood_scores_vlm(vlm, pixels, [c[1] for c in chunk], [c[2] for c in chunk])
-        correct += [int(np.argmin(s)) == q.answer_idx for s, q in zip(scores, questions[i:i + batch], strict=True)]
+        correct += [int(np.argmin(s)) == c[3] for s, c in zip(scores, chunk, strict=True)]
     return correct
 
 
@@ -137,9 +183,9 @@ def generate_and_match(vlm: Any, encoder: Any, questions: Sequence[Question], ct
         qs = questions[i:i + batch]
         chunk = [row_input(ROWS["omt"], q, ctx) for q in qs]
         texts = vlm.generate(frames_to_pixels(np.stack([c[0] for c in chunk])), [c[1] for c in chunk], max_new_tokens)
-        for text, (_, _, cands), q in zip(texts, chunk, qs, strict=True):
+        for text, (_, _, cands, answer) in zip(texts, chunk, strict=True):
             emb = encoder.encode([text, *cands])
-            correct.append(int(np.argmax(emb[1:] @ emb[0])) == q.answer_idx)
+            correct.append(int(np.argmax(emb[1:] @ emb[0])) == answer)
             tokens += len(vlm.tokenizer(text, add_special_tokens=False)["input_ids"]) + 1
     return correct, tokens
 
@@ -147,7 +193,7 @@ def generate_and_match(vlm: Any, encoder: Any, questions: Sequence[Question], ct
 def prompt_tokens(vlm: Any, row: Row, questions: Sequence[Question], ctx: Context, visual: int) -> float:
     """Mean context length of a row's prompts, visual tokens included (Table 5.17)."""
     n = [len(vlm.tokenizer(row_input(row, q, ctx)[1], add_special_tokens=False)["input_ids"]) for q in questions]
-    return float(np.mean(n)) + (0 if row.image is None else visual)
+    return float(np.mean(n)) + (0 if row.image is None else visual + (row.frames if row.image == "video" else 0))
 
 
 def accuracy(correct: Sequence[bool]) -> dict[str, Any]:
@@ -175,30 +221,39 @@ def trivial_accuracy(train: Sequence[Question], items: Sequence[Question]) -> di
 # --- the tools on the world --------------------------------------------------------------------------------------
 
 def world_modalities(world: WorldVideos, cfg: MVUConfig, captioner: Captioner, detector: Any, tracker: Tracker,
-                     timer: Timer) -> tuple[dict[str, Modalities], dict[str, Modalities], dict[str, Any]]:
-    """Tool and oracle modalities of every video, and the tools' accuracy: GOI precision / recall of each name
-    source against the world's objects, and the tracker's IDF1 against the exact tracks."""
+                     timer: Timer) -> tuple[Context, dict[str, Any]]:
+    """The rows' context for every video (centre frames, tool and oracle lists, the tools on other frame counts,
+    the captions), and the tools' accuracy: GOI precision / recall of each name source against the world's objects
+    on the captioned frames, and the tracker's IDF1 against the exact tracks."""
     t = world.frames.shape[1]
     h, w = world.frames.shape[2:4]
     cap_idx, det_idx = uniform_frames(t, cfg.tools.caption_frames), uniform_frames(t, cfg.tools.detect_frames)
-    tools, oracle, pairs, goi_hits = {}, {}, [], {"captioner": [0, 0, 0], "detector": [0, 0, 0]}
+    captioned = sorted(set(cap_idx).union(*(uniform_frames(t, n) for n in cfg.llovi_frames)))
+    ctx = Context({}, {}, {}, {}, {}, {}, {n: {} for n in cfg.frame_counts})
+    pairs, goi_hits = [], {"captioner": [0, 0, 0], "detector": [0, 0, 0]}
     for i, vid in enumerate(world.ids):
+        frames = world.frames[i]
         start = time.perf_counter()
-        names = caption_objects(captioner, world.frames[i][cap_idx])  # each frame captioned once
-        timer.add("captioner", start, len(cap_idx))
-        oracle[vid] = oracle_modalities(world.objects[i], det_idx, w, h, cap_idx)
-        truth = set(oracle[vid].goi)
-        detected = list(dict.fromkeys(d.category for f in cap_idx for d in ColourShapeDetector()(world.frames[i][f]))) \
+        texts = dict(zip(captioned, caption_texts(captioner, frames[captioned]), strict=True))  # each frame once
+        timer.add("captioner", start, len(captioned))
+        names = [parse_object_list(texts[f]) for f in cap_idx]
+        oracle = oracle_modalities(world.objects[i], det_idx, w, h, cap_idx)
+        truth = set(oracle.goi)
+        detected = list(dict.fromkeys(d.category for f in cap_idx for d in ColourShapeDetector()(frames[f]))) \
             if isinstance(detector, ColourShapeDetector) else []
         for source, got in (("captioner", {n for per in names for n in per}), ("detector", set(detected))):
             goi_hits[source][0] += len(got & truth)
             goi_hits[source][1] += len(got)
             goi_hits[source][2] += len(truth)
-        goi = {"captioner": None, "detector": detected, "oracle": oracle[vid].goi}[cfg.tools.goi_source]
-        tools[vid] = tool_modalities(world.frames[i], names, detector, tracker, cfg.tools.detect_frames, timer, goi)
-        pairs.append((list(tools[vid].tracks), _truth_tracks(oracle[vid].tracks, det_idx)))
+        goi = {"captioner": None, "detector": detected, "oracle": oracle.goi}[cfg.tools.goi_source]
+        tools = tool_modalities(frames, names, detector, tracker, cfg.tools.detect_frames, timer, goi)
+        pairs.append((list(tools.tracks), _truth_tracks(oracle.tracks, det_idx)))
+        for n in cfg.frame_counts:
+            ctx.by_frames[n][vid] = tool_modalities(frames, names, detector, tracker, n, timer, goi)
+        ctx.frames[vid], ctx.videos[vid], ctx.captions[vid] = frames[t // 2], frames, texts
+        ctx.tools[vid], ctx.oracle[vid] = tools, oracle
     goi_acc = {s: {"precision": tp / max(n, 1), "recall": tp / max(m, 1)} for s, (tp, n, m) in goi_hits.items()}
-    return tools, oracle, {"goi": goi_acc, "tracker": idf1_many(pairs), "goi_source": cfg.tools.goi_source}
+    return ctx, {"goi": goi_acc, "tracker": idf1_many(pairs), "goi_source": cfg.tools.goi_source}
 
 
 def _truth_tracks(tracks: Sequence[Track], frames: Sequence[int]) -> dict[int, dict[int, tuple]]:
@@ -274,16 +329,17 @@ def score_metaworld(vlm: Any, items: Sequence[dict[str, Any]]) -> dict[str, Any]
 
 # --- the stage -----------------------------------------------------------------------------------------------------
 
-def _batch_fn(train: Sequence[Question], ctx: Context, batch_size: int):
-    """The fine-tune's batches: one row configuration per step, drawn uniformly (TRAIN_ROWS), then questions."""
+def _batch_fn(train: Sequence[Question], ctx: Context, rows: dict[str, Row], batch_size: int):
+    """The fine-tune's batches: one trained row configuration a step, drawn uniformly, then its questions."""
+    names = [k for k, r in rows.items() if r.trained]
 
     def batch(step: int, g: torch.Generator) -> dict[str, Any]:
-        row = ROWS[TRAIN_ROWS[int(torch.randint(len(TRAIN_ROWS), (1,), generator=g))]]
-        picked = [train[i] for i in torch.randint(len(train), (batch_size,), generator=g).tolist()]
+        row = rows[names[int(torch.randint(len(names), (1,), generator=g))]]
+        pool = row_questions(row, train) or list(train)
+        picked = [pool[i] for i in torch.randint(len(pool), (batch_size,), generator=g).tolist()]
         inputs = [row_input(row, q, ctx) for q in picked]
         pixels = None if row.image is None else frames_to_pixels(np.stack([x[0] for x in inputs]))
-        return {"pixels": pixels, "prompts": [x[1] for x in inputs],
-                "answers": [x[2][q.answer_idx] for x, q in zip(inputs, picked, strict=True)]}
+        return {"pixels": pixels, "prompts": [x[1] for x in inputs], "answers": [x[2][x[3]] for x in inputs]}
 
     return batch
 
@@ -302,7 +358,8 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
     check_replaceable(model_dir, "mvu")
     dev = str(resolve_device(device))
     timer = Timer()
-    base = load_vlm(Path(locvlm_dir) / cfg.vlm, cfg.max_positions)
+    base = widen(LocVLM.from_llava(cfg.pretrained), cfg.max_positions) if cfg.pretrained else \
+        load_vlm(Path(locvlm_dir) / cfg.vlm, cfg.max_positions)
     questions = read_questions(Path(world_dir) / "qa.parquet")
     world = WorldVideos.load(world_dir, SPLITS)
     splits = {v["video_id"]: v["split"] for v in read_table(Path(world_dir) / "videos.parquet", "videos").to_pylist()}
@@ -310,13 +367,12 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
     prompt = PAPER_CAPTIONER_PROMPT if base.config.get("kind") == "llava" else CAPTION_QUESTION
     detector = OwlViTDetector(cfg.tools.owlvit_dir, dev) if cfg.tools.detector == "owlvit" else ColourShapeDetector()
     tracker = Tracker(cfg.tools.feature_weight, cfg.tools.iou_weight, cfg.tools.max_cost, cfg.tools.max_age)
-    tools, oracle, tool_metrics = world_modalities(world, cfg, Captioner(base, prompt), detector, tracker, timer)
-    t = world.frames.shape[1]
+    ctx, tool_metrics = world_modalities(world, cfg, Captioner(base, prompt), detector, tracker, timer)
     ids = list(world.ids)
     by_split = {s: [v for v in ids if splits[v] == s] for s in SPLITS}
-    other = {v: vs[(k + 1) % len(vs)] for vs in by_split.values() for k, v in enumerate(vs)}  # same split
-    ctx = Context({v: world.frames[i][t // 2] for i, v in enumerate(ids)}, tools, oracle, other)
+    ctx.other = {v: vs[(k + 1) % len(vs)] for vs in by_split.values() for k, v in enumerate(vs)}  # same split
 
+    rows = all_rows(cfg)
     train = [q for q in questions if splits.get(q.video_id) == "train"]
     items = [q for q in questions if splits.get(q.video_id) == cfg.eval_split]
     abl_idx = [i for i, q in enumerate(items) if q.qtype in cfg.ablation_qtypes]
@@ -324,6 +380,7 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
     if not train or not ablation:
         raise ArtifactError(f"{world_dir}/qa.parquet: {len(train)} training questions and {len(ablation)} "
                             f"{cfg.eval_split} questions of types {cfg.ablation_qtypes}; make world.num_videos larger")
+    asked = {r: row_questions(row, items if r in MAIN_ROWS else ablation) for r, row in rows.items()}
 
     from pipeline.text import load_encoder
 
@@ -331,69 +388,69 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
     per_seed: list[dict[str, list[bool]]] = []
     training, live = {}, Path(reports_dir) / "train" / "mvu"
     gen_tokens = 0
+    base.eval()
+    untuned = {r: score_row(base, row, asked[r], ctx) for r, row in rows.items() if row.base}  # the thesis protocol
     with atomic_dir(model_dir, "mvu") as models_tmp:
-        for k in range(cfg.seeds):
-            vlm = copy.deepcopy(base)
-            for p in vlm.vision.parameters():
-                p.requires_grad_(False)  # the vision tower stays frozen; the adapter and the LM are tuned
+        for k in range(cfg.seeds if cfg.finetune else 1):
+            vlm = copy.deepcopy(base) if cfg.finetune else base
+            if cfg.finetune:
+                for p in vlm.vision.parameters():
+                    p.requires_grad_(False)  # the vision tower stays frozen; the adapter and the LM are tuned
+                s = time.perf_counter()
+                result = fit(Trainee(vlm), _batch_fn(train, ctx, rows, cfg.train.batch_size), _loss, cfg.train,
+                             seed=seed + k, ckpt_dir=Path(ckpt_dir) / f"seed{k}", live_dir=live / f"seed{k}",
+                             desc=f"mvu seed {k}", fingerprint={"mvu": cfg.model_dump(), "train": len(train)},
+                             device=dev)
+                timer.add("fine_tune", s)
+                vlm = result.model.vlm.cpu().eval()
+                training[f"seed{k}"] = {"first_loss": float(np.mean(result.losses[:5])),
+                                        "last_loss": float(np.mean(result.losses[-5:]))}
             s = time.perf_counter()
-            result = fit(Trainee(vlm), _batch_fn(train, ctx, cfg.train.batch_size), _loss, cfg.train, seed=seed + k,
-                         ckpt_dir=Path(ckpt_dir) / f"seed{k}", live_dir=live / f"seed{k}", desc=f"mvu seed {k}",
-                         fingerprint={"mvu": cfg.model_dump(), "train": len(train)}, device=dev)
-            timer.add("fine_tune", s)
-            vlm = result.model.vlm.cpu().eval()
-            training[f"seed{k}"] = {"first_loss": float(np.mean(result.losses[:5])),
-                                    "last_loss": float(np.mean(result.losses[-5:]))}
-            s = time.perf_counter()
-            scored = {r: score_row(vlm, ROWS[r], items if r in MAIN_ROWS else ablation, ctx) for r in ROWS}
-            timer.add("likelihood_selection", s, sum(len(items if r in MAIN_ROWS else ablation) for r in ROWS))
+            scored = {r: score_row(vlm, row, asked[r], ctx) for r, row in rows.items() if not row.base}
+            timer.add("likelihood_selection", s, sum(len(asked[r]) for r in scored))
             s = time.perf_counter()
             scored["generation"], tokens = generate_and_match(vlm, encoder, ablation, ctx, cfg.max_new_tokens)
             timer.add("generation", s, len(ablation))
             gen_tokens += tokens
-            per_seed.append(scored)
-            vlm.save_pretrained(models_tmp / f"seed{k}")
-        base.eval()
-        zero_shot = score_row(base, ROWS["omt"], ablation, ctx)  # the thesis protocol: the untuned model
+            per_seed.append({**scored, **untuned})
+            if cfg.finetune:  # an untuned model is its own folder already
+                vlm.save_pretrained(models_tmp / f"seed{k}")
         metaworld = None
         if cfg.metaworld:
-            mw_items = metaworld_items(Path(demos_dir), cfg.metaworld_frames, seed)
-            metaworld = score_metaworld(vlm, mw_items)
-        rows_out = {}
-        for r in [*ROWS, "generation"]:
-            qs = items if r in MAIN_ROWS else ablation
-            rows_out[r] = _row_metrics(per_seed, r, qs)
-        rows_out["zero_shot"] = _row_metrics([{"zero_shot": zero_shot}], "zero_shot", ablation)
+            metaworld = score_metaworld(vlm, metaworld_items(Path(demos_dir), cfg.metaworld_frames, seed))
+        asked["generation"] = ablation
+        rows_out = {r: _row_metrics(per_seed if r not in untuned else per_seed[:1], r, asked[r]) for r in asked}
         visual = int(base.visual_tokens(frames_to_pixels(ctx.frames[ids[0]][None])).shape[1])
+        paired = [r for r in asked if asked[r] == ablation]  # rows asked exactly the ablation questions
         metrics = {
             "split": cfg.eval_split, "questions": {"all": len(items), "ablation": len(ablation),
                                                    "train": len(train)},
             "qtypes": dict(sorted(Counter(q.qtype for q in items).items())),
             "rows": rows_out, "trivial": trivial_accuracy(train, items),
             "trivial_ablation": trivial_accuracy(train, ablation),
-            # every row's correctness on the ablation questions (seeds × questions), the claims' pairs
+            # the correctness of every row asked the ablation questions (seeds × questions): the claims' pairs
             "correct": {r: [[int(s[r][i]) for i in abl_idx] if r in MAIN_ROWS else [int(c) for c in s[r]]
-                            for s in per_seed] for r in [*ROWS, "generation"]},
+                            for s in per_seed] for r in [*MAIN_ROWS, *paired]},
             "ablation_question_qtypes": [q.qtype for q in ablation],
-            "seeds": cfg.seeds, "tools": tool_metrics, "training": training,
-            "tokens": {r: prompt_tokens(base, ROWS[r], ablation, ctx, visual) for r in ROWS},
+            "seeds": len(per_seed), "finetune": cfg.finetune, "tools": tool_metrics, "training": training,
+            "tokens": {r: prompt_tokens(base, row, asked[r], ctx, visual) for r, row in rows.items()},
             "forward_passes": {"likelihood_selection": 1.0,
-                               "generation": gen_tokens / max(cfg.seeds * len(ablation), 1)},
+                               "generation": gen_tokens / max(len(per_seed) * len(ablation), 1)},
             "metaworld": metaworld, "ablation_qtypes": list(cfg.ablation_qtypes),
+            "frame_counts": {"omt": cfg.tools.detect_frames, "others": list(cfg.frame_counts)},
         }
         metrics["claims"] = mvu_claims(metrics)
     with atomic_dir(out_dir, "mvu") as tmp:
         write_modalities(tmp / "modalities.parquet",
-                         [(v, "tools", tools[v]) for v in ids] + [(v, "oracle", oracle[v]) for v in ids])
+                         [(v, "tools", ctx.tools[v]) for v in ids] + [(v, "oracle", ctx.oracle[v]) for v in ids])
     total = time.perf_counter() - start
     timings = {"seconds": round(total, 2), "tools": {k: round(v, 3) for k, v in timer.seconds.items()},
                "calls": timer.calls,
                "questions_per_s": {k: timer.calls[k] / max(timer.seconds[k], 1e-9)
                                    for k in ("likelihood_selection", "generation") if k in timer.calls}}
     write_report(reports_dir, "mvu", metrics, mvu_markdown(metrics), timings=timings)
-    main = rows_out["omt"]["accuracy"]
     print(f"mvu: {len(items)} {cfg.eval_split} questions; SF-VLM {rows_out['sf_vlm']['accuracy']:.3f}, MVU (OMT) "
-          f"{main:.3f}; {total:.1f} s")
+          f"{rows_out['omt']['accuracy']:.3f}; {total:.1f} s")
     return metrics
 
 

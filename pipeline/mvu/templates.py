@@ -29,6 +29,8 @@ RESPONSE_TEMPLATE = "The correct response best answering the question about the 
 # ours: the N-way form's generic question (§5.2.1, Table 5.15) and the captioner's prompt at the fixture tier, the
 # one object-listing prompt the fixture V-LLM was trained on (its stage-1 caption prompt, pipeline/locvlm/data.py)
 NWAY_QUESTION = "What happens in the video?"
+# ours: LLoVi-style frame descriptions (Table 5.7) in Table 5.8's form, one "Frame {k}: {caption}" item a frame
+FRAMES_TEMPLATE = "Consider following descriptions of video frames to answer the question:"
 PAPER_CAPTIONER_PROMPT = "List all the objects in this image, separated by commas."
 
 Location = tuple[float, float, float]  # (x, y, area) normalised by the frame's width, height and area
@@ -48,12 +50,16 @@ def omt_item(name: str, trajectory: Sequence[Location]) -> str:
     return f"{name} trajectory: " + "->".join(location_text(p, ",") for p in trajectory)
 
 
+def frame_item(k: int, caption: str) -> str:
+    return f"Frame {k}: {caption.strip().rstrip('.')}"
+
+
 def with_modality(kind: str | None, items: Sequence[str], question: str) -> str:
     """Table 5.8: one modality's list before the task question (each modality replaces the previous list, as the
-    public code runs it, §5.3.3); kind None: the question alone (Just-LLM, SF-VLM)."""
+    public code runs it, §5.3.3); kind None: the question alone (Just-LLM, SF-VLM); frames: LLoVi's descriptions."""
     if kind is None:
         return question
-    head = {"goi": GOI_TEMPLATE, "osl": OSL_TEMPLATE, "omt": OMT_TEMPLATE}[kind]
+    head = {"goi": GOI_TEMPLATE, "osl": OSL_TEMPLATE, "omt": OMT_TEMPLATE, "frames": FRAMES_TEMPLATE}[kind]
     return head + ", ".join(items) + ". " + question
 
 

@@ -18,7 +18,12 @@ def load_vlm(folder: str | Path, max_positions: int) -> LocVLM:
     """LocVLM.from_pretrained with the LM's context widened to max_positions (RoPE: no new weights; long OMT lists
     need it). A folder of MVU's own fine-tune (models/mvu/seed<k>) loads the same way."""
     vlm = LocVLM.from_pretrained(folder)
-    cfg = vlm.lm.config
+    return widen(vlm, max_positions)
+
+
+def widen(vlm: LocVLM, max_positions: int) -> LocVLM:
+    """The LM's context at least max_positions (its text config's, for a LLaVA checkpoint)."""
+    cfg = vlm.lm.config.get_text_config() if hasattr(vlm.lm.config, "get_text_config") else vlm.lm.config
     cfg.max_position_embeddings = max(int(getattr(cfg, "max_position_embeddings", 0) or 0), max_positions)
     return vlm
 
