@@ -99,6 +99,51 @@ def ask(
     typer.echo(f"prompt: {out['prompt']}")
 
 
+@app.command("mvu-benchmark")
+@clean_errors
+def mvu_benchmark(
+    dataset: Annotated[str, typer.Argument(help="egoschema or nextqa")],
+    root: Annotated[Path, typer.Argument(help="the dataset's folder in its public layout")],
+    split: Annotated[str, typer.Option(help="NExT-QA split: val or test")] = "val",
+    full: Annotated[bool, typer.Option("--full", help="EgoSchema: every question (no public answers: write "
+                                                      "--submission for the evaluation server)")] = False,
+    submission: Annotated[Path | None, typer.Option(help="EgoSchema: the q_uid,answer CSV to write")] = None,
+    row: Annotated[str, typer.Option(help="the MVU variant: just_llm, sf_vlm, goi, osl, omt, ls_naive")] = "omt",
+    model: Annotated[Path, typer.Option(help="the answering V-LLM (stage mvu, or a LLaVA folder)")] = Path(
+        "models/mvu/seed0"),
+    captioner: Annotated[Path | None, typer.Option(help="the captioner (default models/locvlm/<mvu.vlm>)")] = None,
+    out: Annotated[Path, typer.Option(help="JSON of the accuracy by question type and every prediction")] = Path(
+        "reports/mvu_benchmark.json"),
+    params: Annotated[Path, typer.Option("--params", help="params file (its mvu section: the tools)")] = Path(
+        "params.yaml"),
+) -> None:
+    """MVU on EgoSchema (Table 5.2) or NExT-QA (Table 5.3, causal / temporal / descriptive) from their on-disk
+    layouts: per-type accuracy where answers are public, EgoSchema's submission file otherwise."""
+    from pipeline.config import load_params
+    from pipeline.errors import ConfigError
+    from pipeline.io import write_json
+    from pipeline.mvu.adapters import accuracy_by_qtype, read_egoschema, read_nextqa, write_egoschema_submission
+    from pipeline.mvu.ask import VideoAnswerer, answer_benchmark, check_question
+    from pipeline.mvu.params import MVUParams
+
+    if dataset not in ("egoschema", "nextqa"):
+        raise ConfigError(f"mvu-benchmark: unknown dataset {dataset!r}; use egoschema or nextqa")
+    items = read_egoschema(root, subset=not full) if dataset == "egoschema" else read_nextqa(root, split)
+    check_question("?", ["a", "b"], row)
+    predictions = answer_benchmark(items, VideoAnswerer(load_params(params, MVUParams).mvu, model, captioner), row)
+    answered = [it for it in items if it.answer_idx is not None]
+    result = {"dataset": dataset, "split": "full" if full else ("subset" if dataset == "egoschema" else split),
+              "row": row, "questions": len(items), "predictions": predictions,
+              "accuracy": accuracy_by_qtype(answered, predictions) if answered else None}
+    write_json(out, result)
+    if submission is not None:
+        write_egoschema_submission(submission, predictions)
+    acc = result["accuracy"]
+    typer.echo(f"{dataset}: {len(items)} questions, row {row}; " + (
+        ", ".join(f"{k} {v['accuracy']:.3f} (n {v['n']})" for k, v in acc.items()) if acc else "no public answers")
+        + f" -> {out}")
+
+
 @app.command("concept-vocab")
 @clean_errors
 def concept_vocab(

@@ -254,3 +254,41 @@ def test_without_the_fine_tune_every_row_is_the_untuned_model(tiny, tmp_path):
     assert out["seeds"] == 1 and out["training"] == {} and not list((tmp_path / "models").glob("seed*"))
     assert out["correct"]["omt"] == out["correct"]["zero_shot"]  # the same model given the same inputs
     assert "untrained, as the thesis" in (tmp_path / "reports" / "mvu.md").read_text()
+
+
+def test_mvu_benchmark_answers_egoschema_and_nextqa_layouts(tiny, tmp_path):
+    from test_mvu_adapters import EGO_ANSWERS, EGO_UIDS, NEXT_MAP, NEXT_ROWS, _ego_question, _next_csv
+    from typer.testing import CliRunner
+
+    from pipeline.cli import app
+
+    root, cfg, _ = tiny
+    params = tmp_path / "params.yaml"
+    params.write_text(json.dumps({"mvu": cfg.model_dump()}))
+    ego = tmp_path / "ego"
+    ego.mkdir()
+    (ego / "questions.json").write_text(json.dumps([_ego_question(u) for u in EGO_UIDS]))
+    (ego / "subset_answers.json").write_text(json.dumps(EGO_ANSWERS))
+    (ego / "videos").mkdir()
+    for u in EGO_UIDS:
+        _video(ego / "videos" / f"{u}.mp4", 4)
+    nq = tmp_path / "nextqa"
+    nq.mkdir()
+    (nq / "val.csv").write_text(_next_csv(NEXT_ROWS))
+    (nq / "map_vid_vidorID.json").write_text(json.dumps(NEXT_MAP))
+    for rel in NEXT_MAP.values():
+        (nq / "NExTVideo" / rel).parent.mkdir(parents=True, exist_ok=True)
+        _video(nq / "NExTVideo" / f"{rel}.mp4", 4)
+    common = ["--model", str(root / "models" / "seed0"), "--captioner", str(root / "locvlm" / "baseline"),
+              "--params", str(params)]
+    result = CliRunner().invoke(app, ["mvu-benchmark", "egoschema", str(ego), "--full", "--submission",
+                                      str(tmp_path / "sub.csv"), "--out", str(tmp_path / "ego.json"), *common])
+    assert result.exit_code == 0, result.output
+    ego_out = json.loads((tmp_path / "ego.json").read_text())
+    assert set(ego_out["predictions"]) == set(EGO_UIDS) and ego_out["accuracy"]["all"]["n"] == len(EGO_ANSWERS)
+    assert (tmp_path / "sub.csv").read_text().splitlines()[0] == "q_uid,answer"
+    result = CliRunner().invoke(app, ["mvu-benchmark", "nextqa", str(nq), "--split", "val", "--out",
+                                      str(tmp_path / "nq.json"), *common])
+    assert result.exit_code == 0, result.output
+    acc = json.loads((tmp_path / "nq.json").read_text())["accuracy"]
+    assert set(acc) == {"causal", "temporal", "descriptive", "all"} and acc["all"]["n"] == len(NEXT_ROWS)

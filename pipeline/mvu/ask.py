@@ -1,6 +1,6 @@
-"""`langvideo ask VIDEO --question Q --option A --option B …`: MVU's answer for any video file, with the same tools
-and model as stage mvu (OpenCV decoding, the captioner on uniform frames, the detector and tracker, likelihood
-selection by the fine-tuned V-LLM)."""
+"""MVU on any video file, with the same tools and model as stage mvu (OpenCV decoding, the captioner on uniform
+frames, the detector and tracker, likelihood selection by the V-LLM): `langvideo ask VIDEO --question Q --option A
+--option B …` for one question, `langvideo mvu-benchmark` for EgoSchema / NExT-QA through pipeline/mvu/adapters.py."""
 
 from __future__ import annotations
 
@@ -14,25 +14,22 @@ from pipeline.boxes.detect import ColourShapeDetector, OwlViTDetector
 from pipeline.boxes.stage import uniform_frames
 from pipeline.errors import ConfigError
 from pipeline.locvlm.data import CAPTION_QUESTION
+from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.mvu.extract import Timer, caption_objects, tool_modalities
 from pipeline.mvu.likelihood import likelihood_scores_vlm
 from pipeline.mvu.params import MVUConfig
 from pipeline.mvu.stage import ROWS, Context, Question, row_input
 from pipeline.mvu.templates import PAPER_CAPTIONER_PROMPT
 from pipeline.mvu.tracker import Tracker
-from pipeline.mvu.vlm import Captioner, frames_to_pixels, load_vlm
+from pipeline.mvu.vlm import Captioner, frames_to_pixels, load_vlm, widen
 
-# the rows a bare video can feed: no ground truth, no other video, the given options, the fine-tuned model
+# the rows a bare video can feed: no ground truth, no other video, the given options, the answering model
 ASK_ROWS = tuple(k for k, r in ROWS.items() if r.source == "tools" and r.image != "other" and r.form != "nway"
                  and not r.base)
 
 
-def ask(video: Path, question: str, options: Sequence[str], cfg: MVUConfig, *, row: str = "omt",
-        model: Path = Path("models/mvu/seed0"), captioner: Path | None = None, frames: int = 16,
-        size: int = 64) -> dict[str, Any]:
-    """The chosen option, every option's mean cross-entropy (lower is likelier) and the text the row used."""
-    from pipeline.data.adapters import sample_frames
-
+def check_question(question: str, options: Sequence[str], row: str) -> None:
+    """One error line for an empty question, fewer than two (non-empty) options or a row a bare video cannot feed."""
     if not question.strip():
         raise ConfigError("ask: the question is empty; pass --question 'What is the red circle doing?'")
     if len(options) < 2 or any(not o.strip() for o in options):
@@ -40,19 +37,63 @@ def ask(video: Path, question: str, options: Sequence[str], cfg: MVUConfig, *, r
                           "--option values")
     if row not in ASK_ROWS:
         raise ConfigError(f"ask: row {row!r} cannot run on a bare video; use one of {', '.join(ASK_ROWS)}")
-    clip = sample_frames(Path(video), frames, size)  # one error line for a missing or unreadable file
-    vlm = load_vlm(model, cfg.max_positions)
-    cap_vlm = load_vlm(captioner, cfg.max_positions) if captioner else load_vlm(Path("models/locvlm") / cfg.vlm,
-                                                                                   cfg.max_positions)
-    prompt = PAPER_CAPTIONER_PROMPT if cap_vlm.config.get("kind") == "llava" else CAPTION_QUESTION
-    names = caption_objects(Captioner(cap_vlm, prompt), clip[uniform_frames(len(clip), cfg.tools.caption_frames)])
-    detector = OwlViTDetector(cfg.tools.owlvit_dir) if cfg.tools.detector == "owlvit" else ColourShapeDetector()
-    tracker = Tracker(cfg.tools.feature_weight, cfg.tools.iou_weight, cfg.tools.max_cost, cfg.tools.max_age)
-    mods = tool_modalities(clip, names, detector, tracker, cfg.tools.detect_frames, Timer())
-    ctx = Context({"video": clip[len(clip) // 2]}, {"video": mods}, {"video": mods}, {"video": "video"})
-    frame, text, scored, _ = row_input(ROWS[row], Question("video", question, tuple(options), 0, "ask"), ctx)
-    pixels = None if frame is None else frames_to_pixels(frame[None])
-    scores = likelihood_scores_vlm(vlm.eval(), pixels, [text], [scored])[0]
-    choice = int(np.argmin(scores))
-    return {"choice": choice, "option": options[choice], "scores": scores, "row": row, "prompt": text,
-            "goi": mods.goi, "osl": mods.osl, "omt": mods.omt}
+
+
+class VideoAnswerer:
+    """The tools and the answering V-LLM, loaded once: context(video) runs the tools on one video, answer() scores
+    a question's options under one row."""
+
+    def __init__(self, cfg: MVUConfig, model: Path = Path("models/mvu/seed0"), captioner: Path | None = None,
+                 frames: int = 16, size: int = 64) -> None:
+        self.cfg, self.frames, self.size = cfg, frames, size
+        self.vlm = self._load(model).eval()
+        cap = self._load(captioner or (Path("models/locvlm") / cfg.vlm))
+        prompt = PAPER_CAPTIONER_PROMPT if cap.config.get("kind") == "llava" else CAPTION_QUESTION
+        self.captioner = Captioner(cap.eval(), prompt)
+        t = cfg.tools
+        self.detector = OwlViTDetector(t.owlvit_dir) if t.detector == "owlvit" else ColourShapeDetector()
+        self.tracker = Tracker(t.feature_weight, t.iou_weight, t.max_cost, t.max_age)
+
+    def _load(self, folder: Path) -> LocVLM:
+        """A LocVLM folder, or a LLaVA checkpoint folder (config.json) as the paper preset gives."""
+        if (Path(folder) / "config.json").is_file() and not (Path(folder) / "locvlm.json").is_file():
+            return widen(LocVLM.from_llava(folder), self.cfg.max_positions)
+        return load_vlm(folder, self.cfg.max_positions)
+
+    def context(self, video: Path) -> Context:
+        from pipeline.data.adapters import sample_frames
+
+        clip = sample_frames(Path(video), self.frames, self.size)  # one error line for a missing or unreadable file
+        names = caption_objects(self.captioner, clip[uniform_frames(len(clip), self.cfg.tools.caption_frames)])
+        mods = tool_modalities(clip, names, self.detector, self.tracker, self.cfg.tools.detect_frames, Timer())
+        return Context({"video": clip[len(clip) // 2]}, {"video": mods}, {"video": mods}, {"video": "video"})
+
+    def answer(self, ctx: Context, question: str, options: Sequence[str], row: str = "omt") -> dict[str, Any]:
+        """The chosen option, every option's mean cross-entropy (lower is likelier) and the text the row used."""
+        check_question(question, options, row)
+        frame, text, scored, _ = row_input(ROWS[row], Question("video", question, tuple(options), 0, "ask"), ctx)
+        pixels = None if frame is None else frames_to_pixels(frame[None])
+        scores = likelihood_scores_vlm(self.vlm, pixels, [text], [scored])[0]
+        choice = int(np.argmin(scores))
+        mods = ctx.tools["video"]
+        return {"choice": choice, "option": options[choice], "scores": scores, "row": row, "prompt": text,
+                "goi": mods.goi, "osl": mods.osl, "omt": mods.omt}
+
+
+def ask(video: Path, question: str, options: Sequence[str], cfg: MVUConfig, *, row: str = "omt",
+        model: Path = Path("models/mvu/seed0"), captioner: Path | None = None) -> dict[str, Any]:
+    """One question about one video (the checks on the question and options run before any model loads)."""
+    check_question(question, options, row)
+    answerer = VideoAnswerer(cfg, model, captioner)
+    return answerer.answer(answerer.context(video), question, options, row)
+
+
+def answer_benchmark(items: Sequence[Any], answerer: VideoAnswerer, row: str = "omt") -> dict[str, int]:
+    """qid -> chosen option of every QAItem (pipeline/mvu/adapters.py), each video's tools run once."""
+    contexts: dict[Path, Context] = {}
+    out = {}
+    for it in items:
+        if it.video not in contexts:
+            contexts[it.video] = answerer.context(it.video)
+        out[it.qid] = answerer.answer(contexts[it.video], it.question, it.candidates, row)["choice"]
+    return out
