@@ -114,8 +114,22 @@ def _metaworld_table(m: dict[str, Any]) -> str:
             + markdown_table(["row", "episodes", *cams, "overall"], rows))
 
 
-SUMMARIES = (("flow", _flow_table), ("lss", _lss_table), ("locvlm", _locvlm_table), ("langtomo", _langtomo_table),
-             ("metaworld", _metaworld_table))
+def _mvu_table(m: dict[str, Any]) -> str:
+    names = ["just_llm", "sf_vlm", "goi", "osl", "omt", "generation", "zero_shot"]
+    qtypes = list(m["qtypes"])
+    rows = [[k, _pct(m["rows"][k]["accuracy"]), m["rows"][k]["n"],
+             *[_pct(m["rows"][k]["per_qtype"].get(q, {}).get("accuracy")) for q in qtypes]]
+            for k in names if k in m["rows"]]
+    mw = m.get("metaworld")
+    tail = "" if not mw else (f"\nMetaWorld instruction QA ({mw['episodes']} episodes, chance 20 %): "
+                              + ", ".join(f"{k} {_pct(v['accuracy'])}" for k, v in mw["rows"].items()) + "\n")
+    return (f"MVU, world QA accuracy % on the {m['split']} split (every row the same V-LLM; the ablation rows on "
+            f"{', '.join(m['ablation_qtypes'])} questions):\n\n"
+            + markdown_table(["row", "accuracy", "n", *qtypes], rows) + tail)
+
+
+SUMMARIES = (("flow", _flow_table), ("lss", _lss_table), ("locvlm", _locvlm_table), ("mvu", _mvu_table),
+             ("langtomo", _langtomo_table), ("metaworld", _metaworld_table))
 
 
 def summaries(root: Path, folder: Path) -> str:
