@@ -146,7 +146,7 @@ def tiny(tmp_path_factory):
     tiny_model().save_pretrained(root / "locvlm" / "baseline")
     cfg = MVUConfig.model_validate({
         "tools": {"caption_frames": 2, "detect_frames": 3}, "max_positions": 2048, "max_new_tokens": 4,
-        "metaworld_frames": 3, "seeds": 2,
+        "metaworld_frames": 3, "seeds": 2, "frame_counts": [2, 16], "llovi_frames": [2, 3], "multi_frame": [1, 3],
         "train": {"steps": 4, "batch_size": 2, "lr": 1e-3, "schedule": "constant", "checkpoint_every": 4,
                   "log_every": 2}})
     m = run_mvu(cfg, 0, root / "world", _demos(root / "demos"), root / "locvlm", root / "data", root / "models",
@@ -161,15 +161,15 @@ def test_the_stage_scores_every_row_with_one_model_and_writes_its_outputs(tiny):
     for r in ("just_llm", "sf_vlm", "goi", "osl", "omt"):
         assert m["rows"][r]["n"] == n * cfg.seeds and 0 <= m["rows"][r]["accuracy"] <= 1
     for r in ("ls_naive", "omt_other_video", "frame_other_video", "oracle_osl", "oracle_omt", "generation",
-              "omt_4f", "omt_16f", "llovi_8", "llovi_16"):
+              "omt_2f", "omt_16f", "llovi_2", "llovi_3"):
         assert m["rows"][r]["n"] == n_abl * cfg.seeds, r
-    for r in ("zero_shot", "multi_frame_1", "multi_frame_8", "multi_frame_16"):  # the untuned model, scored once
+    for r in ("zero_shot", "multi_frame_1", "multi_frame_3"):  # the untuned model, scored once
         assert m["rows"][r]["n"] == n_abl, r
     assert m["rows"]["nway_omt"]["n"] == cfg.seeds * sum(q == "motion" for q in m["ablation_question_qtypes"])
     assert len(m["rows"]["omt"]["per_seed"]) == cfg.seeds
     assert all(np.asarray(v).shape == (cfg.seeds, n_abl) for v in m["correct"].values())
     assert m["tokens"]["oracle_omt"] > m["tokens"]["sf_vlm"] > m["tokens"]["just_llm"]  # OMT lists cost tokens
-    assert m["tokens"]["multi_frame_16"] > m["tokens"]["multi_frame_1"]
+    assert m["tokens"]["multi_frame_3"] > m["tokens"]["multi_frame_1"]
     assert {c["id"] for c in m["claims"]} == {"mvu_omt_motion", "mvu_ls_vs_generation",
                                               "mvu_just_llm_metaworld_chance"}
     assert m["metaworld"]["episodes"] == 6 and m["metaworld"]["rows"]["omt"]["n"] == 6
