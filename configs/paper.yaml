@@ -114,6 +114,7 @@ eval_metaworld:
 
 mvu:                                    # MVU (§5.6.2): LLaVA-1.5-13B answers every row untrained, OWL-ViT on 16 frames
   pretrained: models/pretrained/llava-1.5-13b-hf
+  text_llm: models/pretrained/Mistral-7B-Instruct-v0.2   # Just-LLM's text LLM (§5.6.2; Llama-2-7b-Chat, Gemma-7b-IT)
   finetune: false
   tools: {detector: owlvit, owlvit_dir: models/pretrained/owlvit-base-patch32, caption_frames: 8, detect_frames: 16}
   max_positions: 4096

@@ -247,13 +247,28 @@ def test_ask_answers_a_video_file_with_every_options_score(tiny, tmp_path):
 
 
 def test_without_the_fine_tune_every_row_is_the_untuned_model(tiny, tmp_path):
+    from transformers import LlamaConfig, LlamaForCausalLM
+
+    from pipeline.locvlm.tokenizer import train_tokenizer
+
     root, cfg, m = tiny
-    plain = cfg.model_copy(update={"finetune": False, "metaworld": False})
+    tok = train_tokenizer(["Considering given frames of a long video Response 0:grow"] * 20, 300)
+    torch.manual_seed(0)
+    LlamaForCausalLM(LlamaConfig(vocab_size=len(tok), hidden_size=16, intermediate_size=32, num_hidden_layers=1,
+                                 num_attention_heads=2, num_key_value_heads=2, max_position_embeddings=2048,
+                                 bos_token_id=tok.bos_token_id, eos_token_id=tok.eos_token_id,
+                                 pad_token_id=tok.pad_token_id)).save_pretrained(tmp_path / "llm")
+    tok.save_pretrained(tmp_path / "llm")
+    plain = cfg.model_copy(update={"finetune": False, "metaworld": False, "text_llm": str(tmp_path / "llm")})
     out = run_mvu(plain, 0, root / "world", root / "demos", root / "locvlm", tmp_path / "data", tmp_path / "models",
                   tmp_path / "reports", tmp_path / "ckpt", device="cpu")
     assert out["seeds"] == 1 and out["training"] == {} and not list((tmp_path / "models").glob("seed*"))
     assert out["correct"]["omt"] == out["correct"]["zero_shot"]  # the same model given the same inputs
     assert "untrained, as the thesis" in (tmp_path / "reports" / "mvu.md").read_text()
+    assert out["rows"]["just_llm_text"]["n"] == out["questions"]["all"]  # the text LLM's Just-LLM row
+    with pytest.raises(ArtifactError, match="no text LLM"):
+        run_mvu(plain.model_copy(update={"text_llm": str(tmp_path / "nothing")}), 0, root / "world", root / "demos",
+                root / "locvlm", tmp_path / "d2", tmp_path / "m2", tmp_path / "r2", tmp_path / "c2", device="cpu")
 
 
 def test_mvu_benchmark_answers_egoschema_and_nextqa_layouts(tiny, tmp_path):

@@ -36,6 +36,8 @@ class MVUConfig(Section):
                      "analog)")
     pretrained: str | None = Field(None, description="paper scale: a local LLaVA-1.5 folder answering every row "
                                    "instead of models/locvlm/<vlm> (§5.6.2: LLaVA-1.5-13B)")
+    text_llm: str | None = Field(None, description="a local text LLM folder (transformers; §5.6.2: Mistral-7B-"
+                                 "Instruct, Llama-2-7b-Chat or Gemma-7b-IT) answering a second Just-LLM row")
     finetune: bool = Field(True, description="fine-tune the V-LLM once on world QA (the fixture / quality "
                            "deviation); false: every row is the untuned model, as the thesis (paper preset)")
     tools: ToolsConfig = ToolsConfig()

@@ -20,7 +20,8 @@ LABELS = {
     "omt_other_video": "control: OMT of another video", "frame_other_video": "control: another video's frame",
     "oracle_osl": "oracle OSL (the world's exact boxes)", "oracle_omt": "oracle OMT (the world's exact boxes)",
     "generation": "MVU, generation-and-match (MiniLM)", "zero_shot": "thesis protocol, zero-shot (untuned model)",
-    "nway_sf_vlm": "N-way, SF-VLM (11 motion labels)", "nway_omt": "N-way, +OMT (11 motion labels)",
+    "just_llm_text": "Just-LLM, the text LLM (mvu.text_llm)", "nway_sf_vlm": "N-way, SF-VLM (11 motion labels)",
+    "nway_omt": "N-way, +OMT (11 motion labels)",
 }
 
 
@@ -127,7 +128,8 @@ def mvu_markdown(m: dict[str, Any]) -> str:
           f"{_pct(t['majority_answer'])} %, best constant position {_pct(t['best_position'])} %; on the "
           f"ablation questions {_pct(ta['chance'])} / {_pct(ta['majority_answer'])} / {_pct(ta['best_position'])} %.\n",
           "## Modality-constrained variants and the modalities (Tables 5.1, 5.5)\n",
-          _row_table(m, ["just_llm", "sf_vlm", "goi", "osl", "omt"], qtypes),
+          _row_table(m, ["just_llm", *(["just_llm_text"] if "just_llm_text" in m["rows"] else []), "sf_vlm", "goi",
+                         "osl", "omt"], qtypes),
           "\n## Controls, oracles, prompt forms and generation (Tables 5.6, 5.12), "
           f"{', '.join(m['ablation_qtypes'])} questions\n",
           _row_table(m, ["sf_vlm", "omt", "ls_naive", "omt_other_video", "frame_other_video", "oracle_osl",

@@ -35,7 +35,7 @@ from pipeline.mvu.extract import (
     track_modalities,
     write_modalities,
 )
-from pipeline.mvu.likelihood import likelihood_scores_vlm
+from pipeline.mvu.likelihood import likelihood_scores_vlm, likelihood_select
 from pipeline.mvu.params import MVUConfig
 from pipeline.mvu.report import mvu_claims, mvu_markdown
 from pipeline.mvu.templates import (
@@ -194,6 +194,21 @@ def prompt_tokens(vlm: Any, row: Row, questions: Sequence[Question], ctx: Contex
     """Mean context length of a row's prompts, visual tokens included (Table 5.17)."""
     n = [len(vlm.tokenizer(row_input(row, q, ctx)[1], add_special_tokens=False)["input_ids"]) for q in questions]
     return float(np.mean(n)) + (0 if row.image is None else visual + (row.frames if row.image == "video" else 0))
+
+
+def text_llm_row(folder: str | Path, questions: Sequence[Question]) -> list[bool]:
+    """Just-LLM with a text LLM (§5.6.2): Table 5.11's prompt, likelihood selection by any `transformers` causal LM
+    and its fast tokenizer from a local folder."""
+    from transformers import AutoModelForCausalLM, AutoTokenizer
+
+    folder = Path(folder)
+    if not (folder / "config.json").is_file():
+        raise ArtifactError(f"{folder}: no text LLM (config.json); put a transformers checkpoint there or unset "
+                            "mvu.text_llm (weights are never downloaded at run time)")
+    tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
+    model = AutoModelForCausalLM.from_pretrained(folder, local_files_only=True).eval()
+    return [likelihood_select(model, tokenizer, ls_prompt(q.question, q.candidates), listed(q.candidates))[0]
+            == q.answer_idx for q in questions]
 
 
 def accuracy(correct: Sequence[bool]) -> dict[str, Any]:
@@ -390,6 +405,8 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
     gen_tokens = 0
     base.eval()
     untuned = {r: score_row(base, row, asked[r], ctx) for r, row in rows.items() if row.base}  # the thesis protocol
+    if cfg.text_llm:
+        untuned["just_llm_text"], asked["just_llm_text"] = text_llm_row(cfg.text_llm, items), items
     with atomic_dir(model_dir, "mvu") as models_tmp:
         for k in range(cfg.seeds if cfg.finetune else 1):
             vlm = copy.deepcopy(base) if cfg.finetune else base
