@@ -32,7 +32,7 @@ def label(row: str) -> str:
     kind, n = row.rsplit("_", 1)
     n = n.removesuffix("f")
     return {"omt": f"+OMT on {n} frames", "llovi": f"LLoVi-style descriptions of {n} frames",
-            "multi_frame": f"multi-frame V-LLM, {n} frames pooled, untuned"}[kind]
+            "multi_frame": f"multi-frame V-LLM, {n} frame(s) pooled, untuned"}[kind]
 EQUIVALENCE_MARGIN = 0.10  # ours: "near chance" = Just-LLM's accuracy within 10 points of 1/5
 
 
@@ -42,6 +42,13 @@ def _pct(x: float | None) -> str:
 
 def _ci(r: dict[str, Any]) -> str:
     return "—" if r.get("ci95") is None else f"[{_pct(r['ci95'][0])}, {_pct(r['ci95'][1])}]"
+
+
+def ablation_accuracy(m: dict[str, Any], row: str) -> float | None:
+    """A row's accuracy on the ablation questions (a main row's from its share of them), over the seeds."""
+    if row in m["correct"]:
+        return float(np.mean(m["correct"][row]))
+    return m["rows"][row]["accuracy"]
 
 
 def _paired_questions(m: dict[str, Any], treatment: str, control: str, qtype: str | None = None) -> list[float]:
@@ -90,7 +97,7 @@ def mvu_claims(m: dict[str, Any]) -> list[dict[str, Any]]:
                    diffs=omt_diffs, thesis_figure="+OMT 60.3 vs SF-VLM 55.8 (ES-S); 7.2 vs 3.6 (SSv2)",
                    **{**common, "n": motion_n}),
         make_claim("mvu_ls_vs_generation", "Table 5.6", "likelihood selection beats generation-and-match on the same "
-                   "inputs", "accuracy", rows["omt"]["accuracy"], rows["generation"]["accuracy"],
+                   "inputs", "accuracy", ablation_accuracy(m, "omt"), ablation_accuracy(m, "generation"),
                    diffs=_paired_questions(m, "omt", "generation"),
                    thesis_figure="LS 60.3 vs generation 56.4 (ES-S); 2.42 s vs 12.7 s",
                    note=f"forward passes a question: LS 1, generation {m['forward_passes']['generation']:.1f}",
@@ -101,12 +108,18 @@ def mvu_claims(m: dict[str, Any]) -> list[dict[str, Any]]:
     return claims
 
 
-def _row_table(m: dict[str, Any], names: list[str], qtypes: list[str]) -> str:
+def _row_table(m: dict[str, Any], names: list[str], qtypes: list[str], ablation: bool = False) -> str:
+    """Rows with accuracy, interval and n; `ablation`: every row on the ablation questions alone (a main row's share
+    of them read from its per-question correctness)."""
     rows = []
     for r in names:
         v = m["rows"][r]
+        if ablation and r in m["correct"]:
+            flat = [float(c) for seed in m["correct"][r] for c in seed]
+            mean, ci = interval95(flat)
+            v = {**v, "accuracy": mean, "ci95": ci, "n": len(flat)}
         rows.append([label(r), THESIS.get(r, "—"), _pct(v["accuracy"]), _ci(v), v["n"],
-                     *[_pct(v["per_qtype"].get(q, {}).get("accuracy")) for q in qtypes]])
+                     *[_pct(m["rows"][r]["per_qtype"].get(q, {}).get("accuracy")) for q in qtypes]])
     return markdown_table(["row", "thesis ES-S %", "ours %", "95 % interval", "n", *qtypes], rows)
 
 
@@ -133,7 +146,7 @@ def mvu_markdown(m: dict[str, Any]) -> str:
           "\n## Controls, oracles, prompt forms and generation (Tables 5.6, 5.12), "
           f"{', '.join(m['ablation_qtypes'])} questions\n",
           _row_table(m, ["sf_vlm", "omt", "ls_naive", "omt_other_video", "frame_other_video", "oracle_osl",
-                         "oracle_omt", "generation", "zero_shot"], m["ablation_qtypes"]),
+                         "oracle_omt", "generation", "zero_shot"], m["ablation_qtypes"], ablation=True),
           f"\nForward passes a question: likelihood selection 1 (the M candidates batched), generation "
           f"{m['forward_passes']['generation']:.1f} (one a generated token); wall times and questions / s in "
           "reports/timings/mvu.json.\n"]
@@ -142,12 +155,12 @@ def mvu_markdown(m: dict[str, Any]) -> str:
     counts = sorted([(m["frame_counts"]["omt"], "omt"), *[(int(r[4:-1]), r) for r in frames]])
     llovi = sorted((r for r in rows if r.startswith("llovi_")), key=lambda r: int(r.split("_")[1]))
     multi = sorted((r for r in rows if r.startswith("multi_frame_")), key=lambda r: int(r.split("_")[2]))
-    md += ["\n## Frame counts (Table 5.16; thesis MVU 60.3 / 60.4 / 60.4 / 61.2 % at 16 / 32 / 64 / 128 frames)\n",
-           markdown_table(["frames", "+OMT %", "95 % interval", "n"],
-                          [[n, _pct(rows[r]["accuracy"]), _ci(rows[r]), rows[r]["n"]] for n, r in counts]),
+    md += ["\n## Frame counts (Table 5.16; thesis MVU 60.3 / 60.4 / 60.4 / 61.2 % at 16 / 32 / 64 / 128 frames), "
+           f"{', '.join(m['ablation_qtypes'])} questions\n",
+           markdown_table(["frames", "+OMT %"], [[n, _pct(ablation_accuracy(m, r))] for n, r in counts]),
            "\n## LLoVi-style frame descriptions in place of the modality list (Table 5.7; thesis 55.8 / 56.2 % at "
            "8 / 16 frames against MVU's 60.3)\n",
-           _row_table(m, ["omt", *llovi], m["ablation_qtypes"]),
+           _row_table(m, ["omt", *llovi], m["ablation_qtypes"], ablation=True),
            "\n## N-way: every motion label a candidate, a generic question (Table 5.15; chance 1/11)\n",
            _row_table(m, ["nway_sf_vlm", "nway_omt"], ["motion"]),
            "\n## The multi-frame V-LLM, untuned (Table 5.18; thesis LLaVA 55.8 / 53.4 / 46.2 % at 1 / 8 / 16 frames)\n",
