@@ -94,14 +94,20 @@ def track_modalities(tracks: Sequence[Track], width: int, height: int) -> tuple[
 
 
 def tool_modalities(frames: np.ndarray, caption_names: Sequence[Sequence[str]], detector: Any, tracker: Tracker,
-                    detect_frames: int, timer: Timer, goi: Sequence[str] | None = None) -> Modalities:
+                    detect_frames: int, timer: Timer, goi: Sequence[str] | None = None,
+                    cache: dict[int, list[Detection]] | None = None) -> Modalities:
     """GOI (the distinct names over the captioned frames, or `goi` when given: detector / oracle sources), then the
-    detector on `detect_frames` uniform frames and the tracker over them."""
+    detector on `detect_frames` uniform frames and the tracker over them. `cache` (one video, one name list) keeps
+    each frame's detections, so calls at several frame counts detect each frame once."""
     names = list(goi) if goi is not None else list(dict.fromkeys(n for per in caption_names for n in per))
     idx = uniform_frames(len(frames), detect_frames)
+    cache = {} if cache is None else cache
+    todo = [f for f in idx if f not in cache]
     start = time.perf_counter()
-    per_frame = [detect_names(detector, np.asarray(frames[f]), names) for f in idx]
-    timer.add("detector", start, len(idx))
+    for f in todo:
+        cache[f] = detect_names(detector, np.asarray(frames[f]), names)
+    timer.add("detector", start, len(todo))
+    per_frame = [cache[f] for f in idx]
     start = time.perf_counter()
     tracks = tracker([[TrackInput(d.category, d.box, colour_feature(np.asarray(frames[f]), d.box)) for d in dets]
                       for f, dets in zip(idx, per_frame, strict=True)])

@@ -60,7 +60,7 @@ class MVUConfig(Section):
     metaworld_frames: int = Field(8, ge=1, description="MetaWorld QA: frames per episode (§5.6.4: 8; MVU 16)")
 
     @model_validator(mode="after")
-    def _frames(self) -> MVUConfig:
+    def _goi_source(self) -> MVUConfig:
         if self.tools.goi_source == "detector" and self.tools.detector == "owlvit":
             raise ValueError("tools.goi_source detector needs a closed-vocabulary detector (colour); OWL-ViT is "
                              "queried with GOI's names, so use captioner or oracle")

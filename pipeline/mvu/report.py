@@ -193,5 +193,3 @@ def mvu_markdown(m: dict[str, Any]) -> str:
     md += ["\n## Claims\n", claims_markdown(m["claims"])]
     return "\n".join(md)
 
-
-__all__ = ["mvu_claims", "mvu_markdown", "interval95"]

@@ -254,17 +254,18 @@ def world_modalities(world: WorldVideos, cfg: MVUConfig, captioner: Captioner, d
         names = [parse_object_list(texts[f]) for f in cap_idx]
         oracle = oracle_modalities(world.objects[i], det_idx, w, h, cap_idx)
         truth = set(oracle.goi)
-        detected = list(dict.fromkeys(d.category for f in cap_idx for d in ColourShapeDetector()(frames[f]))) \
+        detected = list(dict.fromkeys(d.category for f in cap_idx for d in detector(frames[f]))) \
             if isinstance(detector, ColourShapeDetector) else []
         for source, got in (("captioner", {n for per in names for n in per}), ("detector", set(detected))):
             goi_hits[source][0] += len(got & truth)
             goi_hits[source][1] += len(got)
             goi_hits[source][2] += len(truth)
         goi = {"captioner": None, "detector": detected, "oracle": oracle.goi}[cfg.tools.goi_source]
-        tools = tool_modalities(frames, names, detector, tracker, cfg.tools.detect_frames, timer, goi)
+        detected_frames: dict[int, list] = {}  # this video's detections a frame, shared by every frame count
+        tools = tool_modalities(frames, names, detector, tracker, cfg.tools.detect_frames, timer, goi, detected_frames)
         pairs.append((list(tools.tracks), _truth_tracks(oracle.tracks, det_idx)))
         for n in cfg.frame_counts:
-            ctx.by_frames[n][vid] = tool_modalities(frames, names, detector, tracker, n, timer, goi)
+            ctx.by_frames[n][vid] = tool_modalities(frames, names, detector, tracker, n, timer, goi, detected_frames)
         ctx.frames[vid], ctx.videos[vid], ctx.captions[vid] = frames[t // 2], frames, texts
         ctx.tools[vid], ctx.oracle[vid] = tools, oracle
     goi_acc = {s: {"precision": tp / max(n, 1), "recall": tp / max(m, 1)} for s, (tp, n, m) in goi_hits.items()}
