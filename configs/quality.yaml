@@ -45,12 +45,15 @@ lss:
   rows: [lss, no_udp, lss_scale_1, no_udp_scale_1]
   seed_rows: [lss, no_udp]
 
-# MVU group (`make quality STAGES="world boxes locvlm mvu"`; not yet run: it needs the quality LocVLM baseline arm,
-# ~96 min, results/quality/timings/locvlm.json, whose model is not kept in git): the fine-tune 12× longer at twice
-# the batch, 3 seeds for the claims' paired intervals, OSL / OMT on the thesis's 16 frames, every question type in the
-# ablations (GOI should move static / presence, OSL spatial, OMT motion), MVU's MetaWorld QA on 16 frames (Table 5.4)
+# MVU group. Full form: `make quality STAGES="world boxes locvlm mvu"` (the quality LocVLM baseline arm, ~96 min,
+# results/quality/timings/locvlm.json). Run so far as the stated subset `make quality STAGES="world mvu"`: the quality
+# world, with boxes / itp / locvlm at their fixture params retrained on it (a fixture-size V-LLM, ~5 min). Here: the
+# fine-tune 12x longer at twice the batch, 3 seeds for the claims' paired intervals, OSL / OMT on the thesis's 16 frames,
+# every question type in the ablations (GOI should move static / presence, OSL spatial, OMT motion), MVU's MetaWorld QA
+# on 16 frames (Table 5.4)
 mvu:
   tools: {detect_frames: 16}
+  max_positions: 2048   # oracle OMT on 16 frames runs to ~1300 tokens (722 on the fixture's 8)
   frame_counts: [4, 8]
   train: {steps: 2000, batch_size: 16, warmup_steps: 200, checkpoint_every: 500}
   seeds: 3
