@@ -315,6 +315,7 @@ stages:
       - pipeline/mvu/__init__.py
       - pipeline/mvu/extract.py
       - pipeline/mvu/likelihood.py
+      - pipeline/mvu/open_ended.py
       - pipeline/mvu/params.py
       - pipeline/mvu/report.py
       - pipeline/mvu/stage.py

@@ -164,6 +164,7 @@ mvu:
   seeds: 1
   eval_split: test
   ablation_qtypes: [motion]
+  open_ended: {rows: [sf_vlm, omt], judge: rule, max_new_tokens: 12}   # Table 5.13; rule: no LLM judge here
   metaworld: true
   metaworld_frames: 8
 

@@ -120,3 +120,6 @@ mvu:                                    # MVU (§5.6.2): LLaVA-1.5-13B answers e
   max_positions: 4096
   ablation_qtypes: [motion, static, spatial, presence]
   metaworld_frames: 16
+  open_ended:                           # Table 5.13: judged by an LLM, as Video-ChatGPT's evaluation [160]
+    judge: llm
+    llm: {backend: http, url: "http://127.0.0.1:8000", model: served-llm, cache: .cache/llm/judge.parquet}

@@ -114,7 +114,7 @@ def _metaworld_table(m: dict[str, Any]) -> str:
             + markdown_table(["row", "episodes", *cams, "overall"], rows))
 
 
-def _mvu_table(m: dict[str, Any]) -> str:
+def _mvu_table(m: dict[str, Any], timings: dict[str, Any] | None = None) -> str:
     names = ["just_llm", "sf_vlm", "goi", "osl", "omt", "generation", "zero_shot"]
     qtypes = list(m["qtypes"])
     rows = [[k, _pct(m["rows"][k]["accuracy"]), m["rows"][k]["n"],
@@ -123,6 +123,16 @@ def _mvu_table(m: dict[str, Any]) -> str:
     mw = m.get("metaworld")
     tail = "" if not mw else (f"\nMetaWorld instruction QA ({mw['episodes']} episodes, chance 20 %): "
                               + ", ".join(f"{k} {_pct(v['accuracy'])}" for k, v in mw["rows"].items()) + "\n")
+    oe = m.get("open_ended")
+    if oe:
+        tail += (f"\nOpen-ended ({oe['judge']}), % judged correct: "
+                 + ", ".join(f"{k} {_pct(v['accuracy'])}" for k, v in oe["rows"].items())
+                 + f"; the majority training answer {_pct(oe['trivial']['majority_answer']['accuracy'])}\n")
+    speed = (timings or {}).get("questions_per_s", {})
+    if {"likelihood_selection", "generation"} <= set(speed):  # one run's timings (the kept tier's only: stable bytes)
+        tail += (f"\nSpeed in that run: likelihood selection {speed['likelihood_selection']:.1f} questions / s, "
+                 f"generation-and-match {speed['generation']:.1f} "
+                 f"({speed['likelihood_selection'] / speed['generation']:.2f}×; thesis 5.2×)\n")
     return (f"MVU, world QA accuracy % on the {m['split']} split (every row the same V-LLM; the ablation rows on "
             f"{', '.join(m['ablation_qtypes'])} questions):\n\n"
             + markdown_table(["row", "accuracy", "n", *qtypes], rows) + tail)
@@ -137,7 +147,10 @@ def summaries(root: Path, folder: Path) -> str:
     parts = []
     for name, table in SUMMARIES:
         m = _load(root / folder / f"{name}.json")
-        if m is not None:
+        if m is not None and name == "mvu":  # the speed ratio from the kept run's timings; the fixture's vary per run
+            m_timings = _load(root / folder / "timings" / "mvu.json") if folder == TIERS[0][1] else None
+            parts.append(f"`{folder}/{name}.json`: " + _mvu_table(m, m_timings))
+        elif m is not None:
             parts.append(f"`{folder}/{name}.json`: " + table(m))
     return "\n".join(parts)
 

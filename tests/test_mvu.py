@@ -17,7 +17,7 @@ from pipeline.errors import ArtifactError
 from pipeline.io import write_table
 from pipeline.mvu.extract import Modalities, track_modalities
 from pipeline.mvu.params import MVUConfig
-from pipeline.mvu.stage import ROWS, Context, Question, Row, read_questions, row_input, run_mvu
+from pipeline.mvu.stage import OPEN_ROWS, ROWS, Context, Question, Row, read_questions, row_input, run_mvu
 from pipeline.mvu.templates import (
     listed,
     ls_prompt,
@@ -94,6 +94,11 @@ def test_each_row_reads_its_own_inputs():
     assert frame.max() == 1 and "red circle trajectory" in prompt
     _, prompt, cands, _ = row_input(ROWS["ls_naive"], q, ctx)
     assert cands == ["grow", "stay"] and "Response 0" not in prompt
+    _, prompt, cands, answer = row_input(OPEN_ROWS["omt"], q, ctx)  # Table 5.13: no candidates in the prompt
+    assert prompt == ("Considering given frames of a long video, answer the following question in a few words. "
+                      "Question: Consider following objects moving along (x, y, area) trajectories in video to answer "
+                      "the question:red circle trajectory: (0.1,0.2,0.3). What is the red circle doing? The correct "
+                      "response best answering the question about the given video is") and cands[answer] == "stay"
     _, prompt, cands, answer = row_input(ROWS["nway_omt"], q, ctx)  # every motion label, the generic question
     assert len(cands) == 11 and cands[answer] == "Response 7:stay" and "What happens in the video?" in prompt
     ctx.videos = {"a": np.arange(6)[:, None, None, None] * np.ones((6, 8, 8, 3), np.uint8)}
@@ -182,9 +187,13 @@ def test_the_stage_scores_every_row_with_one_model_and_writes_its_outputs(tiny):
     report = json.loads((root / "reports" / "mvu.json").read_text())
     assert report["claims"] == m["claims"]
     md = (root / "reports" / "mvu.md").read_text()
-    assert "thesis ES-S %" in md and "MetaWorld instruction QA" in md
+    assert "thesis ES-S %" in md and "MetaWorld instruction QA" in md and "Open-ended QA (Table 5.13" in md
+    oe = m["open_ended"]  # generated, judged by the rule judge, beside the majority answer on the same questions
+    assert set(oe["rows"]) == {"sf_vlm", "omt"} and oe["n"] == n_abl and oe["judge"].startswith("rule judge")
+    assert all(v["n"] == n_abl * cfg.seeds and 0 <= v["score"] <= 5 for v in oe["rows"].values())
+    assert oe["trivial"]["majority_answer"]["n"] == n_abl and len(oe["examples"]) == 2 * min(3, n_abl)
     timings = json.loads((root / "reports" / "timings" / "mvu.json").read_text())
-    assert {"captioner", "detector", "tracker", "fine_tune", "likelihood_selection", "generation"} <= \
+    assert {"captioner", "detector", "tracker", "fine_tune", "likelihood_selection", "generation", "open_ended"} <= \
         set(timings["tools"])
 
 

@@ -7,6 +7,7 @@ from typing import Literal
 from pydantic import Field, model_validator
 
 from pipeline.config import Deterministic, Device, Section, Seed, StageParams
+from pipeline.text.params import LLMConfig
 from pipeline.train.params import TrainConfig
 
 GoiSource = Literal["captioner", "detector", "oracle"]
@@ -26,6 +27,19 @@ class ToolsConfig(Section):
     iou_weight: float = Field(1.0, ge=0, description="tracker: weight of 1 − IoU against the predicted box")
     max_cost: float = Field(1.5, gt=0, description="tracker: a pair costing more starts a new track")
     max_age: int = Field(3, ge=0, description="tracker: frames a track may go undetected")
+
+
+class OpenEndedConfig(Section):
+    """Open-ended QA (§5.6.10, Table 5.13): the rows' inputs with no candidates, answers generated and judged."""
+
+    rows: list[Literal["sf_vlm", "omt"]] = Field(["sf_vlm", "omt"], description="rows asked open-ended (on the "
+                                                 "ablation questions; both see the centre frame); empty: none")
+    judge: Literal["rule", "llm"] = Field("rule", description="rule: ours, the answer's words as a phrase in the "
+                                          "prediction (no LLM at the fixture / quality tiers); llm: the llm below "
+                                          "judges in the style of Video-ChatGPT [160]")
+    llm: LLMConfig = Field(LLMConfig(backend="none", cache=".cache/llm/judge.parquet"),
+                           description="the judge LLM (judge: llm), any pipeline.text backend")
+    max_new_tokens: int = Field(12, ge=1, description="tokens generated per open-ended answer")
 
 
 class MVUConfig(Section):
@@ -56,6 +70,7 @@ class MVUConfig(Section):
                                     "many uniform frames replace the modality list (Table 5.7)")
     multi_frame: list[int] = Field([1, 8, 16], description="the untuned V-LLM on this many frames pooled (§4.5.4), "
                                    "no modality list (Table 5.18)")
+    open_ended: OpenEndedConfig = OpenEndedConfig()
     metaworld: bool = Field(True, description="also the MetaWorld instruction QA (Tables 5.4 / 5.10) on data/demos")
     metaworld_frames: int = Field(8, ge=1, description="MetaWorld QA: frames per episode (§5.6.4: 8; MVU 16)")
 

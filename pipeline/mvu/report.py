@@ -123,6 +123,26 @@ def _row_table(m: dict[str, Any], names: list[str], qtypes: list[str], ablation:
     return markdown_table(["row", "thesis ES-S %", "ours %", "95 % interval", "n", *qtypes], rows)
 
 
+def _open_section(oe: dict[str, Any] | None) -> list[str]:
+    """Table 5.13's shape: open-ended answers judged correct, beside the majority answer and the thesis's rows."""
+    if not oe:
+        return []
+    names = {"sf_vlm": "SF-VLM, generated", "omt": "MVU (+OMT), generated"}
+    thesis = {"omt": "42.2"}
+    rows = [[names[r], thesis.get(r, "—"), _pct(v["accuracy"]), _ci(v), f"{v['score']:.2f}", v["n"]]
+            for r, v in oe["rows"].items()]
+    t = oe["trivial"]["majority_answer"]
+    rows.append(["trivial: the majority training answer of the question's type", "—", _pct(t["accuracy"]), _ci(t),
+                 f"{t['score']:.2f}", t["n"]])
+    ex = [[e["row"], e["question"], e["answer"], e["prediction"].replace("|", "\\|"), "yes" if e["correct"] else "no"]
+          for e in oe["examples"]]
+    return [f"\n## Open-ended QA (Table 5.13; thesis ActivityNet-QA: MVU 42.2, LLoVi 41.8, Video-ChatGPT 35.2 %), "
+            f"{oe['n']} ablation questions, no candidates, judged by the {oe['judge']}\n",
+            markdown_table(["row", "thesis A-QA %", "ours % judged correct", "95 % interval", "mean score 0–5", "n"],
+                           rows),
+            "\nExamples (first seed):\n", markdown_table(["row", "question", "answer", "generated", "correct"], ex)]
+
+
 def mvu_markdown(m: dict[str, Any]) -> str:
     qtypes = list(m["qtypes"])
     t, ta = m["trivial"], m["trivial_ablation"]
@@ -178,6 +198,7 @@ def mvu_markdown(m: dict[str, Any]) -> str:
            f"Tracker (ours: Hungarian assignment of detections to tracks by appearance and 1 − IoU against a "
            f"constant-velocity prediction, in place of the single-object SiamMask [260]) against the world's exact "
            f"tracks: IDF1 {tr['idf1']:.3f}, {tr['num_switches']} identity switches.\n"]
+    md += _open_section(m.get("open_ended"))
     mw = m.get("metaworld")
     if mw:
         names = ["just_llm", "sf_vlm", "omt", "omt_anonymous"]

@@ -36,6 +36,7 @@ from pipeline.mvu.extract import (
     write_modalities,
 )
 from pipeline.mvu.likelihood import likelihood_scores_vlm, likelihood_select
+from pipeline.mvu.open_ended import Judge, Judgement, judge_all, make_judge, open_prompt
 from pipeline.mvu.params import MVUConfig
 from pipeline.mvu.report import mvu_claims, mvu_markdown
 from pipeline.mvu.templates import (
@@ -70,7 +71,8 @@ class Row:
     source: str = "tools"          # tools | oracle (the world's exact boxes) | other (another video's tools) |
     #                                f<n> (the tools on n frames, Table 5.16)
     form: str = "ls"               # ls: Table 5.11, candidates listed; naive: LS-Naive (Table 5.12); nway: every
-    #                                motion label a candidate under a generic question (§5.2.1, Table 5.15)
+    #                                motion label a candidate under a generic question (§5.2.1, Table 5.15);
+    #                                open: no candidates, the answer generated (§5.6.10, Table 5.13)
     frames: int = 0                # frames of the LLoVi descriptions or of the pooled video
     trained: bool = True           # a configuration the fine-tune draws from
     base: bool = False             # scored with the untuned V-LLM (the thesis's protocol)
@@ -87,6 +89,7 @@ ROWS: dict[str, Row] = {
     "zero_shot": Row(modality="omt", trained=False, base=True),
 }
 MAIN_ROWS = ("just_llm", "sf_vlm", "goi", "osl", "omt")  # Tables 5.1 / 5.5, on every question type
+OPEN_ROWS = {r: Row(modality=ROWS[r].modality, form="open", trained=False) for r in ("sf_vlm", "omt")}  # Table 5.13
 
 
 def all_rows(cfg: MVUConfig) -> dict[str, Row]:
@@ -155,6 +158,8 @@ def row_input(row: Row, q: Question, ctx: Context) -> tuple[np.ndarray | None, s
         ctx.videos[seen][uniform_frames(len(ctx.videos[seen]), row.frames)]
     if row.form == "naive":
         return frame, naive_prompt(qs, len(candidates)), candidates, answer
+    if row.form == "open":
+        return frame, open_prompt(qs), candidates, answer
     return frame, ls_prompt(qs, candidates), listed(candidates), answer
 
 
@@ -174,20 +179,53 @@ def score_row(vlm: Any, row: Row, questions: Sequence[Question], ctx: Context, b
     return correct
 
 
-def generate_and_match(vlm: Any, encoder: Any, questions: Sequence[Question], ctx: Context, max_new_tokens: int,
-                       batch: int = 8) -> tuple[list[bool], int]:
+def generate_answers(vlm: Any, row: Row, questions: Sequence[Question], ctx: Context, max_new_tokens: int,
+                     batch: int = 8) -> list[str]:
+    """Greedy answers to `row`'s prompts (the row sees an image)."""
+    texts = []
+    for i in range(0, len(questions), batch):
+        chunk = [row_input(row, q, ctx) for q in questions[i:i + batch]]
+        texts += vlm.generate(frames_to_pixels(np.stack([c[0] for c in chunk])), [c[1] for c in chunk], max_new_tokens)
+    return texts
+
+
+def generate_and_match(vlm: Any, encoder: Any, questions: Sequence[Question], ctx: Context, max_new_tokens: int
+                       ) -> tuple[list[bool], int]:
     """The generation baseline (Table 5.6): generate an answer to MVU's prompt, match it to the listed candidates by
     sentence-embedding cosine (MiniLM); also the generated tokens in all (each one a forward pass)."""
     correct, tokens = [], 0
-    for i in range(0, len(questions), batch):
-        qs = questions[i:i + batch]
-        chunk = [row_input(ROWS["omt"], q, ctx) for q in qs]
-        texts = vlm.generate(frames_to_pixels(np.stack([c[0] for c in chunk])), [c[1] for c in chunk], max_new_tokens)
-        for text, (_, _, cands, answer) in zip(texts, chunk, strict=True):
-            emb = encoder.encode([text, *cands])
-            correct.append(int(np.argmax(emb[1:] @ emb[0])) == answer)
-            tokens += len(vlm.tokenizer(text, add_special_tokens=False)["input_ids"]) + 1
+    texts = generate_answers(vlm, ROWS["omt"], questions, ctx, max_new_tokens)
+    for text, q in zip(texts, questions, strict=True):
+        emb = encoder.encode([text, *listed(q.candidates)])
+        correct.append(int(np.argmax(emb[1:] @ emb[0])) == q.answer_idx)
+        tokens += len(vlm.tokenizer(text, add_special_tokens=False)["input_ids"]) + 1
     return correct, tokens
+
+
+def open_ended(vlm: Any, rows: Sequence[str], questions: Sequence[Question], ctx: Context, judge: Judge,
+               max_new_tokens: int) -> dict[str, list[tuple[str, Judgement]]]:
+    """Table 5.13: each row's generated answers to the open prompt and the judge's verdicts against the answers."""
+    out = {}
+    for r in rows:
+        texts = generate_answers(vlm, OPEN_ROWS[r], questions, ctx, max_new_tokens)
+        verdicts = judge_all(judge, [(q.question, q.candidates[q.answer_idx], t)
+                                     for q, t in zip(questions, texts, strict=True)])
+        out[r] = list(zip(texts, verdicts, strict=True))
+    return out
+
+
+def answer_counts(train: Sequence[Question]) -> dict[str, Counter]:
+    """How often each answer is right on the training questions, per question type."""
+    common: dict[str, Counter] = {}
+    for q in train:
+        common.setdefault(q.qtype, Counter())[q.candidates[q.answer_idx]] += 1
+    return common
+
+
+def majority_answers(train: Sequence[Question], items: Sequence[Question]) -> list[str]:
+    """The trivial open-ended answer: the answer most often right on the training questions of the item's type."""
+    common = answer_counts(train)
+    return [common[q.qtype].most_common(1)[0][0] if q.qtype in common else "" for q in items]
 
 
 def prompt_tokens(vlm: Any, row: Row, questions: Sequence[Question], ctx: Context, visual: int) -> float:
@@ -221,9 +259,7 @@ def accuracy(correct: Sequence[bool]) -> dict[str, Any]:
 def trivial_accuracy(train: Sequence[Question], items: Sequence[Question]) -> dict[str, Any]:
     """The best trivial predictors on `items`: the candidate most often right on the training questions of its
     type (majority answer), and the best constant position."""
-    common: dict[str, Counter] = {}
-    for q in train:
-        common.setdefault(q.qtype, Counter())[q.candidates[q.answer_idx]] += 1
+    common = answer_counts(train)
     majority = []
     for q in items:
         counts = common.get(q.qtype, Counter())
@@ -401,6 +437,8 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
     from pipeline.text import load_encoder
 
     encoder = load_encoder()
+    judge, judge_label = make_judge(cfg.open_ended.judge, cfg.open_ended.llm)
+    opened: list[dict[str, list[tuple[str, Judgement]]]] = []
     per_seed: list[dict[str, list[bool]]] = []
     training, live = {}, Path(reports_dir) / "train" / "mvu"
     gen_tokens = 0
@@ -430,6 +468,9 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
             scored["generation"], tokens = generate_and_match(vlm, encoder, ablation, ctx, cfg.max_new_tokens)
             timer.add("generation", s, len(ablation))
             gen_tokens += tokens
+            s = time.perf_counter()
+            opened.append(open_ended(vlm, cfg.open_ended.rows, ablation, ctx, judge, cfg.open_ended.max_new_tokens))
+            timer.add("open_ended", s, len(ablation) * len(cfg.open_ended.rows))
             per_seed.append({**scored, **untuned})
             if cfg.finetune:  # an untuned model is its own folder already
                 vlm.save_pretrained(models_tmp / f"seed{k}")
@@ -455,6 +496,7 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
             "forward_passes": {"likelihood_selection": 1.0,
                                "generation": gen_tokens / max(len(per_seed) * len(ablation), 1)},
             "metaworld": metaworld, "ablation_qtypes": list(cfg.ablation_qtypes),
+            "open_ended": _open_metrics(opened, judge, judge_label, train, ablation),
             "frame_counts": {"omt": cfg.tools.detect_frames, "others": list(cfg.frame_counts)},
         }
         metrics["claims"] = mvu_claims(metrics)
@@ -470,6 +512,29 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
     print(f"mvu: {len(items)} {cfg.eval_split} questions; SF-VLM {rows_out['sf_vlm']['accuracy']:.3f}, MVU (OMT) "
           f"{rows_out['omt']['accuracy']:.3f}; {total:.1f} s")
     return metrics
+
+
+def _open_metrics(opened: Sequence[dict[str, list[tuple[str, Judgement]]]], judge: Judge, label: str,
+                  train: Sequence[Question], items: Sequence[Question]) -> dict[str, Any] | None:
+    """Table 5.13's rows: the share judged correct (over seeds and questions) and the mean 0–5 score, beside the
+    majority training answer judged by the same judge; three answers of the first seed as examples."""
+    if not opened or not opened[0]:
+        return None
+    trivial = judge_all(judge, [(q.question, q.candidates[q.answer_idx], a)
+                                for q, a in zip(items, majority_answers(train, items), strict=True)])
+
+    def summary(per_seed: Sequence[Sequence[Judgement]]) -> dict[str, Any]:
+        flat = [j for seed in per_seed for j in seed]
+        return {**accuracy([j.correct for j in flat]), "score": float(np.mean([j.score for j in flat])),
+                "per_seed": [float(np.mean([j.correct for j in seed])) for seed in per_seed]}
+
+    rows = {r: summary([[j for _, j in seed[r]] for seed in opened]) for r in opened[0]}
+    examples = [{"row": r, "question": q.question, "answer": q.candidates[q.answer_idx], "prediction": text,
+                 "correct": j.correct, "score": j.score}
+                for r in opened[0] for q, (text, j) in list(zip(items, opened[0][r], strict=True))[:3]]
+    return {"judge": label, "n": len(items), "rows": rows, "trivial": {"majority_answer": summary([trivial])},
+            "correct": {r: [[int(j.correct) for _, j in seed[r]] for seed in opened] for r in opened[0]},
+            "examples": examples}
 
 
 def _row_metrics(per_seed: Sequence[dict[str, list[bool]]], row: str, qs: Sequence[Question]) -> dict[str, Any]:
