@@ -46,13 +46,17 @@ lss:
   seed_rows: [lss, no_udp]
 
 # MVU group. Full form: `make quality STAGES="world boxes locvlm mvu"` (the quality LocVLM baseline arm, ~96 min,
-# results/quality/timings/locvlm.json). Run so far as the stated subset `make quality STAGES="world mvu"`: the quality
-# world, with boxes / itp / locvlm at their fixture params retrained on it (a fixture-size V-LLM, ~5 min). Here: the
-# fine-tune 12x longer at twice the batch, 3 seeds for the claims' paired intervals, OSL / OMT on the thesis's 16 frames,
-# every question type in the ablations (GOI should move static / presence, OSL spatial, OMT motion), MVU's MetaWorld QA
-# on 16 frames (Table 5.4)
+# results/quality/timings/locvlm.json). Run as the stated subset `make quality STAGES="world demos mvu"`: the quality
+# world and demos (432 episodes for the MetaWorld QA), with boxes / itp / locvlm at their fixture params retrained on
+# the quality world (a fixture-size V-LLM, ~5 min). Here: the fine-tune 12x longer at twice the batch, 3 seeds for the
+# claims' paired intervals, OSL / OMT on the thesis's 16 frames, every question type in the ablations (GOI should move
+# static / presence, OSL spatial, OMT motion), MVU's MetaWorld QA on 16 frames (Table 5.4)
 mvu:
-  tools: {detect_frames: 16}
+  # GOI's names from the detector's categories, not the captioner: on the val split's 72 motion questions the
+  # captioner-grounded OMT held the asked object's trajectory for 11 % of them (captioner precision 0.11 / recall
+  # 0.13 against the world's objects), while a hand rule reads the answer from the exact lists on 83 %
+  # (bench/mvu_omt_reader.py on the first run, f5806ac); the detector's categories score 0.90 / 1.00
+  tools: {detect_frames: 16, goi_source: detector}
   max_positions: 2048   # oracle OMT on 16 frames runs to ~1300 tokens (722 on the fixture's 8)
   frame_counts: [4, 8]
   train: {steps: 2000, batch_size: 16, warmup_steps: 200, checkpoint_every: 500}
