@@ -44,7 +44,7 @@ repro: setup
 	$(VENV)/bin/dvc repro
 
 test: setup
-	$(VENV)/bin/pytest -q
+	$(VENV)/bin/pytest -q --durations=12
 
 # the same on torch's AVX2 kernels and oneDNN's AVX2 code (no AVX-512, no AMX: bf16 is emulated, so auto = fp32),
 # to check the fixture budgets of an AVX2-only laptop on any x86 machine; run it in a clone, since float results,

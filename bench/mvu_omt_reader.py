@@ -1,7 +1,8 @@
 """Does MVU's OMT text carry the motion answer? A hand rule reads the asked object's trajectory from the OMT list
 (data/mvu/modalities.parquet) and picks a candidate; its accuracy on the world's motion questions, per split and per
 source (the tools' lists, the world's exact boxes), is an upper bound a V-LLM reading the same text could reach
-without the frame. Run after `dvc repro mvu`: python bench/mvu_omt_reader.py [ROOT]."""
+without the frame. Val only, as every probe here (settings are picked from it). Run after `dvc repro mvu`:
+python bench/mvu_omt_reader.py [ROOT]."""
 
 from __future__ import annotations
 
@@ -51,7 +52,7 @@ def main(root: Path) -> None:
     frames = max(lengths) if lengths else 1
     print("| split | source | motion questions | asked object has a trajectory | rule reader accuracy |")
     print("|---|---|---|---|---|")
-    for sp in ("val", "test"):
+    for sp in ("val",):
         items = [q for q in qa if split[q["video_id"]] == sp]
         for source in ("tools", "oracle"):
             name = [re.match(r"What is the (.+) doing\?", q["question"]).group(1) for q in items]
