@@ -83,11 +83,14 @@ stages:
       - pipeline/train
       - data/world
       - data/demos
+      # flow.pretrained (a local torchvision RAFT .pth, null by default) is read by path, not listed here: DVC has
+      # no optional deps and a dep must exist; the `flow` params rerun the stage when the path changes, and
+      # reports/flow.json's demos.pretrained.sha256 records the file's bytes
     params:
       - seed
       - device
       - deterministic
-      - flow
+      - flow  # includes flow.pretrained
     outs:
       - models/flow
       - data/flow
@@ -360,6 +363,7 @@ stages:
       - pipeline/flow/metrics.py
       - pipeline/io
       - pipeline/langtomo/__init__.py
+      - pipeline/langtomo/closed_loop.py
       - pipeline/langtomo/data.py
       - pipeline/langtomo/modeling_policy.py
       - pipeline/langtomo/modeling_system2.py

@@ -66,6 +66,7 @@ flow:
   # natively (AMX, AVX-512-BF16); auto turns it on only there: on an AVX2-only CPU it is 18× slower
   demos: {offset: 8, estimator: exact, bf16: auto}
   eval_bf16: auto     # also score the kept model under bf16 (the raft_bf16 row)
+  pretrained: null    # local torchvision RAFT .pth for the demo flows (paper: raft_large, §6.5.2); null: trained one
 
 boxes:
   detector: colour            # colour (the classical shapes-world detector) | owlvit (paper: owlvit_dir)
@@ -180,7 +181,8 @@ langtomo:
     # is sub-pixel, so W would shrink the target to ~0.005 and blow DDIM's residual noise up ×32
     flow_norm: 4.0
     clip: 1.0                 # |x0| clipped to this (flow_norm units) while sampling; 0: none
-    prev_corrupt: 0.5
+    first_prev: noise         # §6.2.2: a rollout's first call (and training pairs with no past) gets noise | zero
+    prev_corrupt: 0.5         # §6.5.4: half the previous flows corrupted with noise of std U(0, 1) × their RMS
     prev_noise_max: 1.0
     min_motion_px: 0.25
     end_frames: 4
@@ -202,7 +204,9 @@ langtomo:
             checkpoint_every: 100, log_every: 10}
     demos_per_task: 0         # 0: every training demo
     cameras: [corner]
-  sys1_steps: 10              # System 1 control steps per System 2 call (§6.3)
+    flow_source: forecast     # eq 6.3: fitted on System 2's forecasts ŷ for the demos | exact: the demos' flow
+    also_fit_other: false     # true: also fit on the other source (row ltm_s_fit_exact / ltm_s_fit_forecast)
+  sys1_steps: null            # System 1 control steps per System 2 call; null: the flow offset k (eq 6.3)
   bc:                         # BC-Scratch: the current frame and the instruction
     vit: {patch_size: 8, width: 96, layers: 4, heads: 3}
     train: {steps: 200, batch_size: 32, lr: 0.001, weight_decay: 0.01, schedule: cosine, warmup_steps: 20,
@@ -218,6 +222,7 @@ eval_metaworld:
   tasks: []                   # empty: demos.tasks (the 11 of AVDC's protocol)
   cameras: [corner]
   seeds: 3                    # the first 3 of demos.eval_seeds per task and camera
+  seeds_by_policy: {}         # rows with other seeds, e.g. {ltm_s: 9}: the claims' rows more than the diagnostics
   max_steps: 500
   workers: 2
   batch_episodes: 0           # episodes run in lockstep by one worker; 0: a policy's episodes split over the workers

@@ -65,7 +65,7 @@ def main() -> None:
             with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 for t in range(args.steps):
                     x = frame_tensor(mw.render_rgb(menv))[None]
-                    if t % cfg.sys1_steps == 0:  # the later calls get the last forecast, reversed (§6.5.2)
+                    if t % cfg.period(p.flow.demos.offset) == 0:  # later calls: the last forecast, reversed (§6.5.2)
                         x_i, y = x, system2.predict(x, None if y is None else -y, text, g).float()
                     action = policy(ltm_s_input(x_i, x, y))[0].float().numpy()
                     obs, *_ = menv.step(np.clip(action, -1, 1))

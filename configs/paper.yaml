@@ -36,6 +36,8 @@ flow:
   max_shift: 8    # pans shrink from one 1/8 grid cell to 0
   paste_shift: 8
   demos: {estimator: raft}
+  # §6.5.2: the demo flows by pretrained RAFT: torchvision's raft_large (Raft_Large_Weights.C_T_SKHT_V2) state_dict
+  pretrained: models/pretrained/raft_large_C_T_SKHT_V2.pth
 
 concepts:
   # variant A: the 530 labels of Kinetics-400 + UCF-101 + HMDB-51 (overlaps removed), unseen: Kinetics-400 without

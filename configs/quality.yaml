@@ -64,7 +64,7 @@ mvu:
   ablation_qtypes: [motion, static, spatial, presence]
   metaworld_frames: 16
 
-# LangToMo group (`make quality STAGES="demos langtomo eval_metaworld"`; flow keeps its fixture tier: the demo flows
+# LangToMo group (`make quality STAGES="demos flow langtomo eval_metaworld"`; flow keeps its fixture tier: the demo flows
 # are the simulator's exact flow, flow.demos.estimator: exact). Action-free videos are plentiful (every training
 # seed, all three cameras, 12 other tasks for pre-training) while labelled demos are scarce: LTM-S and BC-Scratch
 # are fitted on N ∈ {1, 3, 10} demos a task on `corner` and scored on held-out seeds on all three cameras
@@ -85,25 +85,31 @@ langtomo:
     flow_norm: 0.5
     clip: 8.0
     # the change over the last motion, trained on its end-point error: with the thesis's whole-motion MSE target
-    # (prev_noise_max 0.8) the held-out EPE was 0.156 px against 0.100 for the last motion (docs/design.md)
+    # (prev_noise_max 0.8) the held-out EPE was 0.156 px against 0.100 for the last motion (docs/design.md; that
+    # probe read the test split: later choices read the closed loop's val split, reports/langtomo.md)
     residual: true
     loss: epe
-    prev_noise_max: 0.1
+    # first_prev noise and prev_noise_max 1 (× the flow's RMS) are params.yaml's, as §6.2.2 / §6.5.4 run the loop;
+    # the earlier 0.1 (of the flow norm) with a zero first call left the closed loop's forecasts at zero motion
     pretrain: {steps: 1000, warmup_steps: 10, checkpoint_every: 250}
     finetune: {steps: 1000, warmup_steps: 10, checkpoint_every: 250}
     eval_pairs: 300
-  system1: {train: {steps: 1000, checkpoint_every: 250}, cameras: [corner, corner2, corner3], demos_per_task: 7}
+  # fitted on System 2's forecasts (eq 6.3's ŷ, params.yaml), and again on the demos' own flow: row ltm_s_fit_exact
+  system1: {train: {steps: 1000, checkpoint_every: 250}, cameras: [corner, corner2, corner3], demos_per_task: 7,
+            also_fit_other: true}
   bc: {train: {steps: 1000, checkpoint_every: 250}, cameras: [corner, corner2, corner3], demos_per_task: 7}
   demo_counts: [1, 3, 10]     # fitted on corner alone (langtomo.sweep_cameras)
 
-# 1 seed a task and camera (33 episodes a row, about 30 min for the 15 rows): ~3 s an episode of 500 rendered
-# steps with 2 workers; seeds: 2 doubles it
+# The rows that carry the chapter's claims on 3 seeds a task and camera (99 episodes, paired by start); the
+# diagnostic rows on 1 (33). ~9 s of one core an LTM-S episode of 500 rendered steps in fp32, 2 workers.
 eval_metaworld:
   policies: [expert, random, bc_scratch_n1, ltm_s_n1, bc_scratch_n3, ltm_s_n3, bc_scratch_n10, ltm_s_n10,
              ltm_s_n10_oracle, ltm_s_n10_zero_flow, ltm_s_n10_last_flow, bc_scratch, ltm_s, ltm_s_zero_shot, ltm_h,
-             ltm_s_zero_flow, ltm_h_zero_flow, ltm_h_oracle]  # the last three: the claims' controls (not yet run)
+             ltm_s_zero_flow, ltm_s_oracle, ltm_s_fit_exact, ltm_h_zero_flow, ltm_h_oracle]
   cameras: [corner, corner2, corner3]
   seeds: 1
+  seeds_by_policy: {expert: 3, random: 3, bc_scratch: 3, ltm_s: 3, ltm_s_zero_flow: 3, ltm_s_oracle: 3,
+                    ltm_s_fit_exact: 3, ltm_h: 3, ltm_h_zero_flow: 3}
   bf16: false                 # the results below were made in fp32 (the fixture runs its calls under bf16)
 
 # LocVLM group (`make quality STAGES="world boxes locvlm"`): the 480-video world above (itp keeps its fixture

@@ -272,7 +272,7 @@ def tiny_stages(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
                         test_seeds={"start": 200, "stop": 201}, resolution=32, workers=2,
                         pretrain={"tasks": ["reach-v3"], "cameras": ["corner2"]})
     run_demos(demos, tmp / "demos", tmp / "reports")
-    episodes = [e for e in read_episodes(tmp / "demos") if e["split"] != "val"]
+    episodes = read_episodes(tmp / "demos")  # val: the closed loop's selection split
     run_demo_flows(episodes, tmp / "demos", tmp / "flow", 4, None)
     train = {"steps": 3, "batch_size": 4, "checkpoint_every": 2, "log_every": 1}
     cfg = LangToMoConfig.model_validate({
@@ -306,16 +306,29 @@ def test_langtomo_stage_trains_both_phases_and_reports_epe(tiny_stages):
     assert e["moving"]["zero_flow"] > e["valid"]["zero_flow"] > 0  # zero flow errs most where things move
     assert "per_pair_moving" not in e and 0 < e["moving_pairs"] <= e["pairs"]
     (claim,) = m["claims"]
-    assert claim["id"] == "system2_vs_last_flow" and claim["trivial"] == {"name": "zero flow",
-                                                                          "value": e["moving"]["zero_flow"]}
-    assert claim["n"] == e["moving_pairs"] and claim["better"] == "lower" and claim["split"] == "test"
+    assert claim["id"] == "system2_vs_last_flow" and claim["trivial"]["name"] == "zero flow"
+    assert claim["better"] == "lower" and claim["split"] == "test"
+    # the claim is the closed loop's: System 2 rolled on its own forecasts over the test demos, val beside it
+    loop = m["closed_loop"]
+    assert set(loop) == {"val", "test"} and m["period"] == 5 and m["system1_flow_source"] == "forecast"
+    assert claim["n"] == loop["test"]["moving_calls"] > 0
+    assert claim["trivial"]["value"] == loop["test"]["moving"]["zero_flow"]
+    assert loop["test"]["calls"] == sum(len(c) for c in [range(0, len(f), 5) for f in _flow_rows(tmp, "test")])
+    assert loop["test"]["magnitude_ratio"] > 0 and "per_call_moving" not in loop["test"]
+    assert "Closed loop" in (tmp / "reports" / "langtomo.md").read_text()
+
+
+def _flow_rows(tmp: Path, split: str) -> list[np.ndarray]:
+    return [np.load(tmp / "flow" / f"{e['episode_id']}.npy") for e in read_episodes(tmp / "demos")
+            if e["split"] == split and e["task"] in ("handle-press-v3", "button-press-topdown-v3")]
 
 
 def test_system2_claim_pairs_the_moving_pixel_errors_and_favours_the_lower():
-    e = {"moving": {"predicted": 0.2, "zero_flow": 0.9, "last_flow": 0.3}}
-    c = system2_claim(e, {"predicted": [0.1, 0.3], "last_flow": [0.3, 0.3]})
+    loop = {"moving": {"predicted": 0.2, "zero_flow": 0.9, "last_flow": 0.3},
+            "per_call_moving": {"predicted": [0.1, 0.3], "last_flow": [0.3, 0.3]}}
+    c = system2_claim(loop)
     # diffs (pred − last) −0.2, 0.0, sign-flipped for "lower is better": 0.2, 0.0, mean 0.1; two values: a t(1) interval
-    assert c["diff"] == pytest.approx(0.1) and c["interval_over"] == "pairs" and c["n"] == 2
+    assert c["diff"] == pytest.approx(0.1) and c["interval_over"] == "calls (paired)" and c["n"] == 2
     assert c["ci95"][0] < 0 < c["ci95"][1] and c["verdict"] == "does_not_reproduce"
 
 

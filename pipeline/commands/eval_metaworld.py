@@ -30,8 +30,8 @@ def command(
     if estimator == "auto":
         estimator = resolve_auto(flow_model, "demos")
     run_eval_metaworld(p.eval_metaworld, list(p.demos.tasks), p.demos.eval_seeds.seeds(), p.demos.resolution,
-                       p.langtomo.sys1_steps, estimator, model, flow_model, reports, text_spec=p.langtomo.text,
-                       k=p.flow.demos.offset)
+                       p.langtomo.period(p.flow.demos.offset), estimator, model, flow_model, reports,
+                       text_spec=p.langtomo.text, k=p.flow.demos.offset)
 
 
 app = stage_app(command)

@@ -11,13 +11,17 @@ from torch import Tensor, nn
 from torchvision.models.optical_flow import raft_large, raft_small
 from torchvision.models.optical_flow.raft import CorrBlock, MaskPredictor
 
-from pipeline.errors import ArtifactError
+from pipeline.errors import ArtifactError, one_line
 from pipeline.flow.configuration_flow import RAFTConfig
 from pipeline.io import load_safetensors, save_safetensors, write_json
 from pipeline.train.device import autocast
 
 CONFIG_NAME, WEIGHTS_NAME = "config.json", "model.safetensors"
 HIDDEN = {"small": 96, "large": 128}  # GRU hidden sizes of raft_small / raft_large
+# torchvision's own builders as RAFTConfig fields: raft_large has 4 levels, radius 4 and convex upsampling,
+# raft_small 4 levels, radius 3 and bilinear upsampling
+TORCHVISION = {"large": {"preset": "large", "corr_levels": 4, "corr_radius": 4, "convex_upsample": True},
+               "small": {"preset": "small", "corr_levels": 4, "corr_radius": 3, "convex_upsample": False}}
 
 
 def build_raft(config: RAFTConfig) -> nn.Module:
@@ -28,6 +32,35 @@ def build_raft(config: RAFTConfig) -> nn.Module:
     mask = MaskPredictor(in_channels=HIDDEN["small"], hidden_size=128) if config.convex_upsample else None
     extra = {"mask_predictor": mask} if config.preset == "small" and mask is not None else {}
     return builder(weights=None, progress=False, corr_block=corr, **extra)
+
+
+def _load_checked(path: Path) -> tuple[str, dict[str, Tensor]]:
+    """The torchvision RAFT state dict saved at `path` and which model it fits ("large" or "small"); anything
+    else is a one-line ArtifactError."""
+    fix = "point flow.pretrained at a torchvision raft_large / raft_small state_dict (.pth) or set it to null"
+    if not path.is_file():
+        raise ArtifactError(f"{path}: pretrained RAFT weights not found; {fix}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # not a zip/pickle, or objects weights_only refuses: either way no state dict
+        raise ArtifactError(f"{path}: not a torch.save file of tensors ({one_line(exc)}); {fix}") from None
+    if not isinstance(state, dict) or not all(isinstance(k, str) and isinstance(v, Tensor) for k, v in state.items()):
+        raise ArtifactError(f"{path}: holds a {type(state).__name__}, not a state_dict of tensors; {fix}")
+    misfits = {}
+    for preset, builder in (("large", raft_large), ("small", raft_small)):
+        with torch.device("meta"):  # shapes only: no memory, no initialisation
+            expected = {k: v.shape for k, v in builder(weights=None, progress=False).state_dict().items()}
+        missing = [k for k in expected if k not in state]
+        unexpected = [k for k in state if k not in expected]
+        resized = [f"{k} {tuple(state[k].shape)} vs {tuple(v)}" for k, v in expected.items()
+                   if k in state and state[k].shape != v]
+        if not (missing or unexpected or resized):
+            return preset, state
+        misfits[preset] = (len(missing) + len(unexpected) + len(resized),
+                           f"missing {missing[:2]}, unexpected {unexpected[:2]}, shapes {resized[:1]}")
+    closest = min(misfits, key=lambda p: misfits[p][0])
+    raise ArtifactError(f"{path}: keys fit neither torchvision raft_large nor raft_small (closest raft_{closest}: "
+                        f"{misfits[closest][1]}); {fix}")
 
 
 class RAFTFlow(nn.Module):
@@ -96,4 +129,18 @@ class RAFTFlow(nn.Module):
                                 f"(missing {missing[:3]}, unexpected {unexpected[:3]}, shapes {resized[:2]}); "
                                 "the two files come from different models: retrain the flow model")
         model.load_state_dict(state)
+        return model.eval()
+
+    @classmethod
+    def from_torchvision(cls, path: str | Path, num_updates: int = 12) -> RAFTFlow:
+        """torchvision's raft_large or raft_small (told apart by the keys and shapes) from a local state_dict
+        file, e.g. the downloaded Raft_Large_Weights.C_T_SKHT_V2 .pth; never downloads. The thesis's flow
+        targets come from pretrained RAFT (§6.5.2). The config reproduces torchvision's builder exactly, so
+        forward / predict run torchvision's network unchanged: frames scaled to [-1, 1] as its weights expect,
+        `num_updates` GRU iterations, flow in pixels."""
+        path = Path(path)
+        preset, state = _load_checked(path)
+        model = cls(RAFTConfig(num_updates=num_updates, **TORCHVISION[preset]))
+        # predict replicate-pads H, W to a multiple of 8 and ≥ min_size (128: 4 levels) and crops back: no fake edges
+        model.raft.load_state_dict(state)
         return model.eval()

@@ -84,6 +84,10 @@ class FlowConfig(Section):
     eval_bf16: Bf16 = Field("auto", description="also score the kept model under bf16 autocast (the raft_bf16 "
                             "row); auto: only where the device runs bf16 natively")
     demos: FlowDemosConfig = FlowDemosConfig()
+    pretrained: str | None = Field(None, description="a local torchvision raft_large / raft_small state_dict "
+                                   "(.pth, never downloaded) that makes the demo flows instead of the trained "
+                                   "model, as the thesis's pretrained RAFT (§6.5.2); needs demos.estimator: raft; "
+                                   "null: the trained model")
 
 
 class FlowParams(StageParams):

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -47,6 +48,22 @@ def _check_crop(cfg: FlowConfig, model_cfg: RAFTConfig, size: tuple[int, int]) -
         raise ConfigError(f"params.yaml: flow.crop = {cfg.crop} must be a multiple of {model_cfg.multiple}, "
                           f"at least {model_cfg.min_size} (the correlation pyramid of flow.model), at most "
                           f"the world frame size {min(size)}")
+
+
+def _pretrained(cfg: FlowConfig) -> tuple[RAFTFlow | None, dict[str, Any] | None]:
+    """flow.pretrained's torchvision RAFT for the demo flows and its report entry; (None, None) when unset.
+    The thesis makes LangToMo's flow targets with pretrained RAFT (§6.5.2)."""
+    if cfg.pretrained is None:
+        return None, None
+    if cfg.demos.estimator != "raft":  # the pretrained model makes the demo flows only: any other choice ignores it
+        raise ConfigError(f"params.yaml: flow.pretrained is set but flow.demos.estimator is "
+                          f"'{cfg.demos.estimator}'; the pretrained RAFT makes only the demo flows: set "
+                          "flow.demos.estimator: raft or flow.pretrained: null")
+    model = RAFTFlow.from_torchvision(cfg.pretrained, cfg.model.num_updates)
+    with open(cfg.pretrained, "rb") as f:  # DVC does not track the file (dvc.yaml): its hash goes in the report
+        digest = hashlib.file_digest(f, "sha256").hexdigest()
+    return model, {"path": cfg.pretrained, "model": f"torchvision raft_{model.config.preset}",
+                   "num_updates": cfg.model.num_updates, "sha256": digest}
 
 
 def _fingerprint(cfg: FlowConfig, mix: TrainingMix) -> dict[str, Any]:
@@ -109,10 +126,16 @@ def _markdown(m: dict[str, Any], offset: int) -> str:
     parts.append(f"RAFT-style model (kept run) lower test EPE than zero and every classical method on: "
                  f"{', '.join(won) or 'none'}; not on: {', '.join(lost) or 'none'}. Demo flows: "
                  f"{m['demos']['episodes']} episodes, {m['demos']['rows']} frames, offset k = {offset}, "
-                 f"{m['demos']['estimator']}.\n\n{_precision_line(m['precision'], m['demos']['estimator'])}\n\n"
+                 f"{m['demos']['estimator']}{_weights_note(m['demos']['pretrained'])}.\n\n"
+                 f"{_precision_line(m['precision'], m['demos']['estimator'])}\n\n"
                  "Figures: plots/flow/compare_<benchmark>_*.png (top: flow colours "
                  "on one scale; bottom: EPE maps, 0–3 px).\n")
     return "\n".join(parts)
+
+
+def _weights_note(weights: dict[str, Any] | None) -> str:
+    """Which weights made the demo flows when flow.pretrained is set (the trained model's otherwise)."""
+    return "" if weights is None else f" with pretrained {weights['model']} ({weights['path']})"
 
 
 def _precision_line(precision: dict[str, bool], demo_method: str) -> str:
@@ -146,6 +169,7 @@ def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model
         check_replaceable(folder, "flow")
     train = WorldPairs(world_dir, "train")
     _check_crop(cfg, RAFTConfig.from_params(cfg.model), train.size)
+    pretrained, weights = _pretrained(cfg)
     episodes = read_episodes(demos_dir)
     smallest = min(min(e["height"], e["width"]) for e in episodes)
     if cfg.mix.metaworld > 0 and cfg.crop > smallest:
@@ -205,6 +229,8 @@ def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model
     method = ranking["demos"] if choice == "auto" else choice
     demo_estimator = None if method == "exact" else (
         estimators["raft_bf16" if demos_bf16 else "raft"] if method == "raft" else make_estimator(method))
+    if pretrained is not None:  # flow.pretrained: torchvision's RAFT makes the demo flows, not the trained model
+        demo_estimator = make_estimator("raft", pretrained, RAFT_EVAL_BATCH, bf16=demos_bf16, device=device)
     # LangToMo's targets: the training and pretrain videos, the val split its choices read (demos.val_seeds) and
     # the test split that scores System 2's EPE once
     flowed = [e for e in episodes if e["split"] in ("train", "pretrain", "val", "test")]
@@ -220,7 +246,7 @@ def run_flow(cfg: FlowConfig, seed: int, world_dir: Path, demos_dir: Path, model
     metrics = {"benchmarks": results, "pairs": {s: {b: len(p) for b, p in benches[s].items()} for s in SPLITS},
                "resolution": list(train.size), "ranking": ranking, "raft_runs": raft_runs, "raft_spread": spread,
                "raft_beats": _raft_beats(results["test"]),
-               "demos": {**demo_flows, "estimator": shown_method, "chosen_by": choice},
+               "demos": {**demo_flows, "estimator": shown_method, "chosen_by": choice, "pretrained": weights},
                "precision": {"eval_bf16": eval_bf16, "demos_bf16": demos_bf16}}
     timings = {"precision": precision_info(device, train=cfg.train.bf16, eval=cfg.eval_bf16, demos=cfg.demos.bf16),
                "seconds": round(time.perf_counter() - start, 2), "fps": fps,

@@ -112,36 +112,38 @@ def _resize(x: torch.Tensor, res: int) -> torch.Tensor:
 def system2_batch_fn(videos: DemoVideos, samples: list[tuple[int, int]], model: System2, cfg: System2Config,
                      batch_size: int) -> BatchFn:
     """Random pairs with a flow-consistent crop + resize to the UNet's side (§6.5.4), the previous flow corrupted
-    with probability cfg.prev_corrupt, and the diffusion noise and timesteps, all from the step's generator."""
+    with probability cfg.prev_corrupt (first-call pairs get the first call's noise or zero, and a zero base), and
+    the diffusion noise and timesteps, all from the step's generator."""
     res = model.res
 
     def batch(step: int, g: torch.Generator) -> dict[str, torch.Tensor]:
-        images, targets, prevs, texts = [], [], [], []
+        images, targets, prevs, bases, texts = [], [], [], [], []
         for s in torch.randint(0, len(samples), (batch_size,), generator=g).tolist():
             e, i = samples[s]
             frame = frame_tensor(videos.rgb[e][i])
             flows = videos.flow[e]
-            if i < len(flows):
-                target, prev = flow_tensor(flows[i, 0]), flow_tensor(flows[i, 1])
-                prev_known = True
-            else:  # an end frame: zero motion; its previous flow is not in data/flow, so noise as at a first call
-                target = torch.zeros(2, *frame.shape[1:])
-                prev, prev_known = torch.zeros_like(target), False
+            # a frame with no previous motion (i < k) or an end frame (zero motion, its previous flow not in
+            # data/flow) is trained as a rollout's first call: System2.predict with prev_px None
+            prev_known = videos.k <= i < len(flows)
+            target = flow_tensor(flows[i, 0]) if i < len(flows) else torch.zeros(2, *frame.shape[1:])
+            prev = flow_tensor(flows[i, 1]) if prev_known else torch.zeros_like(target)
             top, left, side = _crop(g, frame.shape[-1], cfg.crop_scale)
             crop = (slice(None), slice(top, top + side), slice(left, left + side))
             images.append(_resize(frame[crop], res))
             unit = side / res  # pixels of the crop per UNet pixel: vectors shrink with the image
             targets.append(model.to_unit(_resize(target[crop], res)[None], unit)[0])
             p = model.to_unit(_resize(prev[crop], res)[None], unit)[0]
-            if not prev_known:  # residual: zero motion, as at its first call (System2.predict)
-                p = torch.zeros_like(p) if model.residual else torch.randn(p.shape, generator=g)
-            elif float(torch.rand((), generator=g)) < cfg.prev_corrupt:  # §6.5.4: a random amount of noise
-                p = p + float(torch.rand((), generator=g)) * cfg.prev_noise_max * torch.randn(p.shape, generator=g)
+            if not prev_known:
+                p = torch.randn(p.shape, generator=g) if model.first_prev == "noise" else torch.zeros_like(p)
+            elif float(torch.rand((), generator=g)) < cfg.prev_corrupt:  # §6.5.4: a random amount of noise,
+                amount = float(torch.rand((), generator=g)) * cfg.prev_noise_max * float(p.square().mean().sqrt())
+                p = p + amount * torch.randn(p.shape, generator=g)  # up to the flow's own RMS
             prevs.append(p)
+            bases.append(model.base(p[None])[0] if prev_known else torch.zeros_like(p))
             texts.append(torch.from_numpy(videos.text[e]))
         target = torch.stack(targets)
         return {"image": torch.stack(images), "target": target, "prev": torch.stack(prevs),
-                "text": torch.stack(texts), "noise": torch.randn(target.shape, generator=g),
+                "base": torch.stack(bases), "text": torch.stack(texts), "noise": torch.randn(target.shape, generator=g),
                 "timesteps": torch.randint(0, cfg.train_timesteps, (batch_size,), generator=g)}
 
     return batch

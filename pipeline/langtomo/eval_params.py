@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from pipeline.config import Section, StageParams
 from pipeline.data.demos_params import DemosConfig
@@ -22,10 +22,12 @@ FLOW_SOURCES = ("oracle", "zero_flow", "last_flow", "zero_shot")
 # bc_scratch / ltm_s [_n<N>: the models fitted on N labelled demos per task, langtomo.demo_counts]; ltm_s / ltm_h
 # [_<source>]
 # ltm_s_same_freq: System 1 decoding all its actions once per System 2 call (Table 6.4 "Sys-1 & 2 same freq")
+# ltm_s_fit_<forecast|exact>: the System 1 fitted on the other langtomo.system1.flow_source (also_fit_other)
 POLICY_PATTERN = re.compile(r"(expert|random)|(bc_scratch)(?:_n(\d+))?|(ltm_s_same_freq)(?:_(\w+))?"
-                            r"|(ltm_s)(?:_n(\d+))?(?:_(\w+))?|(ltm_h)(_controller)?(?:_(\w+))?")
-ALLOWED = "expert, random, bc_scratch[_n<N>], ltm_s[_n<N>][_<source>], ltm_s_same_freq[_<source>], " \
-    "ltm_h[_controller][_<source>]; source: " + ", ".join(FLOW_SOURCES)
+                            r"|(ltm_s)(?:_n(\d+))?(?:_fit_(forecast|exact))?(?:_(\w+))?"
+                            r"|(ltm_h)(_controller)?(?:_(\w+))?")
+ALLOWED = "expert, random, bc_scratch[_n<N>], ltm_s[_n<N>][_fit_forecast|_fit_exact][_<source>], " \
+    "ltm_s_same_freq[_<source>], ltm_h[_controller][_<source>]; source: " + ", ".join(FLOW_SOURCES)
 
 
 @dataclass(frozen=True)
@@ -36,19 +38,20 @@ class PolicyName:
     demos: int | None = None
     source: str = "system2"
     controller: bool = False  # ltm_h_controller: LTM-H tracking the gripper's mask (§6.5.8), not the object's
+    fit: str | None = None  # ltm_s_fit_<source>: System 1 fitted on that flow source, not langtomo's default
 
 
 def parse_policy(name: str) -> PolicyName:
     m = POLICY_PATTERN.fullmatch(name)
     if m is None:
         raise ValueError(f"unknown policy {name}; allowed: {ALLOWED}")
-    simple, bc, bc_n, same, same_src, ltm_s, s_n, s_src, ltm_h, controller, h_src = m.groups()
+    simple, bc, bc_n, same, same_src, ltm_s, s_n, s_fit, s_src, ltm_h, controller, h_src = m.groups()
     source = same_src or s_src or h_src or "system2"
     if source != "system2" and source not in FLOW_SOURCES:
         raise ValueError(f"unknown policy {name}: motion source {source!r}; allowed: {ALLOWED}")
     demos = bc_n or s_n
     return PolicyName(simple or bc or same or ltm_s or ltm_h, int(demos) if demos else None, source,
-                      bool(controller))
+                      bool(controller), s_fit)
 
 
 class EvalMetaWorldConfig(Section):
@@ -59,6 +62,9 @@ class EvalMetaWorldConfig(Section):
     tasks: list[str] = Field([], description="MetaWorld tasks; empty: demos.tasks")
     cameras: list[str] = Field(["corner"], min_length=1, description="evaluation cameras")
     seeds: int = Field(3, ge=1, description="episodes per task and camera: the first of demos.eval_seeds")
+    # the rows that carry a claim can take more seeds than the diagnostic ones; a row's seeds are always the first
+    # of demos.eval_seeds, so rows share their starts (the claims pair by start)
+    seeds_by_policy: dict[str, int] = Field({}, description="rows with another number of seeds than `seeds`")
     max_steps: int = Field(500, ge=1, le=500, description="success must come within this many steps")
     workers: int = Field(2, ge=1, description="episode worker processes (spawned)")
     batch_episodes: int = Field(0, ge=0, description="episodes of one policy a worker runs in lockstep, one "
@@ -78,6 +84,22 @@ class EvalMetaWorldConfig(Section):
             raise ValueError("lists a policy more than once; name each once")
         return names
 
+    @model_validator(mode="after")
+    def _seeded_rows_run(self) -> EvalMetaWorldConfig:
+        extra = sorted(set(self.seeds_by_policy) - set(self.policies))
+        if extra:
+            raise ValueError(f"seeds_by_policy names {extra}, which are not in policies; add them or drop them")
+        if any(n < 1 for n in self.seeds_by_policy.values()):
+            raise ValueError("seeds_by_policy: every row needs at least 1 seed")
+        return self
+
+    def row_seeds(self, policy: str) -> int:
+        """Episodes per task and camera of one row."""
+        return self.seeds_by_policy.get(policy, self.seeds)
+
+    def most_seeds(self) -> int:
+        return max([self.seeds, *self.seeds_by_policy.values()])
+
 
 class FlowDemosOnly(Section):
     """The one part of section `flow` eval_metaworld reads: the demos' estimator and offset (oracle, last flow)."""
@@ -92,5 +114,5 @@ class EvalMetaWorldParams(StageParams):
 
     demos: DemosConfig = DemosConfig()  # tasks, eval seeds and the render resolution
     flow: FlowDemosOnly = FlowDemosOnly()
-    langtomo: LangToMoConfig = LangToMoConfig()  # sys1_steps, text: System 1 steps per System 2 call, encoder
+    langtomo: LangToMoConfig = LangToMoConfig()  # period(), text: System 1 steps per System 2 call, encoder
     eval_metaworld: EvalMetaWorldConfig = EvalMetaWorldConfig()

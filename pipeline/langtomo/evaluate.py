@@ -46,7 +46,7 @@ from pipeline.langtomo.policies import (
 )
 from pipeline.langtomo.videos import write_rollout_video
 from pipeline.report import write_report
-from pipeline.report.claims import claims_markdown
+from pipeline.report.claims import claims_markdown, interval95
 from pipeline.text import load_encoder
 from pipeline.train.device import precision_info
 
@@ -69,7 +69,7 @@ class Setup:
     flow_model_dir: str
     estimator: str
     resolution: int
-    sys1_steps: int
+    period: int  # System 1 steps per System 2 call (langtomo.period)
     k: int  # the flow offset: System 2 forecasts x_i → x_{i+k}
     instructions: dict[str, list[float]]
     video_dir: str
@@ -113,14 +113,15 @@ SYSTEM2_FOLDERS = {"system2": "system2", "zero_shot": "system2_pretrain"}  # mot
 def model_folders(row: PolicyName) -> list[str]:
     """The folders under models/langtomo a row loads: its System 1 or BC-Scratch first, then its System 2."""
     suffix = "" if row.demos is None else f"_n{row.demos}"
-    folders = {"bc_scratch": ["bc_scratch" + suffix], "ltm_s": ["system1" + suffix],
+    fit = "" if row.fit is None else f"_fit_{row.fit}"
+    folders = {"bc_scratch": ["bc_scratch" + suffix], "ltm_s": ["system1" + suffix + fit],
                "ltm_s_same_freq": ["system1_same_freq"]}.get(row.base, [])
     system2 = SYSTEM2_FOLDERS.get(row.source)
     return folders + ([system2] if row.base.startswith("ltm") and system2 else [])
 
 
 def make_policy(name: str, setup: Setup) -> Any:
-    cfg, period, row = setup.cfg, setup.sys1_steps, parse_policy(name)
+    cfg, period, row = setup.cfg, setup.period, parse_policy(name)
     folders = model_folders(row)
     if row.base == "expert":
         return Expert()
@@ -197,7 +198,8 @@ def run_batch(jobs: list[Job]) -> list[dict[str, Any]]:
 
 
 def jobs_for(cfg: EvalMetaWorldConfig, tasks: list[str], seeds: list[int]) -> list[list[Job]]:
-    """Batches of at most cfg.batch_episodes episodes of one policy, in a fixed order (not the workers'). A batch
+    """Batches of at most cfg.batch_episodes episodes of one policy, in a fixed order (not the workers'), each row
+    on the first cfg.row_seeds(row) of `seeds`. A batch
     takes every n-th episode, so each holds the same mix of tasks and the workers finish together; the bounds
     (expert, random), which render nothing, go last and fill the gaps."""
     batches, bounds = [], []
@@ -205,7 +207,7 @@ def jobs_for(cfg: EvalMetaWorldConfig, tasks: list[str], seeds: list[int]) -> li
         jobs, n = [], 0
         for task in tasks:
             for camera in cfg.cameras:
-                for seed in seeds:
+                for seed in seeds[:cfg.row_seeds(policy)]:
                     video = policy.startswith("ltm") and n < cfg.videos
                     n += video
                     jobs.append(Job(policy, task, camera, seed, video))
@@ -220,23 +222,26 @@ def summarise(cfg: EvalMetaWorldConfig, tasks: list[str], seeds: list[int],
     policies = {}
     for policy in cfg.policies:
         rows = [r for r in results if r["policy"] == policy]
+        overall, ci95 = interval95([float(r["success"]) for r in rows])
         policies[policy] = {
-            "overall": float(np.mean([r["success"] for r in rows])), "episodes": len(rows),
+            "overall": overall, "ci95": ci95, "episodes": len(rows), "seeds": cfg.row_seeds(policy),
             "tasks": {t: float(np.mean([r["success"] for r in rows if r["task"] == t])) for t in tasks},
             "cameras": {c: float(np.mean([r["success"] for r in rows if r["camera"] == c])) for c in cfg.cameras},
             "mean_steps": float(np.mean([r["steps"] for r in rows])),
         }
-    # every policy met the same starts: the same (task, camera, seed) episodes, each from the same simulator state
-    starts = {p: sorted((r["task"], r["camera"], r["seed"], r["start"]) for r in results if r["policy"] == p)
-              for p in cfg.policies}
-    same = all(s == starts[cfg.policies[0]] for s in starts.values())
+    # every (task, camera, seed) began from one simulator state whichever policy ran it (the digest of the state the
+    # env reset to, not the job's key): rows with fewer seeds share the first starts of the others
+    digests: dict[tuple[str, str, int], set[str]] = {}
+    for r in results:
+        digests.setdefault((r["task"], r["camera"], r["seed"]), set()).add(r["start"])
+    same = all(len(d) == 1 for d in digests.values())
     return {"protocol": {"tasks": tasks, "cameras": list(cfg.cameras), "seeds": seeds,
                          "max_steps": cfg.max_steps, "same_starts": same},
             "policies": policies}
 
 
 def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_seeds: list[int], resolution: int,
-                       sys1_steps: int, estimator: str, model_dir: Path, flow_model_dir: Path, reports_dir: Path,
+                       period: int, estimator: str, model_dir: Path, flow_model_dir: Path, reports_dir: Path,
                        text_spec: str = "minilm", k: int = 8) -> dict[str, Any]:
     """Stage entry point: reports/metaworld.{json,md} and rollout videos under reports/plots/metaworld/."""
     start = time.perf_counter()
@@ -245,13 +250,18 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
         mw.check_task(task, "eval_metaworld.tasks")
     for camera in cfg.cameras:
         mw.check_camera(camera, "eval_metaworld.cameras")
-    seeds = eval_seeds[:cfg.seeds]
+    if cfg.most_seeds() > len(eval_seeds):
+        raise ConfigError(f"eval_metaworld asks for {cfg.most_seeds()} seeds a task and camera, demos.eval_seeds "
+                          f"holds {len(eval_seeds)}; widen demos.eval_seeds or lower eval_metaworld.seeds")
+    seeds = eval_seeds[:cfg.most_seeds()]
     for name in cfg.policies:  # every model a row needs, before any worker starts
         row = parse_policy(name)
         for folder in model_folders(row):
             if not (Path(model_dir) / folder).is_dir():
                 hint = f"; add {row.demos} to langtomo.demo_counts" if row.demos is not None else \
                     "; set langtomo.same_freq: true" if folder == "system1_same_freq" else \
+                    "; set langtomo.system1.also_fit_other: true (the row names the other flow_source)" \
+                    if row.fit is not None else \
                     "; it needs demos.pretrain videos and langtomo.system2.pretrain_only false" \
                     if folder == "system2_pretrain" else ""
                 raise ConfigError(f"eval_metaworld.policies: {name} needs {Path(model_dir) / folder}, which does "
@@ -266,7 +276,7 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
     batches = jobs_for(cfg, tasks, seeds)
     results: list[dict[str, Any]] = []
     with atomic_dir(video_dir, "eval_metaworld") as partial:  # videos and the sweep plot, replaced whole
-        setup = Setup(cfg, str(model_dir), str(flow_model_dir), estimator, resolution, sys1_steps, k,
+        setup = Setup(cfg, str(model_dir), str(flow_model_dir), estimator, resolution, period, k,
                       {t: e.tolist() for t, e in zip(tasks, emb, strict=True)}, str(partial))
         ctx = mp.get_context("spawn")  # no fork after an OpenGL context exists (docs/design.md §3)
         with ProcessPoolExecutor(min(cfg.workers, len(batches)), mp_context=ctx, initializer=_init,

@@ -52,7 +52,8 @@ def metaworld_claims(m: dict[str, Any]) -> list[dict[str, Any]]:
         out.append(make_claim(cid, where, statement, "success rate", *rates, n=len(diffs), thesis_figure=figure,
                               trivial=("random policy" + ("" if random is not None else " (not run)"), random),
                               diffs=diffs or None, over="episodes (paired by start)",
-                              seeds=len(m["protocol"]["seeds"]),
+                              seeds=min((m["policies"][r].get("seeds", len(m["protocol"]["seeds"]))
+                                         for r in (treatment, control) if r in m["policies"]), default=0),
                               note=f"not run: {', '.join(missing)}" if missing else ""))
     return out
 
@@ -79,12 +80,16 @@ def forecast_rows(m: dict[str, Any]) -> list[list[Any]]:
     return out
 
 
+def _interval(ci: list[float] | None) -> str:
+    return "" if ci is None else f"[{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
+
+
 def metaworld_markdown(m: dict[str, Any]) -> str:
     p = m["protocol"]
     tasks = p["tasks"]
-    headers = ["policy", *[SHORT.get(t, t) for t in tasks], "Overall"]
-    rows = [[NAMES.get(name, name), *[100 * r["tasks"][t] for t in tasks], 100 * r["overall"]]
-            for name, r in m["policies"].items()]
+    headers = ["policy", *[SHORT.get(t, t) for t in tasks], "Overall", "95 % interval", "episodes"]
+    rows = [[NAMES.get(name, name), *[100 * r["tasks"][t] for t in tasks], 100 * r["overall"],
+             _interval(r.get("ci95")), r["episodes"]] for name, r in m["policies"].items()]
     thesis_headers = ["thesis (Table 6.1)", *SHORT.values(), "Overall"]
     thesis = [[name, *vals] for name, vals in THESIS_TABLE_6_1.items()]
     cams = [[NAMES.get(name, name), *[100 * r["cameras"][c] for c in p["cameras"]], r["mean_steps"]]
@@ -92,8 +97,10 @@ def metaworld_markdown(m: dict[str, Any]) -> str:
     return "\n".join([
         "# eval_metaworld: closed-loop MetaWorld success\n",
         f"Success rate (%) = `info[\"success\"]` within {p['max_steps']} steps, over cameras "
-        f"{', '.join(p['cameras'])} × seeds {', '.join(map(str, p['seeds']))} per task (seeds disjoint from every "
-        f"training seed); every policy met the same (task, camera, seed) starts: "
+        f"{', '.join(p['cameras'])} × the first seeds of {', '.join(map(str, p['seeds']))} per task (each row's count: "
+        "its episodes; seeds disjoint from every training seed); the interval is the 95 % Student-t interval of the "
+        "success rate over the row's episodes. Every (task, camera, seed) began from one simulator state whichever "
+        "policy ran it: "
         f"{'yes' if p['same_starts'] else 'NO'}. `_oracle`: System 1 fed the flow of the expert's own next frames "
         "from the same simulator state; `_zero_flow` / `_last_flow`: no motion / the last observed motion. Model "
         f"calls in {'bf16 autocast' if p.get('bf16') else 'fp32'} (eval_metaworld.bf16).\n",

@@ -111,6 +111,12 @@ class System2(nn.Module):
         """system2.residual: the UNet forecasts the change over the last motion (folders saved before it: False)."""
         return bool(self.config.get("residual", False))
 
+    @property
+    def first_prev(self) -> str:
+        """system2.first_prev: the previous motion of a first call, "noise" (§6.2.2) or "zero" (folders saved
+        before the param: zero when residual, else noise)."""
+        return str(self.config.get("first_prev", "zero" if self.residual else "noise"))
+
     def base(self, prev_unit: torch.Tensor) -> torch.Tensor:
         """What the UNet's output is added to: the last motion (the reversed previous flow) when system2.residual,
         else zero motion (the thesis's System 2 predicts the whole flow)."""
@@ -129,7 +135,8 @@ class System2(nn.Module):
         own form. batch: image (B,3,r,r) in [0,1], target / prev (B,2,r,r) in UNet units, noise (B,2,r,r),
         timesteps (B,) — all drawn by the batch function, so the loss is reproducible."""
         cond, text = self.condition(batch["image"], batch["prev"], batch["text"])
-        x0, noise, t = batch["target"] - self.base(batch["prev"]), batch["noise"], batch["timesteps"]
+        base = batch["base"] if "base" in batch else self.base(batch["prev"])  # zero for first-call pairs
+        x0, noise, t = batch["target"] - base, batch["noise"], batch["timesteps"]
         kind = self.config["prediction"]
         if kind == "regress":  # Table 6.4 "No diffusion": a direct regressor from a zero input
             return self.error(self(torch.zeros_like(x0), torch.zeros_like(t), cond, text), x0)
@@ -146,9 +153,10 @@ class System2(nn.Module):
     @torch.no_grad()
     def predict(self, images: torch.Tensor, prev_px: torch.Tensor | None, text: torch.Tensor,
                 generator: torch.Generator | list[torch.Generator], steps: int | None = None) -> torch.Tensor:
-        """images (B, 3, H, W) in [0, 1], prev_px (B, 2, H, W) pixels or None (noise; zero motion when residual),
-        text (B, D) -> the forecast flow (B, 2, H, W) in pixels of the frames. One generator per sample makes each
-        sample's noise independent of what else is in the batch."""
+        """images (B, 3, H, W) in [0, 1], prev_px (B, 2, H, W) pixels or None (the first call: the previous motion
+        is noise or zero, per first_prev, and a residual model's base is zero), text (B, D) -> the forecast flow
+        (B, 2, H, W) in pixels of the frames. One generator per sample makes each sample's noise independent of
+        what else is in the batch."""
         self.eval()
         device = next(self.parameters()).device
         size, b = images.shape[-1], images.shape[0]
@@ -160,9 +168,10 @@ class System2(nn.Module):
                 return torch.randn(shape, generator=generator).to(device)
             return torch.stack([torch.randn(shape[1:], generator=g) for g in gens]).to(device)
 
-        if prev_px is None and self.residual:  # ours: no motion seen yet, the base is zero
-            prev_px = torch.zeros(b, 2, size, size, device=device)
-        prev = noise() if prev_px is None else self.to_unit(prev_px.to(device), size / self.res)
+        if prev_px is not None:
+            prev = self.to_unit(prev_px.to(device), size / self.res)
+        else:  # §6.2.2: "at the initial step ... random noise as the previous pixel motion"
+            prev = noise() if self.first_prev == "noise" else torch.zeros(shape, device=device)
         cond, emb = self.condition(images.to(device), prev, text.to(device))
         if self.config["prediction"] == "regress":
             y = self(torch.zeros(shape, device=device), torch.zeros(b, device=device, dtype=torch.long), cond, emb)
@@ -173,7 +182,7 @@ class System2(nn.Module):
             for t in sched.timesteps:
                 out = self(y, t.expand(b).to(device), cond, emb)
                 y = sched.step(out, t, y, eta=0.0).prev_sample
-        if not self.residual:
+        if prev_px is None or not self.residual:
             return self.from_unit(y, size)
         return self.from_unit(y, size) + self.base(prev_px.to(device))  # the last motion at the frames' resolution
 

@@ -52,8 +52,15 @@ class System2Config(Section):
     flow_norm: float = Field(0.0, ge=0, description="pixels (at unet.resolution) mapped to 1; 0: the frame width W")
     # DDPM's clip_sample_range: with a small flow_norm the motion exceeds 1 and clipping at 1 would cut it
     clip: float = Field(1.0, ge=0, description="|x0| clipped to this in flow_norm units while sampling; 0: none")
+    # §6.2.2: "At the initial step, the model only takes ... random noise as the previous pixel motion"
+    first_prev: Literal["noise", "zero"] = Field("noise", description="the previous motion of a rollout's first "
+                                                 "call (and of training pairs with none): unit Gaussian noise in "
+                                                 "the UNet's units (the thesis), or zero motion")
     prev_corrupt: float = Field(0.5, ge=0, le=1, description="probability the previous flow is corrupted (§6.5.4)")
-    prev_noise_max: float = Field(1.0, ge=0, description="corruption: Gaussian noise of std U(0, this), normalised")
+    # §6.5.4 "a random amount of noise": we read its scale as the flow's own, so a corrupted previous flow spans
+    # the true one (std ~0) to one drowned in noise as large as itself
+    prev_noise_max: float = Field(1.0, ge=0, description="corruption: Gaussian noise of std U(0, this) × the "
+                                  "previous flow's RMS (in the UNet's units)")
     min_motion_px: float = Field(0.25, ge=0, description="pairs whose largest |flow| is below this are dropped")
     end_frames: int = Field(4, ge=0, description="zero-motion targets per video at its last frames (§6.5.4)")
     crop_scale: tuple[float, float] = Field((0.8, 1.0), description="square crop side / frame side, resized back "
@@ -97,13 +104,25 @@ class PolicyTrainConfig(Section):
     cameras: list[str] = Field(["corner"], min_length=1, description="cameras of the labelled demos")
 
 
+class System1Config(PolicyTrainConfig):
+    """LTM-S's learned System 1 on [x_i, x_{i+j}, ŷ_{i,i+k}] (eq 6.3)."""
+
+    # eq 6.3 feeds System 1 the forecast ŷ: "forecast" fits it on System 2's forecasts for the labelled demos,
+    # rolled on its own forecasts from each start as an episode runs; "exact" on the demos' flow y
+    flow_source: Literal["forecast", "exact"] = Field("forecast", description="the motion System 1 is fitted on: "
+                                                      "System 2's forecast ŷ (eq 6.3) or the demos' flow")
+    also_fit_other: bool = Field(False, description="also fit System 1 on the other flow_source "
+                                 "(models/langtomo/system1_fit_<other>, row ltm_s_fit_<other>)")
+
+
 class LangToMoConfig(Section):
     """LangToMo on the demos and their flows: System 2, LTM-S's System 1 and BC-Scratch."""
 
     system2: System2Config = System2Config()
-    system1: PolicyTrainConfig = PolicyTrainConfig()
-    sys1_steps: int = Field(10, ge=1, description="System 1 control steps per System 2 call (§6.3): x_{i+j}, "
-                            "j < this, is System 1's current frame")
+    system1: System1Config = System1Config()
+    # eq 6.3: a_{i+j} = F(ŷ_{i,i+k}, x_i, x_{i+j}) for j ∈ [0, k], i a multiple of k: the call period is k
+    sys1_steps: int | None = Field(None, ge=1, description="System 1 control steps per System 2 call (§6.3): "
+                                   "x_{i+j}, j < this, is System 1's current frame; null: the flow offset k")
     # Table 6.4 "Sys-1 & 2 same freq": System 1 called once per System 2 call, decoding all sys1_steps actions
     same_freq: bool = Field(False, description="also fit LTM-S's System 1 as a multi-action decoder on [x_i, ŷ] "
                             "(models/langtomo/system1_same_freq, row ltm_s_same_freq)")
@@ -113,6 +132,10 @@ class LangToMoConfig(Section):
     sweep_cameras: list[str] = Field(["corner"], min_length=1, description="cameras of the sweep's labelled demos")
     text: str = Field("minilm", description="instruction encoder (pipeline.text.load_encoder spec): the "
                       "packaged all-MiniLM-L6-v2 stands in for the Universal Sentence Encoder (§6.5.3)")
+
+    def period(self, k: int) -> int:
+        """System 1 steps per System 2 call: sys1_steps, or the flow offset k (eq 6.3) when unset."""
+        return self.sys1_steps or k
 
 
 class LangToMoParams(StageParams):

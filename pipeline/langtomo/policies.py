@@ -132,7 +132,8 @@ class PerEpisode(ABC):
 
 
 class OracleFlow(PerEpisode):
-    """The flow of the expert's own next k frames from the same simulator state (copied, rolled, restored)."""
+    """The flow of the expert's own next k frames from the same simulator state (copied, rolled, restored); fewer
+    where the episode's step limit comes first."""
 
     def __init__(self, between: FlowFn) -> None:
         self.between = between
@@ -141,6 +142,8 @@ class OracleFlow(PerEpisode):
         now = Snapshot.take(ep.menv)
         state, obs, expert = save_state(ep.menv), ep.obs, mw.expert(ep.menv.task)
         for _ in range(ep.k):
+            if ep.menv.env.curr_path_length >= ep.menv.env.max_path_length:  # the env's last step: it truncates
+                break
             obs, *_ = ep.menv.step(np.clip(expert.get_action(obs.copy()), -1, 1))
         later = Snapshot.take(ep.menv)
         restore_state(ep.menv, state)

@@ -36,7 +36,22 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
                                else "") + ".\n",
         "## The claim on this run\n",
         claims_markdown(m["claims"]),
-        "## End-point error on held-out seeds\n",
+        "## Closed loop: System 2 on its own forecasts\n",
+        f"System 2 (`{default}`) rolled over every held-out demo episode from its start frame as an episode runs it "
+        f"(§6.2.2): a call every {m['period']} frames, the first with "
+        + ("noise" if s2.first_prev == "noise" else "zero motion") + " as the previous motion "
+        "(`system2.first_prev`), each later one with its last forecast, reversed. Scored at every call against the "
+        "simulator's exact flow, beside zero motion and the last observed motion (zero at the first call). "
+        "Val chooses settings; test is the claim's. |forecast| / |true|: mean magnitudes on moving pixels.\n",
+        markdown_table(["split", "valid: System 2", "zero flow", "last flow", "moving: System 2", "zero flow",
+                        "last flow", "|forecast| / |true|", "calls", "calls with moving pixels"],
+                       [[split, *[loop[w][g] for w in ("valid", "moving") for g in GUESSES], loop["magnitude_ratio"],
+                         loop["calls"], loop["moving_calls"]] for split, loop in m["closed_loop"].items()]),
+        "Per call on test (the first calls of each episode; moving pixels):\n",
+        markdown_table(["call", "System 2", "zero flow", "last flow", "episodes"],
+                       [[c, *[b["moving"][g] for g in GUESSES], b["calls"]]
+                        for c, b in enumerate(m["closed_loop"]["test"]["by_call"][:8])]),
+        "## End-point error on held-out seeds, the true previous flow given\n",
         "EPE in pixels of the frames on evenly spaced moving pairs of the test-split episodes, the previous flow "
         "given (the true one): against the simulator's exact flow on its valid (non-occluded) pixels and on its "
         "moving ones (|flow| > 0.5 px, as the flow stage scores), and over every pixel against the demos' flow "
@@ -47,7 +62,9 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
         markdown_table(["target", "valid: System 2", "zero flow", "last flow", "moving: System 2", "zero flow",
                         "last flow", "every pixel: System 2", "zero flow", "last flow", "pairs"], rows),
         "## Training\n",
-        f"LTM-S System 1: {d['system1_demos']} labelled demos ({', '.join(cfg.system1.cameras)}); BC-Scratch: "
+        f"LTM-S System 1: {d['system1_demos']} labelled demos ({', '.join(cfg.system1.cameras)}), fitted on "
+        + ("System 2's forecasts for them (eq 6.3's ŷ, rolled as in an episode from every start r < the period)"
+           if m["system1_flow_source"] == "forecast" else "their flow") + "; BC-Scratch: "
         f"{d['bc_demos']}. Loss: System 2 "
         + ("the mean end-point error" if s2.loss == "epe" else "MSE") + " of its prediction target; policies MSE of "
         "the 4-d action.\n",

@@ -5,6 +5,7 @@ demos: LTM-S's System 1 and BC-Scratch. Closed-loop success is stage eval_metawo
 from __future__ import annotations
 
 import copy
+import hashlib
 import time
 from pathlib import Path
 from typing import Any
@@ -16,6 +17,7 @@ from pipeline.data.demos_params import DemosConfig
 from pipeline.flow.exact import EpisodeGeometry
 from pipeline.flow.metrics import endpoint_error, moving
 from pipeline.io import atomic_dir, check_replaceable
+from pipeline.langtomo.closed_loop import closed_loop_epe, exact_truth, roll, with_forecasts
 from pipeline.langtomo.data import (
     DemoVideos,
     action_samples,
@@ -37,7 +39,8 @@ from pipeline.train.device import resolve_device, set_deterministic
 def system2_config(cfg: System2Config, prediction: str, text_dim: int) -> dict[str, Any]:
     return {"unet": cfg.unet.model_dump(mode="json"), "text_dim": text_dim, "prediction": prediction,
             "train_timesteps": cfg.train_timesteps, "ddim_steps": cfg.ddim_steps, "flow_norm": cfg.flow_norm,
-            "clip": cfg.clip, "residual": cfg.residual, "loss": cfg.loss, "image_conditioning": cfg.image_conditioning,
+            "clip": cfg.clip, "residual": cfg.residual, "first_prev": cfg.first_prev, "loss": cfg.loss,
+            "image_conditioning": cfg.image_conditioning,
             "image_patch": cfg.image_patch,
             "use_image": cfg.use_image, "use_language": cfg.use_language, "use_prev_flow": cfg.use_prev_flow}
 
@@ -107,16 +110,34 @@ def flow_epe(model: System2, videos: DemoVideos, count: int, seed: int, demos_di
             "per_pair_moving": {k: [round(x, 5) for x in v if not np.isnan(x)] for k, v in moving_epe.items()}}
 
 
-def system2_claim(e: dict[str, Any], per_pair: dict[str, list[float]]) -> dict[str, Any]:
-    """System 2's forecast against the last observed motion on the moving pixels of the same held-out pairs,
-    paired by pair; zero flow is the trivial predictor."""
-    m = e["moving"]
+def system2_claim(loop: dict[str, Any]) -> dict[str, Any]:
+    """System 2's closed-loop forecast (rolled on its own forecasts from each held-out episode's start) against
+    the last observed motion on the moving pixels of the same calls, paired by call; zero flow is the trivial
+    predictor."""
+    m, per_call = loop["moving"], loop["per_call_moving"]
     return make_claim("system2_vs_last_flow", "§6.2 (ours: the thesis reports no EPE)", "System 2's forecast of "
-                      "the next k-step motion is closer to the true motion than the last observed motion, on moving "
-                      "pixels", "EPE px, moving pixels", m["predicted"], m["last_flow"], n=len(per_pair["predicted"]),
-                      trivial=("zero flow", m["zero_flow"]), better="lower", over="pairs",
-                      diffs=list(np.subtract(per_pair["predicted"], per_pair["last_flow"])) or None,
-                      note="previous flow: the true one" + ("" if m["predicted"] is not None else "; no moving pixels"))
+                      "the next k-step motion, rolled on its own forecasts as in an episode, is closer to the true "
+                      "motion than the last observed motion, on moving pixels", "EPE px, moving pixels",
+                      m["predicted"], m["last_flow"], n=len(per_call["predicted"]),
+                      trivial=("zero flow", m["zero_flow"]), better="lower", over="calls (paired)",
+                      diffs=list(np.subtract(per_call["predicted"], per_call["last_flow"])) or None,
+                      note="closed loop, test demos" + ("" if m["predicted"] is not None else "; no moving pixels"))
+
+
+def flow_digest(videos: DemoVideos) -> str:
+    """The forward flows a System 1 is fitted on (forecasts change with System 2): part of its checkpoint's run."""
+    h = hashlib.sha1()
+    for f in videos.flow:
+        h.update(np.ascontiguousarray(f[:, 0]).tobytes())
+    return h.hexdigest()
+
+
+def fitting_videos(videos: DemoVideos, system2: System2, source: str, period: int, seed: int) -> DemoVideos:
+    """What LTM-S's System 1 is fitted on: the demos' flow (source "exact"), or System 2's forecasts for them
+    (eq 6.3's ŷ), rolled from every start r < period so that each frame has the forecast an episode would."""
+    if source == "exact":
+        return videos
+    return with_forecasts(videos, roll(system2, videos, period, seed, starts=range(period)))
 
 
 def train_policy(kind: str, cfg: PolicyTrainConfig, videos: DemoVideos, sys1_steps: int, text_dim: int, seed: int,
@@ -138,7 +159,8 @@ def train_policy(kind: str, cfg: PolicyTrainConfig, videos: DemoVideos, sys1_ste
     result = fit(model, policy_batch_fn(videos, samples, kind, cfg, sys1_steps), loss_fn, cfg.train, seed=seed,
                  ckpt_dir=ckpt_dir / kind, live_dir=live_dir / kind, desc=kind,
                  fingerprint={"kind": kind, "policy": cfg.model_dump(mode="json"), "samples": len(samples),
-                              "episodes": [e["episode_id"] for e in videos.episodes]}, device=device)
+                              "episodes": [e["episode_id"] for e in videos.episodes],
+                              "flow": flow_digest(videos) if flow_input else None}, device=device)
     return model.cpu().eval(), {"first_loss": result.losses[0], "last_loss": result.losses[-1],
                                 "samples": len(samples), "demos": len(videos), "seconds": round(result.seconds, 1)}
 
@@ -146,8 +168,8 @@ def train_policy(kind: str, cfg: PolicyTrainConfig, videos: DemoVideos, sys1_ste
 def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: Path, flow_dir: Path,
                  model_dir: Path, reports_dir: Path, ckpt_dir: Path, *, device: str = "auto",
                  deterministic: bool = True) -> dict[str, Any]:
-    """Stage entry point: models/langtomo/{system2, system2_pretrain, system2_<extra target>, system1, bc_scratch,
-    system1_n<N>, bc_scratch_n<N>}."""
+    """Stage entry point: models/langtomo/{system2, system2_pretrain, system2_<extra target>, system1,
+    system1_fit_<other source>, bc_scratch, system1_n<N>, bc_scratch_n<N>}."""
     start = time.perf_counter()
     set_deterministic(deterministic)
     check_replaceable(model_dir, "langtomo")
@@ -157,6 +179,8 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
     pretrain = DemoVideos.load(demos_dir, flow_dir, ("pretrain",), encoder.encode) if demos.pretrain.tasks else None
     videos = DemoVideos.load(demos_dir, flow_dir, ("train",), encoder.encode, tasks=tasks)
     held = DemoVideos.load(demos_dir, flow_dir, ("test",), encoder.encode, tasks=tasks)
+    val = DemoVideos.load(demos_dir, flow_dir, ("val",), encoder.encode, tasks=tasks)
+    period = cfg.period(videos.k)  # eq 6.3: System 2 every k control steps unless sys1_steps says otherwise
     p1 = cfg.system1
     labelled = DemoVideos.load(demos_dir, flow_dir, ("train",), encoder.encode, tasks=tasks, cameras=p1.cameras,
                                per_task=p1.demos_per_task)
@@ -175,19 +199,29 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
         if prediction == default and pretrained is not None:
             epe["pretrain_only"] = flow_epe(pretrained, held, cfg.system2.eval_pairs, seed, demos_dir)
             models["pretrain_only"] = pretrained
-    models["system1"], training["system1"] = train_policy("ltm_s", p1, labelled, cfg.sys1_steps, int(encoder.dim),
-                                                          seed, ckpt_dir, live, dev)
-    models["bc"], training["bc_scratch"] = train_policy("bc", cfg.bc, bc_demos, cfg.sys1_steps, int(encoder.dim),
-                                                        seed, ckpt_dir, live, dev)
+    # §6.2.2's loop on held-out demos: val for choosing settings, test for the report and the claim
+    loop = {split: closed_loop_epe(models[default], v, period, seed, exact_truth(v, demos_dir))
+            for split, v in (("val", val), ("test", held))}
+    dim = int(encoder.dim)
+    fitted = fitting_videos(labelled, models[default], p1.flow_source, period, seed)
+    models["system1"], training["system1"] = train_policy("ltm_s", p1, fitted, period, dim, seed, ckpt_dir, live, dev)
+    other = "exact" if p1.flow_source == "forecast" else "forecast"
+    if p1.also_fit_other:  # both System 1 fits on the same demos: row ltm_s_fit_<other>
+        models[f"fit_{other}"], training[f"system1_fit_{other}"] = train_policy(
+            "ltm_s", p1, fitting_videos(labelled, models[default], other, period, seed), period, dim, seed,
+            ckpt_dir / f"fit_{other}", live / f"fit_{other}", dev)
+    models["bc"], training["bc_scratch"] = train_policy("bc", cfg.bc, bc_demos, period, dim, seed, ckpt_dir, live, dev)
     if cfg.same_freq:  # Table 6.4 "Sys-1 & 2 same freq": the same demos and recipe as System 1
         models["same_freq"], training["system1_same_freq"] = train_policy(
-            "same_freq", p1, labelled, cfg.sys1_steps, int(encoder.dim), seed, ckpt_dir, live, dev)
+            "same_freq", p1, fitted, period, dim, seed, ckpt_dir, live, dev)
     for n in cfg.demo_counts:  # the scarce-label sweep: the same recipes on the first n demos of each task
-        for kind, name, pcfg in (("ltm_s", "system1", p1), ("bc", "bc_scratch", cfg.bc)):
-            few = DemoVideos.load(demos_dir, flow_dir, ("train",), encoder.encode, tasks=tasks,
-                                  cameras=cfg.sweep_cameras, per_task=n)
+        few = DemoVideos.load(demos_dir, flow_dir, ("train",), encoder.encode, tasks=tasks,
+                              cameras=cfg.sweep_cameras, per_task=n)
+        for kind, name, pcfg, demos_n in (
+                ("ltm_s", "system1", p1, fitting_videos(few, models[default], p1.flow_source, period, seed)),
+                ("bc", "bc_scratch", cfg.bc, few)):
             models[f"{name}_n{n}"], training[f"{name}_n{n}"] = train_policy(
-                kind, pcfg, few, cfg.sys1_steps, int(encoder.dim), seed, ckpt_dir / f"n{n}", live / f"n{n}", dev)
+                kind, pcfg, demos_n, period, dim, seed, ckpt_dir / f"n{n}", live / f"n{n}", dev)
     with atomic_dir(model_dir, "langtomo") as tmp:
         models[default].save_pretrained(tmp / "system2")
         if "pretrain_only" in models:
@@ -196,6 +230,8 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
             if target != default:
                 models[target].save_pretrained(tmp / f"system2_{target}")
         models["system1"].save_pretrained(tmp / "system1")
+        if p1.also_fit_other:
+            models[f"fit_{other}"].save_pretrained(tmp / f"system1_fit_{other}")
         models["bc"].save_pretrained(tmp / "bc_scratch")
         if cfg.same_freq:
             models["same_freq"].save_pretrained(tmp / "system1_same_freq")
@@ -205,19 +241,26 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
     # wall times vary run to run: they go to reports/timings/, the metrics stay byte-identical
     train_seconds = {k: sum(p.pop("seconds") for p in v.values()) if k.startswith("system2") else v.pop("seconds")
                      for k, v in training.items()}
-    per_pair = {k: v.pop("per_pair_moving") for k, v in epe.items()}[default]
+    for v in epe.values():
+        v.pop("per_pair_moving")
+    claim = system2_claim(loop["test"])
+    for v in loop.values():
+        v.pop("per_call_moving")
     metrics = {
         "epe": {k: epe[default][k] for k in GUESSES},
-        "epe_by_target": epe, "default_target": default, "k": videos.k, "training": training,
+        "epe_by_target": epe, "default_target": default, "k": videos.k, "period": period, "closed_loop": loop,
+        "system1_flow_source": p1.flow_source, "training": training,
         "data": {"pretrain_videos": len(pretrain) if pretrain else 0, "finetune_videos": len(videos),
-                 "held_out_videos": len(held), "system1_demos": len(labelled), "bc_demos": len(bc_demos),
+                 "held_out_videos": len(held), "val_videos": len(val), "system1_demos": len(labelled),
+                 "bc_demos": len(bc_demos),
                  "pretrain_tasks": list(demos.pretrain.tasks)},
     }
-    metrics["claims"] = [system2_claim(epe[default], per_pair)]
+    metrics["claims"] = [claim]
     seconds = time.perf_counter() - start
     write_report(reports_dir, "langtomo", metrics, langtomo_markdown(metrics, cfg),
                  timings={"seconds": round(seconds, 2), "train_seconds": train_seconds})
-    e = metrics["epe"]
-    print(f"langtomo: System 2 EPE {e['predicted']:.3f} px vs zero {e['zero_flow']:.3f}, last "
-          f"{e['last_flow']:.3f} on {epe[default]['pairs']} held-out pairs; {seconds:.0f} s -> {model_dir}")
+    e = loop["test"]["moving"]
+    print(f"langtomo: closed-loop System 2 EPE {e['predicted']} px vs zero {e['zero_flow']}, last "
+          f"{e['last_flow']} on the moving pixels of {loop['test']['moving_calls']} test calls; {seconds:.0f} s "
+          f"-> {model_dir}")
     return metrics
