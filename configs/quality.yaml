@@ -64,7 +64,7 @@ mvu:
   ablation_qtypes: [motion, static, spatial, presence]
   metaworld_frames: 16
 
-# LangToMo group (`make quality STAGES="demos flow langtomo eval_metaworld"`; flow keeps its fixture tier: the demo flows
+# LangToMo group (`make quality STAGES="demos langtomo eval_metaworld"`; flow keeps its fixture tier: the demo flows
 # are the simulator's exact flow, flow.demos.estimator: exact). Action-free videos are plentiful (every training
 # seed, all three cameras, 12 other tasks for pre-training) while labelled demos are scarce: LTM-S and BC-Scratch
 # are fitted on N ∈ {1, 3, 10} demos a task on `corner` and scored on held-out seeds on all three cameras
@@ -103,9 +103,10 @@ langtomo:
 # The rows that carry the chapter's claims on 3 seeds a task and camera (99 episodes, paired by start); the
 # diagnostic rows on 1 (33). ~9 s of one core an LTM-S episode of 500 rendered steps in fp32, 2 workers.
 eval_metaworld:
+  # (the n10 model's oracle / zero / last-flow rows of the earlier run gave way to the default model's, on 99)
   policies: [expert, random, bc_scratch_n1, ltm_s_n1, bc_scratch_n3, ltm_s_n3, bc_scratch_n10, ltm_s_n10,
-             ltm_s_n10_oracle, ltm_s_n10_zero_flow, ltm_s_n10_last_flow, bc_scratch, ltm_s, ltm_s_zero_shot, ltm_h,
-             ltm_s_zero_flow, ltm_s_oracle, ltm_s_fit_exact, ltm_h_zero_flow, ltm_h_oracle]
+             bc_scratch, ltm_s, ltm_s_zero_flow, ltm_s_oracle, ltm_s_fit_exact, ltm_s_last_flow, ltm_s_zero_shot,
+             ltm_h, ltm_h_zero_flow, ltm_h_oracle]
   cameras: [corner, corner2, corner3]
   seeds: 1
   seeds_by_policy: {expert: 3, random: 3, bc_scratch: 3, ltm_s: 3, ltm_s_zero_flow: 3, ltm_s_oracle: 3,
