@@ -175,6 +175,8 @@ langtomo:
            attention_levels: 1, norm_num_groups: 8}
     prediction: epsilon       # the policies' System 2: epsilon (the public code) | sample (the clean motion) | regress
     extra_targets: [sample]   # also trained, for their held-out EPE only
+    choose_on_val: false      # true: the policies' System 2 is the candidate with the lowest closed-loop val EPE
+    other_residual: false     # true: also each target with system2.residual flipped (<target>_whole / _residual)
     train_timesteps: 1000
     ddim_steps: 3             # paper 25; the fixture's few steps keep langtomo + eval_metaworld within 8 min
     # UNet pixels mapped to 1 (0: the frame width W, docs/design.md's (flow + W) / (2W)); MetaWorld's mean motion

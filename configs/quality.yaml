@@ -76,12 +76,20 @@ mvu:
 # sample 0.26 px and regress 0.24 at flow_norm 4; sample 0.23 and regress 0.19 at flow_norm 0.5 (the motion ×8
 # larger in the UNet's units, clip widened to match, the previous-flow noise scaled with it). So here the policies
 # use the clean-motion target at flow_norm 0.5, DDIM 5 (25 would add ~8 s an episode at this CPU's UNet speed);
-# epsilon and regress are trained on the same data and reported beside it.
+# regress (and each target's residual twin) is trained on the same data and reported beside it.
 langtomo:
   system2:
     prediction: sample
     ddim_steps: 5             # the fixture's 3 were chosen for its time budget; these results were made at 5
-    extra_targets: [epsilon, regress]
+    # epsilon (the worst with the true previous flow at 9ca8c0e: 1.32 px on moving test pixels vs sample 1.20,
+    # regress 1.09) is left out for the residual twins' time
+    extra_targets: [regress]
+    # the policies' System 2 is whichever of sample, sample_whole, regress, regress_whole has the lowest
+    # closed-loop EPE on the val demos' moving pixels. At 9ca8c0e only residual `sample` was rolled: 1.95 px vs
+    # zero 1.91, last motion 1.35 on val, its excess on still pixels growing call by call (0.014 px at the first
+    # call, 0.07-0.10 by the sixth): the residual base adds each forecast's error to the next
+    choose_on_val: true
+    other_residual: true
     flow_norm: 0.5
     clip: 8.0
     # the change over the last motion, trained on its end-point error: with the thesis's whole-motion MSE target

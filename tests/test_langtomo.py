@@ -277,7 +277,7 @@ def tiny_stages(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     train = {"steps": 3, "batch_size": 4, "checkpoint_every": 2, "log_every": 1}
     cfg = LangToMoConfig.model_validate({
         "system2": {"unet": TINY_UNET, "ddim_steps": 2, "pretrain": train, "finetune": train, "eval_pairs": 4,
-                    "prediction": "sample", "extra_targets": ["epsilon", "regress"]},
+                    "prediction": "sample", "extra_targets": ["epsilon", "regress"], "other_residual": True},
         "system1": {"vit": {"width": 24, "layers": 1, "heads": 2}, "train": train},
         "bc": {"vit": {"width": 24, "layers": 1, "heads": 2}, "train": train}, "sys1_steps": 5, "demo_counts": [1],
         "same_freq": True})
@@ -296,7 +296,6 @@ def test_langtomo_stage_trains_both_phases_and_reports_epe(tiny_stages):
         assert (tmp / "models" / name).is_dir()
     # langtomo.system2.prediction picks the policies' model; the extra targets are reported beside it
     assert json.loads((tmp / "models" / "system2" / "system2.json").read_text())["prediction"] == "sample"
-    assert set(m["epe_by_target"]) == {"sample", "pretrain_only", "epsilon", "regress"}
     assert m["epe"]["predicted"] == m["epe_by_target"]["sample"]["predicted"]
     assert m["training"]["system1_n1"]["demos"] == 2  # one per task
     assert "End-point error on held-out seeds" in (tmp / "reports" / "langtomo.md").read_text()
@@ -316,6 +315,14 @@ def test_langtomo_stage_trains_both_phases_and_reports_epe(tiny_stages):
     assert loop["test"]["calls"] == sum(len(c) for c in [range(0, len(f), 5) for f in _flow_rows(tmp, "test")])
     assert loop["test"]["magnitude_ratio"] > 0 and "per_call_moving" not in loop["test"]
     assert "Closed loop" in (tmp / "reports" / "langtomo.md").read_text()
+    # every target rolled the same loop; choose_on_val off: the policies' target stays system2.prediction
+    by = m["closed_loop_by_target"]
+    twins = {"sample_residual", "epsilon_residual", "regress_residual"}  # system2.other_residual: residual true
+    assert set(by) == {"sample", "epsilon", "regress"} | twins and m["choose_on_val"] is False
+    assert json.loads((tmp / "models" / "system2_regress_residual" / "system2.json").read_text())["residual"]
+    assert set(m["epe_by_target"]) == {"sample", "pretrain_only", "epsilon", "regress"} | twins
+    assert by["sample"]["test"]["moving"] == loop["test"]["moving"] and m["default_target"] == "sample"
+    assert by["regress"]["val"]["calls"] == loop["val"]["calls"]
 
 
 def _flow_rows(tmp: Path, split: str) -> list[np.ndarray]:

@@ -16,7 +16,7 @@ from pipeline.langtomo.evaluate import jobs_for, model_folders
 from pipeline.langtomo.evaluate import summarise as summarise_eval
 from pipeline.langtomo.modeling_system2 import System2
 from pipeline.langtomo.params import LangToMoConfig, System2Config
-from pipeline.langtomo.stage import system2_config
+from pipeline.langtomo.stage import choose_target, system2_candidates, system2_config
 
 UNET = {"resolution": 16, "block_out_channels": [16, 32], "layers_per_block": 1, "attention_head_dim": 8,
         "attention_levels": 1, "norm_num_groups": 8}
@@ -190,3 +190,29 @@ def test_the_oracle_rolls_no_further_than_the_episode_s_last_step():
     flow = OracleFlow(exact_between).one(ep)
     assert flow.shape == (32, 32, 2) and menv.env.curr_path_length == menv.env.max_path_length - 3  # restored
     mw.close_renderer()
+
+
+def test_choose_on_val_takes_the_lowest_val_closed_loop_epe_and_never_reads_test():
+    def loops(val: dict[str, float | None], test: dict[str, float]) -> dict:
+        return {t: {"val": {"moving": {"predicted": val[t]}}, "test": {"moving": {"predicted": test[t]}}}
+                for t in val}
+
+    cfg = System2Config.model_validate({"prediction": "sample", "extra_targets": ["epsilon", "regress"],
+                                        "choose_on_val": True})
+    assert choose_target(loops({"sample": 1.9, "epsilon": 2.1, "regress": 1.4},
+                               {"sample": 0.1, "epsilon": 0.1, "regress": 9.0}), cfg) == "regress"
+    assert choose_target(loops({"sample": 1.4, "epsilon": 1.4, "regress": None},
+                               {"sample": 9.0, "epsilon": 0.1, "regress": 0.0}), cfg) == "sample"  # tie: prediction
+    fixed = cfg.model_copy(update={"choose_on_val": False})
+    assert choose_target(loops({"sample": 1.9, "epsilon": 2.1, "regress": 1.4},
+                               {"sample": 1.0, "epsilon": 1.0, "regress": 1.0}), fixed) == "sample"
+
+
+def test_other_residual_adds_a_flipped_twin_after_each_target():
+    cfg = System2Config.model_validate({"prediction": "sample", "extra_targets": ["regress"], "residual": True,
+                                        "other_residual": True})
+    got = [(name, target, c.residual) for name, target, c in system2_candidates(cfg)]
+    assert got == [("sample", "sample", True), ("sample_whole", "sample", False), ("regress", "regress", True),
+                   ("regress_whole", "regress", False)]
+    assert [n for n, _, _ in system2_candidates(cfg.model_copy(update={"other_residual": False}))] == \
+        ["sample", "regress"]

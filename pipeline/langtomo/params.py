@@ -39,6 +39,13 @@ class System2Config(Section):
     extra_targets: list[Literal["epsilon", "sample", "regress"]] = Field(
         ["sample"], description="other targets also trained on the same data, for their EPE only "
         "(models/langtomo/system2_<target>)")
+    # val selects (§6.2.2's loop on the val demos): which trained target drives the policies is then a measured
+    # choice, not a fixed one; test scores the chosen one once
+    choose_on_val: bool = Field(False, description="the policies' System 2 is the one of [prediction] + "
+                                "extra_targets (+ their other_residual twins) with the lowest closed-loop val EPE "
+                                "on moving pixels (false: prediction)")
+    other_residual: bool = Field(False, description="also train each target with `residual` flipped, named "
+                                 "<target>_whole (residual false, the thesis's) or <target>_residual")
     # ours, not the thesis's: the UNet forecasts the change over the last motion (the reversed previous flow), so
     # copying it is its zero output; the sample is the base plus the change
     residual: bool = Field(False, description="predict the motion minus the last motion (false: the whole motion, "

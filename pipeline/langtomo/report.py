@@ -14,7 +14,7 @@ GUESSES = ("predicted", "zero_flow", "last_flow")
 def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
     s2, d = cfg.system2, m["data"]
     default = m["default_target"]
-    label = {default: f"{default} (the policies')", "pretrain_only": f"{default}, pre-training only (zero-shot)"}
+    label = {default: f"{default} (the policies')", "pretrain_only": f"{s2.prediction}, pre-training only (zero-shot)"}
     rows = [[label.get(target, target), *[e[w][g] for w in ("valid", "moving") for g in GUESSES],
              e["predicted"], e["zero_flow"], e["last_flow"], e["pairs"]]
             for target, e in m["epe_by_target"].items()]
@@ -28,7 +28,8 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
         f"{s2.unet.block_out_channels}), inputs [noisy flow, image, previous flow], cross-attention on the "
         f"instruction's `{cfg.text}` embedding (the stand-in for the Universal Sentence Encoder, §6.5.3); DDPM "
         f"with {s2.train_timesteps} timesteps, DDIM {s2.ddim_steps} steps per call. Motion x_i → x_{{i+{m['k']}}}"
-        + ("; the UNet forecasts the change over the last motion (`system2.residual`, ours)" if s2.residual else "")
+        + ("; the UNet forecasts the change over the last motion (`system2.residual`, ours)"
+           if m.get("default_residual", s2.residual) else "")
         + ". "
         f"Pre-trained on {d['pretrain_videos']} action-free videos of {len(d['pretrain_tasks'])} other tasks "
         f"({', '.join(d['pretrain_tasks']) or 'none'}), fine-tuned on {d['finetune_videos']} training videos of the "
@@ -47,6 +48,14 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
                         "last flow", "|forecast| / |true|", "calls", "calls with moving pixels"],
                        [[split, *[loop[w][g] for w in ("valid", "moving") for g in GUESSES], loop["magnitude_ratio"],
                          loop["calls"], loop["moving_calls"]] for split, loop in m["closed_loop"].items()]),
+        "Every trained target in the same loop (moving pixels; "
+        + ("val chose the policies' target, `system2.choose_on_val`" if m.get("choose_on_val") else
+           "the policies' target is `system2.prediction`") + "):\n",
+        markdown_table(["target", "val: System 2", "zero flow", "last flow", "|forecast| / |true|", "test: System 2",
+                        "zero flow", "last flow", "|forecast| / |true|"],
+                       [[label.get(t, t), *[x for split in ("val", "test") for x in
+                                            (*[by[split]["moving"][g] for g in GUESSES], by[split]["magnitude_ratio"])]]
+                        for t, by in m.get("closed_loop_by_target", {}).items()]),
         "Per call on test (the first calls of each episode; moving pixels):\n",
         markdown_table(["call", "System 2", "zero flow", "last flow", "episodes"],
                        [[c, *[b["moving"][g] for g in GUESSES], b["calls"]]
@@ -57,7 +66,9 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
         "moving ones (|flow| > 0.5 px, as the flow stage scores), and over every pixel against the demos' flow "
         "(the training target). `epsilon` predicts the noise (the "
         "public code's target), `sample` the clean motion, `regress` is one pass without diffusion; the row marked "
-        "the policies' drives LTM-S and LTM-H (`langtomo.system2.prediction`). The thesis reports no EPE: no "
+        "the policies' drives LTM-S and LTM-H (`langtomo.system2.prediction`, or the val closed loop's choice with "
+        "`system2.choose_on_val`); `_whole` / `_residual`: the same target with `system2.residual` flipped. The "
+        "thesis reports no EPE: no "
         "thesis column.\n",
         markdown_table(["target", "valid: System 2", "zero flow", "last flow", "moving: System 2", "zero flow",
                         "last flow", "every pixel: System 2", "zero flow", "last flow", "pairs"], rows),

@@ -45,12 +45,25 @@ def system2_config(cfg: System2Config, prediction: str, text_dim: int) -> dict[s
             "use_image": cfg.use_image, "use_language": cfg.use_language, "use_prev_flow": cfg.use_prev_flow}
 
 
+def system2_candidates(cfg: System2Config) -> list[tuple[str, str, System2Config]]:
+    """(name, prediction target, config) of every System 2 the stage trains: system2.prediction first, then
+    extra_targets, each followed by its twin with `residual` flipped when system2.other_residual."""
+    out = []
+    for target in [cfg.prediction] + [t for t in cfg.extra_targets if t != cfg.prediction]:
+        out.append((target, target, cfg))
+        if cfg.other_residual:
+            twin = cfg.model_copy(update={"residual": not cfg.residual})
+            out.append((f"{target}_{'residual' if twin.residual else 'whole'}", target, twin))
+    return out
+
+
 def train_system2(cfg: System2Config, prediction: str, pretrain: DemoVideos | None, finetune: DemoVideos,
-                  text_dim: int, seed: int, ckpt_dir: Path, live_dir: Path, device: str
+                  text_dim: int, seed: int, ckpt_dir: Path, live_dir: Path, device: str, name: str | None = None
                   ) -> tuple[System2, System2 | None, dict]:
     """Pre-training (when pretrain videos exist) then fine-tuning (unless cfg.pretrain_only), the shared loop.
     Returns (the model, the model as pre-training left it when fine-tuning followed — the zero-shot row —, the
-    losses)."""
+    losses). `name` (default: the prediction target) names its checkpoints and training curves."""
+    name = name or prediction
     torch.manual_seed(seed)
     model = System2(system2_config(cfg, prediction, text_dim))
     losses: dict[str, Any] = {}
@@ -61,8 +74,8 @@ def train_system2(cfg: System2Config, prediction: str, pretrain: DemoVideos | No
     for phase, videos, train in phases:
         samples = motion_samples(videos, cfg)
         result = fit(model, system2_batch_fn(videos, samples, model, cfg, train.batch_size),
-                     lambda m, b: {"loss": m.loss(b)}, train, seed=seed, ckpt_dir=ckpt_dir / f"{prediction}_{phase}",
-                     live_dir=live_dir / f"system2_{prediction}_{phase}", desc=f"system2 {prediction} {phase}",
+                     lambda m, b: {"loss": m.loss(b)}, train, seed=seed, ckpt_dir=ckpt_dir / f"{name}_{phase}",
+                     live_dir=live_dir / f"system2_{name}_{phase}", desc=f"system2 {name} {phase}",
                      fingerprint={"phase": phase, "system2": cfg.model_dump(mode="json"), "pairs": len(samples),
                                   "after": list(losses)}, device=device)
         losses[phase] = {"first_loss": result.losses[0], "last_loss": result.losses[-1], "pairs": len(samples),
@@ -122,6 +135,17 @@ def system2_claim(loop: dict[str, Any]) -> dict[str, Any]:
                       trivial=("zero flow", m["zero_flow"]), better="lower", over="calls (paired)",
                       diffs=list(np.subtract(per_call["predicted"], per_call["last_flow"])) or None,
                       note="closed loop, test demos" + ("" if m["predicted"] is not None else "; no moving pixels"))
+
+
+def choose_target(loops: dict[str, dict[str, Any]], cfg: System2Config) -> str:
+    """The policies' System 2 (a system2_candidates name): with system2.choose_on_val the one with the lowest
+    closed-loop val EPE on moving pixels (ties: the first trained, system2.prediction first), else
+    system2.prediction."""
+    scores = {t: by_split["val"]["moving"]["predicted"] for t, by_split in loops.items()
+              if by_split["val"]["moving"]["predicted"] is not None}
+    if not cfg.choose_on_val or not scores:
+        return cfg.prediction
+    return min(scores, key=scores.__getitem__)
 
 
 def flow_digest(videos: DemoVideos) -> str:
@@ -190,18 +214,21 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
     training: dict[str, Any] = {}
     epe: dict[str, Any] = {}
     models: dict[str, Any] = {}
-    default = cfg.system2.prediction  # drives the policies; the extra targets are trained for their EPE
-    for prediction in [default] + [t for t in cfg.system2.extra_targets if t != default]:
-        model, pretrained, training[f"system2_{prediction}"] = train_system2(
-            cfg.system2, prediction, pretrain, videos, int(encoder.dim), seed, ckpt_dir, live, dev)
-        epe[prediction] = flow_epe(model, held, cfg.system2.eval_pairs, seed, demos_dir)
-        models[prediction] = model
-        if prediction == default and pretrained is not None:
+    targets = []
+    for name, prediction, s2 in system2_candidates(cfg.system2):
+        model, pretrained, training[f"system2_{name}"] = train_system2(
+            s2, prediction, pretrain, videos, int(encoder.dim), seed, ckpt_dir, live, dev, name=name)
+        epe[name] = flow_epe(model, held, cfg.system2.eval_pairs, seed, demos_dir)
+        models[name] = model
+        targets.append(name)
+        if name == cfg.system2.prediction and pretrained is not None:
             epe["pretrain_only"] = flow_epe(pretrained, held, cfg.system2.eval_pairs, seed, demos_dir)
             models["pretrain_only"] = pretrained
-    # §6.2.2's loop on held-out demos: val for choosing settings, test for the report and the claim
-    loop = {split: closed_loop_epe(models[default], v, period, seed, exact_truth(v, demos_dir))
-            for split, v in (("val", val), ("test", held))}
+    # §6.2.2's loop on held-out demos for every target: val chooses (system2.choose_on_val), test reports
+    loops = {t: {split: closed_loop_epe(models[t], v, period, seed, exact_truth(v, demos_dir))
+                 for split, v in (("val", val), ("test", held))} for t in targets}
+    default = choose_target(loops, cfg.system2)  # drives the policies; the others are trained for their EPE
+    loop = loops[default]
     dim = int(encoder.dim)
     fitted = fitting_videos(labelled, models[default], p1.flow_source, period, seed)
     models["system1"], training["system1"] = train_policy("ltm_s", p1, fitted, period, dim, seed, ckpt_dir, live, dev)
@@ -226,7 +253,7 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
         models[default].save_pretrained(tmp / "system2")
         if "pretrain_only" in models:
             models["pretrain_only"].save_pretrained(tmp / "system2_pretrain")
-        for target in cfg.system2.extra_targets:
+        for target in targets:
             if target != default:
                 models[target].save_pretrained(tmp / f"system2_{target}")
         models["system1"].save_pretrained(tmp / "system1")
@@ -244,11 +271,17 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
     for v in epe.values():
         v.pop("per_pair_moving")
     claim = system2_claim(loop["test"])
-    for v in loop.values():
-        v.pop("per_call_moving")
+    for by_split in loops.values():
+        for v in by_split.values():
+            v.pop("per_call_moving", None)
     metrics = {
         "epe": {k: epe[default][k] for k in GUESSES},
-        "epe_by_target": epe, "default_target": default, "k": videos.k, "period": period, "closed_loop": loop,
+        "epe_by_target": epe, "default_target": default,
+        "default_residual": models[default].residual,
+        "choose_on_val": cfg.system2.choose_on_val, "closed_loop_by_target": {
+            t: {split: {key: v[key] for key in ("valid", "moving", "magnitude_ratio", "calls")}
+                for split, v in by_split.items()} for t, by_split in loops.items()},
+        "k": videos.k, "period": period, "closed_loop": loop,
         "system1_flow_source": p1.flow_source, "training": training,
         "data": {"pretrain_videos": len(pretrain) if pretrain else 0, "finetune_videos": len(videos),
                  "held_out_videos": len(held), "val_videos": len(val), "system1_demos": len(labelled),
