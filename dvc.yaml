@@ -429,6 +429,8 @@ stages:
     params:
       - demos
       - flow.demos
+      - flow.pretrained
+      - flow.model.num_updates
       - langtomo
       - eval_metaworld
     outs:

@@ -97,3 +97,20 @@ def test_stage_loads_pretrained_for_raft_demo_flows_only(tmp_path: Path) -> None
     with pytest.raises(ConfigError, match="flow.pretrained is set but flow.demos.estimator is 'exact'") as exc:
         _pretrained(FlowConfig(pretrained=str(path), demos=FlowDemosConfig(estimator="exact")))
     assert "\n" not in str(exc.value)
+
+
+def test_the_eval_oracle_flow_uses_the_pretrained_raft_that_made_the_demo_flows(tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    from pipeline.langtomo.eval_params import EvalMetaWorldConfig, EvalMetaWorldParams
+    from pipeline.langtomo.evaluate import Setup, _between
+
+    net, path = _saved(tmp_path, raft_small, seed=0)
+    f1, f2 = _frames(1, 64)
+    setup = Setup(EvalMetaWorldConfig(), "models/langtomo", "no-such-folder", "raft", 64, 8, 8, {}, "videos",
+                  flow_pretrained=str(path), flow_updates=3)
+    flow = _between(setup)(SimpleNamespace(rgb=f1[0]), SimpleNamespace(rgb=f2[0]))
+    np.testing.assert_allclose(flow, _torchvision_flow(net, f1, f2, updates=3, side=128)[0], atol=1e-4)
+    p = EvalMetaWorldParams.model_validate({"flow": {"pretrained": str(path), "model": {"num_updates": 3,
+                                                                                        "preset": "small"}}})
+    assert (p.flow.pretrained, p.flow.model.num_updates) == (str(path), 3)  # read from section flow, rest ignored

@@ -31,7 +31,9 @@ def command(
         estimator = resolve_auto(flow_model, "demos")
     run_eval_metaworld(p.eval_metaworld, list(p.demos.tasks), p.demos.eval_seeds.seeds(), p.demos.resolution,
                        p.langtomo.period(p.flow.demos.offset), estimator, model, flow_model, reports,
-                       text_spec=p.langtomo.text, k=p.flow.demos.offset)
+                       text_spec=p.langtomo.text, k=p.flow.demos.offset,
+                       flow_pretrained=p.flow.pretrained if estimator == "raft" else None,
+                       flow_updates=p.flow.model.num_updates)
 
 
 app = stage_app(command)

@@ -101,11 +101,19 @@ class EvalMetaWorldConfig(Section):
         return max([self.seeds, *self.seeds_by_policy.values()])
 
 
+class FlowUpdates(Section):
+    model_config = Section.model_config | {"extra": "ignore"}
+    num_updates: int = Field(12, ge=1, description="flow.model.num_updates: the pretrained RAFT's refinements")
+
+
 class FlowDemosOnly(Section):
-    """The one part of section `flow` eval_metaworld reads: the demos' estimator and offset (oracle, last flow)."""
+    """The parts of section `flow` eval_metaworld reads: the demos' estimator and offset, and the pretrained RAFT
+    that made the demo flows (flow.pretrained), which the oracle and last-flow rows then use too."""
 
     model_config = Section.model_config | {"extra": "ignore"}
     demos: FlowDemosConfig = FlowDemosConfig()
+    pretrained: str | None = None
+    model: FlowUpdates = FlowUpdates()
 
 
 class EvalMetaWorldParams(StageParams):

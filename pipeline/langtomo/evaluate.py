@@ -23,6 +23,7 @@ from tqdm import tqdm
 from pipeline.data import metaworld as mw
 from pipeline.errors import ConfigError
 from pipeline.flow.estimators import make_estimator
+from pipeline.flow.modeling_flow import RAFTFlow
 from pipeline.io import atomic_dir, check_replaceable
 from pipeline.langtomo.eval_params import EvalMetaWorldConfig, PolicyName, parse_policy
 from pipeline.langtomo.figures import write_demo_sweep_plot
@@ -73,6 +74,8 @@ class Setup:
     k: int  # the flow offset: System 2 forecasts x_i → x_{i+k}
     instructions: dict[str, list[float]]
     video_dir: str
+    flow_pretrained: str | None = None  # flow.pretrained: the torchvision RAFT that made the demo flows
+    flow_updates: int = 12
 
 
 def start_seed(task: str, camera: str, seed: int) -> int:
@@ -103,7 +106,10 @@ def _model(name: str) -> Any:
 def _between(setup: Setup) -> FlowFn:
     if setup.estimator == "exact":
         return exact_between
-    estimate = make_estimator(setup.estimator, setup.flow_model_dir, device="cpu")
+    model: RAFTFlow | str = setup.flow_model_dir
+    if setup.estimator == "raft" and setup.flow_pretrained:  # the same RAFT as the demo flows (§6.5.2)
+        model = RAFTFlow.from_torchvision(setup.flow_pretrained, setup.flow_updates)
+    estimate = make_estimator(setup.estimator, model, device="cpu")
     return lambda a, b: estimate(a.rgb[None], b.rgb[None])[0]
 
 
@@ -242,7 +248,8 @@ def summarise(cfg: EvalMetaWorldConfig, tasks: list[str], seeds: list[int],
 
 def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_seeds: list[int], resolution: int,
                        period: int, estimator: str, model_dir: Path, flow_model_dir: Path, reports_dir: Path,
-                       text_spec: str = "minilm", k: int = 8) -> dict[str, Any]:
+                       text_spec: str = "minilm", k: int = 8, flow_pretrained: str | None = None,
+                       flow_updates: int = 12) -> dict[str, Any]:
     """Stage entry point: reports/metaworld.{json,md} and rollout videos under reports/plots/metaworld/."""
     start = time.perf_counter()
     tasks = list(cfg.tasks or demo_tasks)
@@ -277,7 +284,8 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
     results: list[dict[str, Any]] = []
     with atomic_dir(video_dir, "eval_metaworld") as partial:  # videos and the sweep plot, replaced whole
         setup = Setup(cfg, str(model_dir), str(flow_model_dir), estimator, resolution, period, k,
-                      {t: e.tolist() for t, e in zip(tasks, emb, strict=True)}, str(partial))
+                      {t: e.tolist() for t, e in zip(tasks, emb, strict=True)}, str(partial), flow_pretrained,
+                      flow_updates)
         ctx = mp.get_context("spawn")  # no fork after an OpenGL context exists (docs/design.md §3)
         with ProcessPoolExecutor(min(cfg.workers, len(batches)), mp_context=ctx, initializer=_init,
                                  initargs=(setup,)) as pool, tqdm(total=sum(map(len, batches)),
