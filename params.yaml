@@ -126,9 +126,10 @@ lss:
 
 locvlm:
   codec: ivb                  # nfp | ivb | diga (§4.5.1, Table 4.1)
-  bins: 224                   # B 224, L 336
+  bins: null                  # null: a bin per frame pixel (64; DIGA 70, whole anchors); paper: B 224, L 336
   form: box                   # box | point (Table 4.10)
   adapter: linear             # B: linear, L: mlp
+  vision_layer: -2            # the tower block feeding the adapter: LLaVA's penultimate; null: the final tokens
   vocab_size: 512
   lm: {hidden_size: 96, intermediate_size: 192, num_hidden_layers: 2, num_attention_heads: 4, num_key_value_heads: 4,
        max_position_embeddings: 256}
@@ -143,8 +144,10 @@ locvlm:
   novel_shapes: [heart]       # kept out of stage 2: the Hal-ADE analog (Table 4.7) asks about them
   seeds: 1                    # stage-2 seeds of both arms (quality: 3, for 95 % intervals)
   eval_frames: 1
+  eval_split: test            # val: a run that chooses a setting scores the world's val videos; test once, for the report
   max_new_tokens: 24
-  temperature: 0.2
+  temperature: 0.2            # §4.3.1: the spatial test samples at it
+  spatial_samples: 3          # sampled answers per spatial question, each scored by §4.5.5's keyword rule
   pseudo_captions: 200        # §4.2.4: objects the stage-1 model describes for LocPred / RevLoc; 0: no pseudo-data
   video:                      # Vid-B / Vid-B+ from the LocVLM arm (§4.2.5); 0 steps: none
     frames: 4                 # thesis 8

@@ -121,9 +121,10 @@ eval_metaworld:
                     ltm_s_fit_exact: 3, ltm_h: 3, ltm_h_zero_flow: 3}
   bf16: false                 # the results below were made in fp32 (the fixture runs its calls under bf16)
 
-# LocVLM group (`make quality STAGES="world boxes locvlm"`): the 480-video world above (itp keeps its fixture
-# training, rerun on it: its quality training reaches zero-shot shape 0.18 against 0.07, colour 0.63 against 0.61,
-# not worth its 12 min here), a 4 × 128 Llama, stage 2 of both arms 4000 steps (13× the fixture's) for 3 seeds
+# LocVLM group (`make quality STAGES="world itp boxes locvlm"`): the 480-video world above, the tower at its quality
+# training (zero-shot shape 0.18 against the fixture training's 0.07, colour 0.63 against 0.61; the runs before
+# 2026-12-22 kept the fixture tower, `make quality STAGES="world boxes locvlm"`), the adapter on its penultimate
+# block (locvlm.vision_layer, params.yaml) and a bin per frame pixel (locvlm.bins null), a 4 × 128 Llama, stage 2 of both arms 4000 steps (13× the fixture's) for 3 seeds
 # (the 95 % intervals of reports/locvlm.md "Over stage-2 seeds"), 3 frames a held-out video. Both arms take the
 # same steps on the same baseline items; the LocVLM arm's batches add the localisation items on top, so its steps
 # cost ~2.3× the baseline's: at 4000 steps stage 2 took 60 min for the LocVLM arm over its 3 seeds and 25 min for

@@ -56,10 +56,15 @@ def test_every_template_renders_as_the_thesis_writes_it():
     assert PSEUDO_CAPTION_PROMPT.format(category="dog") == (
         "Describe the dog in this image using one short sentence, referring to its visual features and spatial "
         "position relative to other objects in image.")
+    # one convention: each answer names the side of the question's second object relative to its first
     assert spatial_in_context("cup", "dog", "cat", "left") == (
-        "Q: Which side of cup is dog located? A: The cup is located to the left of dog. "
-        "Q: Which side of dog is cup located? A: The dog is located to the right of cup. "
+        "Q: Which side of cup is dog located? A: The dog is located to the right of cup. "
+        "Q: Which side of dog is cup located? A: The cup is located to the left of dog. "
         "Q: Which side of cat is cup located?")
+    assert spatial_in_context("cup", "dog", "cat", "left", "training") == (
+        "Q: Is the dog to the left or to the right of the cup? A: right. "
+        "Q: Is the cup to the left or to the right of the dog? A: left. "
+        "Q: Is the cup to the left or to the right of the cat?")
 
 
 def _box(video, frame, category, x1, y1, x2, y2):
@@ -112,13 +117,27 @@ def test_spatial_triplets_follow_the_thesis_rules():
     direct = {i.prompt: i.target for i in items if not i.in_context}
     assert direct["Which side of red circle is blue star located?"] == "right"
     assert direct["Which side of green heart is red circle located?"] == "left"
-    assert len(direct) == 4  # the two opposite-side pairs, both ways
-    (icl,) = [i for i in items if i.in_context]
-    assert icl.prompt.startswith("Q: Which side of red circle is blue star located? A: The red circle is located "
-                                 "to the left of blue star.") and icl.target == "right"
+    # the training QA's phrasing asks the same pairs with the same target: the side of the second-named object
+    assert direct["Is the blue star to the left or to the right of the red circle?"] == "right"
+    assert len(direct) == 8  # the two opposite-side pairs, both ways, in both phrasings
+    assert Counter(i.phrasing for i in items) == {"thesis": 5, "training": 5}
+    icl = {i.phrasing: i for i in items if i.in_context}
+    assert icl["thesis"].prompt.startswith("Q: Which side of red circle is blue star located? A: The blue star is "
+                                           "located to the right of red circle.")
+    # the query "Which side of obj_3 is obj_1 located?" asks obj_1's side: red circle, alone on the left
+    assert icl["thesis"].prompt.endswith("Q: Which side of green heart is red circle located?")
+    assert icl["thesis"].target == icl["training"].target == "left"
     central = rows[:2] + [_box("v", 0, "green heart", 28, 2, 36, 12)]  # a centre in the central 20 %
     assert spatial_items(video, frame_boxes(central)) == []
-    assert keyword_correct("It is to the left.", "left") and not keyword_correct("left or right", "left")
+
+
+def test_the_keyword_rule_as_section_4_5_5_states_it():
+    # "we simply query if the terms left or right are present in the generated outputs, and rate it a success if
+    # the target term is present in the generated response"
+    assert keyword_correct("The blue star is located to the left of red circle.", "left")
+    assert keyword_correct("left or right", "left") and keyword_correct("Left.", "left")  # present: a success
+    assert not keyword_correct("It is to the right.", "left")
+    assert not keyword_correct("leftover", "left") and not keyword_correct("", "right")  # whole words only
 
 
 def test_left_right_keyword_counts_of_table_4_13_by_hand():

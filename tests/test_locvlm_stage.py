@@ -28,7 +28,7 @@ def tiny(tmp_path_factory):
               root / "reports")
     run_boxes(BoxesConfig(frames=2, demos=False), root / "world", None, root / "boxes", root / "reports")
     torch.manual_seed(0)
-    ImageTower({"kind": "vit", "image_size": 32, "patch_size": 8, "width": 16, "layers": 1, "heads": 2,
+    ImageTower({"kind": "vit", "image_size": 32, "patch_size": 8, "width": 16, "layers": 2, "heads": 2,
                 "mlp_ratio": 2.0, "embed_dim": 24, "text": "minilm"}).save_pretrained(root / "itp")
     cfg = LocVLMConfig.model_validate({
         "vocab_size": 300, "eval_frames": 1, "max_new_tokens": 12, "seeds": 2,
@@ -74,6 +74,20 @@ def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
     assert all(c["split"] == "test" and c["trivial"]["value"] is not None for c in claims.values())
     assert "held-out image VQA accuracy" in text
     assert (root / "reports" / "plots" / "locvlm" / "examples.png").stat().st_size > 0
+    # bins null: a bin per pixel of the 64-px frames; the adapter reads the penultimate block (LLaVA's)
+    assert m["bins"] == 64 and m["vision_layer"] == -2
+    assert LocVLM.from_pretrained(root / "models" / "locvlm").config["vision_layer"] == -2
+    for arm in ("baseline", "locvlm"):
+        a = m["arms"][arm]
+        # §4.5.5 on sampled answers, greedy and likelihood beside; both phrasings, both settings
+        assert set(a["spatial"]) == {"direct", "in_context", "direct_training_phrasing",
+                                     "in_context_training_phrasing"}
+        for s in a["spatial"].values():
+            assert s["items"] == 0 or (s["samples"] == 3 and {"greedy_accuracy", "likelihood_accuracy"} <= set(s))
+        r = a["readable"]  # the probe and LocPred on training images, each beside the mean box
+        assert r["probe"]["items"]["test"] == a["locpred"]["items"] and r["probe"]["mean_box_test_iou"] is not None
+        assert 0 < r["locpred_train"]["items"] <= a["locpred"]["items"]  # as many training objects, at most
+    assert "## What the LM could read" in text
 
 
 def test_missing_boxes_are_refused_before_training(tiny, tmp_path):

@@ -128,16 +128,16 @@ class SpatialItem:
     prompt: str
     target: str  # the keyword a correct answer contains: left | right (or above | below)
     in_context: bool
+    phrasing: str = "thesis"  # thesis | training (templates.SPATIAL_PHRASINGS)
 
 
 def spatial_items(videos: Sequence[dict[str, Any]], boxes: dict[tuple[str, int], list[dict[str, Any]]],
                   axis: str = "x", centre_band: float = 0.2) -> list[SpatialItem]:
     """§4.5.5 on annotated frames with exactly three distinct single-instance objects, every centre outside the
     central `centre_band` of the frame along `axis`, and the objects on both sides: a direct question per
-    opposite-side pair and one in-context question per frame. The target of "Which side of A is B located?"
-    is the side B is on relative to A; in context, the examples' convention (the answer names the side of the
-    question's first object) is kept: the query "Which side of obj_3 is obj_1 located?" is answered with the side
-    of obj_3, which is obj_2's side."""
+    opposite-side pair and one in-context question per frame, each in the thesis's phrasing and in the training
+    QA's. The target is always the side of the question's second object relative to its first ("Which side of A
+    is B located?": B's side), in the in-context examples too."""
     lo_word, hi_word = ("left", "right") if axis == "x" else ("above", "below")
     out = []
     for v in videos:
@@ -155,22 +155,23 @@ def spatial_items(videos: Sequence[dict[str, Any]], boxes: dict[tuple[str, int],
             if len(set(side.values())) < 2:
                 continue
             names = sorted(centre)
-            for a in names:
-                for b in names:
-                    if a != b and side[a] != side[b]:
-                        out.append(SpatialItem(v["video_id"], f, spatial_direct(a, b), side[b], False))
             obj1 = next(n for n in names if list(side.values()).count(side[n]) == 1)  # alone on its side
             obj2, obj3 = [n for n in names if n != obj1]
-            out.append(SpatialItem(v["video_id"], f, spatial_in_context(obj1, obj2, obj3, side[obj1]),
-                                   side[obj2], True))
+            for phrasing in ("thesis", "training"):
+                for a in names:
+                    for b in names:
+                        if a != b and side[a] != side[b]:
+                            out.append(SpatialItem(v["video_id"], f, spatial_direct(a, b, phrasing), side[b], False,
+                                                   phrasing))
+                out.append(SpatialItem(v["video_id"], f, spatial_in_context(obj1, obj2, obj3, side[obj1], phrasing),
+                                       side[obj1], True, phrasing))
     return out
 
 
 def keyword_correct(answer: str, target: str) -> bool:
-    """§4.5.5: correct when the target keyword is in the answer and the opposite one is not."""
-    words = set(answer.lower().replace(".", " ").replace(",", " ").split())
-    opposite = {"left": "right", "right": "left", "above": "below", "below": "above"}[target]
-    return target in words and opposite not in words
+    """§4.5.5: "we simply query if the terms left or right are present in the generated outputs, and rate it a
+    success if the target term is present" — the target as a word of the answer, whatever else it says."""
+    return target in answer.lower().replace(".", " ").replace(",", " ").replace("?", " ").split()
 
 
 KEYWORD_TEMPLATES = ("the {} ", "{} side", "to the {}")  # Table 4.13's phrases

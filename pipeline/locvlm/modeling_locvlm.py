@@ -42,21 +42,30 @@ def adapter_module(kind: str, vision_width: int, lm_width: int) -> nn.Module:
 
 
 class TowerTokens(nn.Module):
-    """The itp ImageTower's patch tokens (B, N, width), CLS dropped: open_clip's VisionTransformer with
-    output_tokens."""
+    """The itp ImageTower's patch tokens (B, N, width) in raster order, CLS dropped: the output of block `layer`
+    (LLaVA's vision_feature_layer counting: −2 the penultimate, §4.2.1 builds on LLaVA), or with layer None the
+    tower's final tokens after its last LayerNorm (open_clip's output_tokens)."""
 
-    def __init__(self, tower: nn.Module) -> None:
+    def __init__(self, tower: nn.Module, layer: int | None = None) -> None:
         super().__init__()
-        self.tower = tower
+        self.tower, self.layer = tower, layer
         self.tower.visual.output_tokens = True
+        blocks = len(self.tower.visual.transformer.resblocks)
+        if layer is not None and not -blocks <= layer < blocks:
+            raise ArtifactError(f"locvlm.vision_layer = {layer}: the tower has {blocks} blocks; use -{blocks} … "
+                                f"{blocks - 1} (-2: the penultimate, as LLaVA) or null (the final tokens)")
 
     @property
     def width(self) -> int:
         return int(self.tower.visual.transformer.width)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        _, tokens = self.tower.visual(self.tower.prepare(images))
-        return tokens
+        x = self.tower.prepare(images)
+        if self.layer is None:
+            return self.tower.visual(x)[1]
+        out = self.tower.visual.forward_intermediates(x, indices=[self.layer], stop_early=True,
+                                                      intermediates_only=True, output_fmt="NLC")
+        return out["image_intermediates"][0]  # the block's output, before any final LayerNorm
 
 
 class LlavaTokens(nn.Module):
@@ -172,15 +181,18 @@ class LocVLM(nn.Module):
     # --- folders --------------------------------------------------------------------------------------------------
 
     @classmethod
-    def build(cls, tower: nn.Module, tokenizer: Any, adapter: str, lm: dict[str, Any]) -> LocVLM:
-        """The fixture model: an itp tower, a fresh adapter and a Llama from `lm` (LlamaConfig fields)."""
+    def build(cls, tower: nn.Module, tokenizer: Any, adapter: str, lm: dict[str, Any],
+              vision_layer: int | None = None) -> LocVLM:
+        """The fixture model: an itp tower read at `vision_layer` (TowerTokens), a fresh adapter and a Llama from
+        `lm` (LlamaConfig fields)."""
         from transformers import LlamaConfig, LlamaForCausalLM
 
-        vision = TowerTokens(tower)
+        vision = TowerTokens(tower, vision_layer)
         cfg = LlamaConfig(**lm, vocab_size=len(tokenizer), bos_token_id=tokenizer.bos_token_id,
                           eos_token_id=tokenizer.eos_token_id, pad_token_id=tokenizer.pad_token_id)
         model = LlamaForCausalLM(cfg)
-        config = {"kind": "fixture", "adapter": adapter, "vision_width": vision.width, "lm": lm}
+        config = {"kind": "fixture", "adapter": adapter, "vision_width": vision.width, "lm": lm,
+                  "vision_layer": vision_layer}
         return cls(config, vision, adapter_module(adapter, vision.width, cfg.hidden_size), model, tokenizer)
 
     @classmethod
@@ -228,7 +240,8 @@ class LocVLM(nn.Module):
         config = json.loads((folder / CONFIG).read_text())
         if config["kind"] == "llava":
             return cls.from_llava(folder / "llava")
-        vision = TowerTokens(ImageTower.from_pretrained(folder / "vision"))
+        # folders saved before locvlm.vision_layer read the final tokens
+        vision = TowerTokens(ImageTower.from_pretrained(folder / "vision"), config.get("vision_layer"))
         try:
             lm = LlamaForCausalLM.from_pretrained(folder / "lm")
         except Exception as exc:  # transformers raises OSError, SafetensorError … for a corrupt folder

@@ -41,9 +41,15 @@ class LocVLMConfig(Section):
     captions), stage 2 (adapter + LM on instruction data), for the baseline arm and the localisation arm."""
 
     codec: Literal["nfp", "ivb", "diga"] = Field("ivb", description="coordinates as text (§4.5.1; Table 4.1)")
-    bins: int = Field(224, ge=14, description="IVB bins / DIGA space (B 224, L 336)")
+    # §4.2.2's 224 bins are the 224-px input's pixels; on 64-px frames they would make a bin a third of a pixel, so
+    # null reads "a bin per pixel of the frame" (DIGA: rounded up to whole 14-bin anchors, 64 -> 70)
+    bins: int | None = Field(None, ge=14, description="IVB bins / DIGA space (paper: B 224, L 336); null: the "
+                             "frame side")
     form: Literal["box", "point"] = Field("box", description="locations as boxes or centre points (Table 4.10)")
     adapter: Literal["linear", "mlp"] = Field("linear", description="B: linear, L: MLP (§4.2.1)")
+    # §4.2.1 builds on LLaVA, whose adapter reads the vision tower's penultimate layer (vision_feature_layer −2)
+    vision_layer: int | None = Field(-2, description="the tower block whose patch tokens feed the adapter (−1 the "
+                                     "last, −2 the penultimate); null: the final tokens after the tower's LayerNorm")
     vocab_size: int = Field(512, ge=300, description="BPE vocabulary of the fixture tokenizer")
     lm: LMConfig = LMConfig()
     lm_pretrain: TrainConfig = Field(_train(200, 2e-3, 30), description="LM pre-training on the fixture corpus "
@@ -59,8 +65,14 @@ class LocVLMConfig(Section):
                                     "see them): Table 4.7's Hal-ADE analog asks about them")
     seeds: int = Field(1, ge=1, description="stage-2 seeds of both arms (the quality tier's 95 % intervals)")
     eval_frames: int = Field(1, ge=1, description="annotated frames a test video contributes to the evaluation")
+    # val selects, test reports: a run that chooses a setting (layer, bins, steps, warm-up, lr) scores val
+    eval_split: Literal["test", "val"] = Field("test", description="the world split every score of the stage "
+                                               "reads: val for choosing settings, test (once) for the report")
     max_new_tokens: int = Field(24, ge=1, description="generation length")
-    temperature: float = Field(0.2, ge=0, description="sampling temperature of the reproducibility check")
+    temperature: float = Field(0.2, ge=0, description="sampling temperature (§4.3.1): the spatial test's sampled "
+                               "answers and the reproducibility check")
+    spatial_samples: int = Field(3, ge=1, description="answers sampled per spatial question (§4.5.5's keyword rule "
+                                 "scores each)")
     pseudo_captions: int = Field(200, ge=0, description="§4.2.4 self-training: single-instance objects the "
                                  "stage-1 model describes, whose descriptions join LocPred / RevLoc in place of "
                                  "the label (0: no pseudo-data, Table 4.10's 'PD' off)")
@@ -71,10 +83,18 @@ class LocVLMConfig(Section):
     def _diga_bins(self) -> LocVLMConfig:
         from pipeline.locvlm.codecs import ANCHOR
 
-        if self.codec == "diga" and self.bins % ANCHOR:
+        if self.codec == "diga" and self.bins is not None and self.bins % ANCHOR:
             raise ValueError(f"bins = {self.bins}: DIGA's anchors are {ANCHOR} bins a side, so bins must be a "
                              f"multiple of {ANCHOR} (224 or 336, §4.5.1); change locvlm.bins or locvlm.codec")
         return self
+
+    def bins_for(self, side: int) -> int:
+        """`bins`, or with bins null the frame side (DIGA: the next multiple of its 14-bin anchors)."""
+        from pipeline.locvlm.codecs import ANCHOR
+
+        if self.bins is not None:
+            return self.bins
+        return -(-side // ANCHOR) * ANCHOR if self.codec == "diga" else side
 
 
 class LocVLMParams(StageParams):

@@ -71,7 +71,7 @@ def _trivial(block: dict[str, Any] | None, metric: str) -> tuple[str, float | No
     return "majority class", block.get("majority")
 
 
-def locvlm_claims(m: dict[str, Any], locpred_diffs: list[float]) -> list[dict[str, Any]]:
+def locvlm_claims(m: dict[str, Any], locpred_diffs: list[float], split: str = "test") -> list[dict[str, Any]]:
     """Tables 4.3, 4.4, 4.7 and 4.8's claims (pipeline/report/claims.py): the LocVLM arm against the baseline arm
     on the same test items, paired over stage-2 seeds when there are several, else the two-proportion interval
     over the items; POPE judged on accuracy with F1 in the note. And LocPred against the mean training box (a
@@ -96,13 +96,14 @@ def locvlm_claims(m: dict[str, Any], locpred_diffs: list[float]) -> list[dict[st
                     f"{block['always_yes']['f1']:.3f}")
         out.append(make_claim(cid, where, statement, "accuracy", values["locvlm"], values["baseline"], n=n,
                               trivial=_trivial(block, "accuracy"), diffs=diffs, seeds=seeds,
-                              rate_counts=(n, n) if diffs is None else None, thesis_figure=figure, note=note))
+                              rate_counts=(n, n) if diffs is None else None, thesis_figure=figure, note=note,
+                              split=split))
     loc = arms["locvlm"]["locpred"]
     out.append(make_claim("locvlm_locpred_vs_mean_box", "ours (control)", "LocPred's IoU on held-out objects above "
                           "a constant answer, the mean box of the training objects", "mean IoU", loc["mean_iou"],
                           loc["mean_box_iou"], n=len(locpred_diffs), trivial=("mean training box", loc["mean_box_iou"]),
                           diffs=locpred_diffs or None, over="items (seed 0)", seeds=seeds,
-                          note="" if loc["mean_iou"] is not None else "point form: no IoU"))
+                          note="" if loc["mean_iou"] is not None else "point form: no IoU", split=split))
     return out
 
 
@@ -121,10 +122,14 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
     synonyms = any(a["region_description"]["wordnet"] for a in arms.values())
     spatial = []
     for kind in ("direct", "in_context"):
-        for arm, a in arms.items():
-            s = a["spatial"][kind]
-            spatial.append([kind, arm, s["items"], _pct(s.get("accuracy")), _pct(s.get("likelihood_accuracy")),
-                            *THESIS_TABLE_4_3[kind]["LLaVA" if arm == "baseline" else "LocVLM-B"][:1]])
+        for phrasing in ("thesis", "training"):
+            key = kind if phrasing == "thesis" else f"{kind}_training_phrasing"
+            for arm, a in arms.items():
+                s = a["spatial"].get(key, {})
+                thesis = THESIS_TABLE_4_3[kind]["LLaVA" if arm == "baseline" else "LocVLM-B"][0]
+                spatial.append([kind, phrasing, arm, s.get("items", 0), _pct(s.get("accuracy")),
+                                _pct(s.get("greedy_accuracy")), _pct(s.get("likelihood_accuracy")),
+                                _pct(s.get("majority")), thesis if phrasing == "thesis" else ""])
     pope = []
     for setting in ("random", "popular", "adversarial", "novel"):
         for arm, a in arms.items():
@@ -169,10 +174,29 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         markdown_table(["arm", "LocPred items", "parsed %", "templated %", "mean IoU", "mean training box IoU",
                         "NegPred rejected %",
                         "region METEOR"], loc),
+        *(["## What the LM could read\n",
+           "A ridge probe from each arm's visual tokens (after the adapter, flattened in raster order) to each "
+           "single-instance object's box, one per category: fitted on the training frames, its strength chosen on "
+           "the world's val frames, scored once on the test objects of LocPred; and LocPred by generation on "
+           "training objects. Beside both, the mean training box (the trivial predictor) on the same objects. A "
+           "probe at the mean box means the tokens do not carry the position; LocPred near the mean box on "
+           "training images means the model did not learn to read it.\n",
+           markdown_table(["arm", "probe test IoU", "probe val IoU", "probe train IoU", "mean box (test)",
+                           "LocPred test IoU", "LocPred train IoU", "mean box (train items)", "train items"],
+                          [[arm, r["probe"]["test_iou"], r["probe"]["val_iou"], r["probe"]["train_iou"],
+                            r["probe"]["mean_box_test_iou"], a["locpred"]["mean_iou"], r["locpred_train"]["mean_iou"],
+                            r["locpred_train"]["mean_box_iou"], r["locpred_train"]["items"]]
+                           for arm, a in arms.items() for r in [a["readable"]]])]
+          if all("readable" in a for a in arms.values()) else []),
         "## Spatial reasoning, left / right (§4.5.5)\n",
-        "Accuracy % by keyword match of a greedy answer, and by likelihood over the answers `left.` / `right.`; "
-        "thesis: Table 4.3 (LLaVA for the baseline arm, LocVLM-B for ours).\n",
-        markdown_table(["setting", "arm", "items", "generation", "likelihood", "thesis"], spatial),
+        "Accuracy %: §4.5.5's keyword rule (the target word in the answer) on answers sampled at the temperature "
+        "of §4.3.1 (the mean over the samples; the claims' measure), on greedy answers, and the likelihood of "
+        "`left.` against `right.`; the majority class of the targets is the trivial predictor. The target is the "
+        "side of the question's second object relative to its first, in the question, the in-context examples and "
+        "the answer. Phrasing: the thesis's \"Which side of A is B located?\", or the training QA's \"Is the B to "
+        "the left or to the right of the A?\". Thesis: Table 4.3 (LLaVA for the baseline arm, LocVLM-B for ours).\n",
+        markdown_table(["setting", "phrasing", "arm", "items", "sampled", "greedy", "likelihood", "majority",
+                        "thesis"], spatial),
         "## Object hallucination, POPE-style\n",
         "\"Is there a {object} in the image?\" for present objects and as many absent ones (random, the most frequent "
         "absent — popular —, the most co-occurring — adversarial); `novel`: only objects of the shapes kept out of "

@@ -20,7 +20,7 @@ from pipeline.boxes.stage import read_boxes
 from pipeline.data.world_qa import CAPTION_VERBS
 from pipeline.errors import ArtifactError
 from pipeline.io import atomic_dir, check_replaceable, read_table
-from pipeline.itp.data import WorldVideos
+from pipeline.itp.data import WorldVideos, to_float
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.locvlm.codecs import decode_box, decode_point
 from pipeline.locvlm.data import (
@@ -56,6 +56,7 @@ from pipeline.locvlm.instructions import (
 from pipeline.locvlm.meteor import WordNetSynonyms, load_synonyms, meteor
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.params import LocVLMConfig
+from pipeline.locvlm.probe import box_probe, token_features
 from pipeline.locvlm.report import interval95, locvlm_claims, locvlm_markdown, write_examples
 from pipeline.locvlm.templates import PSEUDO_CAPTION_PROMPT, locpred, revloc
 from pipeline.locvlm.tokenizer import train_tokenizer
@@ -110,13 +111,14 @@ def _trainable(model: LocVLM, adapter: bool, lm: bool) -> None:
 
 
 def generate_all(model: LocVLM, world: WorldVideos, items: list[Item], cfg: LocVLMConfig, batch: int = 32,
-                 frames: int = 0) -> list[str]:
-    """The answers to `items`, about their frames, or with frames > 0 their videos pooled over that many frames."""
+                 frames: int = 0, temperature: float = 0.0, seed: int = 0) -> list[str]:
+    """The answers to `items`, about their frames, or with frames > 0 their videos pooled over that many frames;
+    greedy, or sampled at `temperature` (each batch seeded `seed`, so a fixed seed gives the same answers)."""
     out = []
     for i in range(0, len(items), batch):
         chunk = items[i:i + batch]
         seen = video_pixels(world, chunk, frames) if frames else pixels(world, chunk)
-        out += model.generate(seen, [it.question for it in chunk], cfg.max_new_tokens)
+        out += model.generate(seen, [it.question for it in chunk], cfg.max_new_tokens, temperature, seed)
     return out
 
 
@@ -134,26 +136,45 @@ def yes_no_scores(model: LocVLM, world: WorldVideos, items: list[Item], truth: l
             "always_no": pope_metrics(["no"] * len(truth), truth)}
 
 
+def spatial_scores(model: LocVLM, world: WorldVideos, items: list[tuple[Item, Any]], cfg: LocVLMConfig
+                   ) -> dict[str, Any]:
+    """§4.5.5 / §4.3.1: `accuracy` the keyword rule on cfg.spatial_samples answers sampled at cfg.temperature (the
+    mean over items and samples, sample j seeded j); beside it greedy answers, the likelihood of "left." against
+    "right.", and the majority class of the targets (the trivial predictor)."""
+    if not items:
+        return {"items": 0}
+    targets = [s.target for _, s in items]
+    questions = [it for it, _ in items]
+    sampled = [generate_all(model, world, questions, cfg, temperature=cfg.temperature, seed=j)
+               for j in range(cfg.spatial_samples)]
+    greedy = generate_all(model, world, questions, cfg)
+    picks = [likelihood_pick(model, world, it, ["left.", "right."]).rstrip(".") for it in questions]
+
+    def keyword(answers: list[str]) -> float:
+        return float(np.mean([keyword_correct(a, t) for a, t in zip(answers, targets, strict=True)]))
+
+    return {"items": len(items), "majority": max(targets.count(t) for t in set(targets)) / len(targets),
+            "accuracy": float(np.mean([keyword(answers) for answers in sampled])), "samples": cfg.spatial_samples,
+            "temperature": cfg.temperature, "greedy_accuracy": keyword(greedy),
+            "likelihood_accuracy": float(np.mean([p == t for p, t in zip(picks, targets, strict=True)]))}
+
+
 def likelihood_pick(model: LocVLM, world: WorldVideos, item: Item, candidates: list[str]) -> str:
     """The candidate answer of lowest mean token cross-entropy (§5.2's scoring, used for every closed question)."""
     nll = model.candidate_nll(pixels(world, [item]), item.question, candidates)
     return candidates[int(nll.argmin())]
 
 
-def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVLMConfig,
-             wordnet: WordNetSynonyms | None = None) -> dict[str, Any]:
-    """Held-out scores of one arm, by generation and by likelihood."""
-    model.eval()
-    described = generate_all(model, world, test["revloc"], cfg)  # region description (§4.3.6): RevLoc's answers
-    region = {"items": len(described), "wordnet": wordnet is not None,
-              "meteor": meteor([it.answer for it in test["revloc"]], described, wordnet) if described else None}
+def locpred_scores(model: LocVLM, world: WorldVideos, items: list[Item], boxes: list[Any], mean_box: list[float],
+                   cfg: LocVLMConfig) -> tuple[dict[str, Any], list[str]]:
+    """LocPred by generation on `items` (their true `boxes`): parsed and templated shares, mean IoU (an unparsable
+    answer scores 0) or, in the point form, the decoded centre's distance to the box's; beside it the trivial
+    predictor, `mean_box` (the mean box of the training objects) for every question. Returns (scores, answers)."""
     size = world.frames.shape[2]
-    loc = test["locpred"]
-    answers = generate_all(model, world, loc, cfg)
+    answers = generate_all(model, world, items, cfg)
     ious, errors, parsed, templated = [], [], 0, 0
-    # the trivial predictor: the mean box of the training objects, the same for every question
-    prior = [box_iou(test["mean_train_box"], box) for box in test["locpred_boxes"]]
-    for a, box in zip(answers, test["locpred_boxes"], strict=True):
+    prior = [box_iou(mean_box, box) for box in boxes]
+    for a, box in zip(answers, boxes, strict=True):
         templated += a.startswith(LOCATED)
         try:
             got = decode_box(a, size, size, cfg.codec, cfg.bins) if cfg.form == "box" else \
@@ -166,27 +187,62 @@ def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVL
             ious.append(box_iou(got, box))
         else:  # the point form: distance of the decoded centre to the box's
             errors.append(float(np.hypot(got[0] - (box[0] + box[2]) / 2, got[1] - (box[1] + box[3]) / 2)))
-    neg = generate_all(model, world, test["negpred"], cfg)
-    spatial: dict[str, Any] = {}
-    for kind in ("direct", "in_context"):
-        items = [s for s in test["spatial"] if s[1].in_context == (kind == "in_context")]
-        if not items:
-            spatial[kind] = {"items": 0}
+    return {"items": len(items), "parse_rate": parsed / max(len(items), 1),
+            "template_rate": templated / max(len(items), 1),
+            "mean_iou": float(np.mean(ious)) if ious and cfg.form == "box" else None,
+            "mean_box_iou": float(np.mean(prior)) if prior else None,
+            "iou_over_mean_box": np.subtract(ious, prior).tolist() if ious and cfg.form == "box" else [],
+            "mean_centre_error_px": float(np.mean(errors)) if errors else None}, answers
+
+
+def readable_position(model: LocVLM, worlds: dict[str, WorldVideos | None], objects: dict[str, list[Sample]],
+                      cfg: LocVLMConfig, train_items: int) -> dict[str, Any]:
+    """What the LM could read, for one arm: the ridge probe from its visual tokens to each object's box (fit on
+    train, lam chosen on val, test once: pipeline/locvlm/probe.py), and LocPred by generation on `train_items`
+    evenly spaced training objects (near the mean box there too: the model never learnt to localise)."""
+    feats, cats, boxes = {}, {}, {}
+    for split, samples in objects.items():
+        world = worlds.get(split)
+        samples = [s for s in samples if world is not None and s.video_id in set(world.ids)]
+        if not samples:  # a world without val videos: the probe keeps its middle strength (val_iou null)
+            feats[split], cats[split], boxes[split] = np.zeros((0, 1)), [], np.zeros((0, 4))
             continue
-        targets = [s.target for _, s in items]
-        gen = generate_all(model, world, [it for it, _ in items], cfg)
-        picks = [likelihood_pick(model, world, it, ["left.", "right."]).rstrip(".") for it, _ in items]
-        spatial[kind] = {"items": len(items), "majority": max(targets.count(t) for t in set(targets)) / len(targets),
-                         "accuracy": float(np.mean([keyword_correct(g, t) for g, t in zip(gen, targets, strict=True)])),
-                         "likelihood_accuracy": float(np.mean([p == t for p, t in zip(picks, targets, strict=True)]))}
+        size = float(world.frames.shape[2])
+        items = sample_items(world, samples)
+        frames = sorted({(it.video, it.frame) for it in items})
+        row = {key: i for i, key in enumerate(frames)}
+        tokens = token_features(model, to_float(np.stack([world.frames[v, f] for v, f in frames])))
+        feats[split] = tokens[[row[(it.video, it.frame)] for it in items]]
+        cats[split] = [s.category for s in samples]
+        boxes[split] = np.asarray([s.box for s in samples], float) / size
+    probe = box_probe(feats, cats, boxes)
+    probe.pop("test_iou_over_mean_box")
+    train = objects["train"]
+    picked = [train[int(i)] for i in np.unique(np.linspace(0, len(train) - 1, min(train_items, len(train))).round())]
+    mean_box = np.mean([s.box for s in train], axis=0).tolist()
+    seen, _ = locpred_scores(model, worlds["train"], sample_items(worlds["train"], picked), [s.box for s in picked],
+                             mean_box, cfg)
+    seen.pop("iou_over_mean_box")
+    return {"probe": probe, "locpred_train": seen}
+
+
+def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVLMConfig,
+             wordnet: WordNetSynonyms | None = None) -> dict[str, Any]:
+    """Held-out scores of one arm, by generation and by likelihood."""
+    model.eval()
+    described = generate_all(model, world, test["revloc"], cfg)  # region description (§4.3.6): RevLoc's answers
+    region = {"items": len(described), "wordnet": wordnet is not None,
+              "meteor": meteor([it.answer for it in test["revloc"]], described, wordnet) if described else None}
+    loc = test["locpred"]
+    locpred, answers = locpred_scores(model, world, loc, test["locpred_boxes"], test["mean_train_box"], cfg)
+    neg = generate_all(model, world, test["negpred"], cfg)
+    spatial = {(kind if phrasing == "thesis" else f"{kind}_training_phrasing"):
+               spatial_scores(model, world, [s for s in test["spatial"] if s[1].in_context == (kind == "in_context")
+                                             and s[1].phrasing == phrasing], cfg)
+               for kind in ("direct", "in_context") for phrasing in ("thesis", "training")}
     pope = {setting: yes_no_scores(model, world, [it for it, _ in items], [t for _, t in items], cfg)
             for setting, items in test["pope"].items()}
-    return {"locpred": {"items": len(loc), "parse_rate": parsed / max(len(loc), 1),
-                        "template_rate": templated / max(len(loc), 1),
-                        "mean_iou": float(np.mean(ious)) if ious and cfg.form == "box" else None,
-                        "mean_box_iou": float(np.mean(prior)) if prior else None,
-                        "iou_over_mean_box": np.subtract(ious, prior).tolist() if ious and cfg.form == "box" else [],
-                        "mean_centre_error_px": float(np.mean(errors)) if errors else None},
+    return {"locpred": locpred,
             "negpred": {"items": len(neg), "rejects": float(np.mean([a.startswith("There is no such object")
                                                                      for a in neg])) if neg else None},
             "spatial": spatial, "pope": pope, "region_description": region,
@@ -271,7 +327,10 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     rows, videos = read_boxes(boxes_dir)
     boxes = frame_boxes(r for r in rows if r["source"] == "world")
     world_videos = [v for v in videos if v["source"] == "world"]
-    train_w, test_w = WorldVideos.load(world_dir, ("train",)), WorldVideos.load(world_dir, ("test",))
+    train_w, test_w = WorldVideos.load(world_dir, ("train",)), WorldVideos.load(world_dir, (cfg.eval_split,))
+    # the probe's selection split (a small world may have none: pipeline/locvlm/probe.py then keeps its middle lam)
+    val_w = WorldVideos.load(world_dir, ("val",)) if any(v["split"] == "val" for v in world_videos) else None
+    cfg = cfg.model_copy(update={"bins": cfg.bins_for(int(train_w.frames.shape[3]))})  # null: the frame side
     qa = read_table(Path(world_dir) / "qa.parquet", "qa").to_pylist()
     absent = {v["video_id"]: v["absent"] for v in world_videos}
     train_frames = _frames(world_videos, "train")
@@ -289,7 +348,8 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     else:  # fixture: no pretrained LLM exists here, so a small Llama learns the corpus first
         texts = text_corpus(base_items + loc_items, train_w)
         tokenizer = train_tokenizer(texts, cfg.vocab_size)
-        model = LocVLM.build(ImageTower.from_pretrained(tower_dir), tokenizer, cfg.adapter, cfg.lm.model_dump())
+        model = LocVLM.build(ImageTower.from_pretrained(tower_dir), tokenizer, cfg.adapter, cfg.lm.model_dump(),
+                             cfg.vision_layer)
         training["lm_pretrain"] = _fit(model.lm, text_batch_fn(texts, tokenizer, cfg.lm_pretrain.batch_size,
                                                                cfg.lm.max_position_embeddings),
                                        cfg.lm_pretrain, seed, "lm_pretrain", ckpt_dir, live, {"texts": len(texts)},
@@ -317,8 +377,8 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
         loc_items += sample_items(train_w, [x for x in extra if x.task in cfg.objectives])
         pseudo = {"objects": len(objects), "described": len(described),
                   "examples": [{"category": s.category, "description": d} for s, d in described[:5]]}
-    test_frames = _frames(world_videos, "test", cfg.eval_frames)
-    test_videos = [v for v in world_videos if v["split"] == "test"]
+    test_frames = _frames(world_videos, cfg.eval_split, cfg.eval_frames)
+    test_videos = [v for v in world_videos if v["split"] == cfg.eval_split]
     for v in test_videos:
         v["frames"] = test_frames[v["video_id"]]
     held = localisation_samples(test_videos, boxes, cfg.codec, cfg.form, cfg.bins, random.Random(seed + 1), 1)
@@ -339,6 +399,11 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     if cfg.novel_shapes:
         test["pope"]["novel"] = [(Item(index[v], f, q, "", "pope"), a) for v, f, q, a in
                                  novel_pope_items(test_videos, boxes, cfg.novel_shapes, random.Random(seed + 5))]
+    val_videos = [v for v in world_videos if v["split"] == "val"]
+    objects = {"train": [s for s in loc_samples if s.task == "locpred"],
+               "val": [s for s in localisation_samples(val_videos, boxes, cfg.codec, cfg.form, cfg.bins,
+                                                       random.Random(seed + 7), 0) if s.task == "locpred"],
+               "test": [s for s in held if s.task == "locpred"]}
     # instruction tuning never mentions the novel shapes (Hal-ADE analog); the LM corpus and stage 1 do
     novel = list(cfg.novel_shapes)
     ift_base = [it for it in base_items if not mentions(f"{it.question} {it.answer}", novel)]
@@ -357,6 +422,9 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
                           {"arm": arm, "base": len(ift_base), "extra": len(extra)}, dev)
             m.cpu()
             scores[arm] = evaluate(m, test_w, test, cfg, wordnet)
+            if k == 0:  # what the LM could read: the probe and LocPred on training images
+                scores[arm]["readable"] = readable_position(m, {"train": train_w, "val": val_w, "test": test_w},
+                                                            objects, cfg, len(test["locpred"]))
             if k == 0:
                 training[name], arms[arm], models[arm] = fitted, scores[arm], m
         per_seed.append(scores)
@@ -391,6 +459,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     seconds = {k: v.pop("seconds") for k, v in training.items()}
     locpred_diffs = {arm: a["locpred"].pop("iou_over_mean_box") for arm, a in arms.items()}["locvlm"]
     metrics = {"codec": cfg.codec, "form": cfg.form, "adapter": cfg.adapter, "bins": cfg.bins,
+               "vision_layer": cfg.vision_layer,
                "objectives": list(cfg.objectives),
                "data": {"baseline_items": len(base_items), "localisation_items": len(loc_items),
                         "stage2_baseline_items": len(ift_base), "stage2_localisation_items": len(ift_loc),
@@ -404,7 +473,8 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
                "mechanics": {"min_loss_fall": min(v["fall"] for v in training.values()), "probe_batches": PROBE_BATCHES,
                              "locpred_parse_rate": arms["locvlm"]["locpred"]["parse_rate"],
                              "sampling_reproducible": again[0] == again[1], "temperature": cfg.temperature}}
-    metrics["claims"] = locvlm_claims(metrics, locpred_diffs)
+    metrics["eval_split"] = cfg.eval_split
+    metrics["claims"] = locvlm_claims(metrics, locpred_diffs, cfg.eval_split)
     write_examples(reports_dir / "plots" / "locvlm" / "examples.png", test_w, test, arms["locvlm"], cfg)
     total = time.perf_counter() - start
     write_report(reports_dir, "locvlm", metrics, locvlm_markdown(metrics),

@@ -32,9 +32,15 @@ REVLOC_TARGET = "There is a {category}."
 PSEUDO_CAPTION_PROMPT = ("Describe the {category} in this image using one short sentence, referring to its visual "
                          "features and spatial position relative to other objects in image.")
 
-# §4.5.5: "Which side of obj_1 is obj_2 located?"; the in-context answers' wording
+# §4.5.5: "Which side of obj_1 is obj_2 located?"; the in-context answers' wording. One convention throughout:
+# the answer is the side of the question's second object ({b}) relative to its first ({a})
 SPATIAL_QUESTION = "Which side of {a} is {b} located?"
-SPATIAL_ANSWER = "The {a} is located to the {side} of {b}."
+SPATIAL_ANSWER = "The {b} is located to the {side} of {a}."
+# the world QA's own phrasing (pipeline/data/world_qa.py), asked of the same pair: {b}'s side relative to {a}
+TRAINING_SPATIAL_QUESTION = "Is the {b} to the left or to the right of the {a}?"
+TRAINING_SPATIAL_ANSWER = "{side}."
+SPATIAL_PHRASINGS = {"thesis": (SPATIAL_QUESTION, SPATIAL_ANSWER),
+                     "training": (TRAINING_SPATIAL_QUESTION, TRAINING_SPATIAL_ANSWER)}
 
 
 def locpred(category: str, loc: str, form: str, rng: random.Random) -> tuple[str, str]:
@@ -52,18 +58,19 @@ def revloc(category: str, loc: str, rng: random.Random) -> tuple[str, str]:
     return rng.choice(REVLOC_QUESTIONS).format(loc=loc), REVLOC_TARGET.format(category=category)
 
 
-def spatial_direct(a: str, b: str) -> str:
+def spatial_direct(a: str, b: str, phrasing: str = "thesis") -> str:
     """§4.5.5 direct VQA: where is b relative to a."""
-    return SPATIAL_QUESTION.format(a=a, b=b)
+    return SPATIAL_PHRASINGS[phrasing][0].format(a=a, b=b)
 
 
-def spatial_in_context(obj1: str, obj2: str, obj3: str, side_1_of_2: str) -> str:
+def spatial_in_context(obj1: str, obj2: str, obj3: str, side_of_1: str, phrasing: str = "thesis") -> str:
     """§4.5.5 in-context VQA, in the thesis's order: obj_1 on one side, obj_2 and obj_3 on the other; two solved
-    examples (obj_1 vs obj_2 both ways), then the query about obj_1 against obj_3. side_1_of_2: "left" | "right",
-    the side of obj_2 that obj_1 is on."""
-    other = {"left": "right", "right": "left"}[side_1_of_2]
-    return (f"Q: {SPATIAL_QUESTION.format(a=obj1, b=obj2)} "
-            f"A: {SPATIAL_ANSWER.format(a=obj1, side=side_1_of_2, b=obj2)} "
-            f"Q: {SPATIAL_QUESTION.format(a=obj2, b=obj1)} "
-            f"A: {SPATIAL_ANSWER.format(a=obj2, side=other, b=obj1)} "
-            f"Q: {SPATIAL_QUESTION.format(a=obj3, b=obj1)}")
+    examples (obj_1 vs obj_2 both ways), then the query about obj_1 against obj_3, whose answer is side_of_1 ("left"
+    | "right", the side obj_1 is on). The thesis's example answers name the side of the question's first object
+    ("The obj_1 is located to the left of obj_2" for "Which side of obj_1 is obj_2 located?"); ours name the
+    second's, the convention of its question text and of its target."""
+    question, answer = SPATIAL_PHRASINGS[phrasing]
+    other = {"left": "right", "right": "left"}[side_of_1]
+    return (f"Q: {question.format(a=obj1, b=obj2)} A: {answer.format(a=obj1, b=obj2, side=other)} "
+            f"Q: {question.format(a=obj2, b=obj1)} A: {answer.format(a=obj2, b=obj1, side=side_of_1)} "
+            f"Q: {question.format(a=obj3, b=obj1)}")
