@@ -32,7 +32,7 @@ def ridge_fit(x: np.ndarray, y: np.ndarray, lam: float) -> tuple[np.ndarray, np.
 def _as_box(y: np.ndarray) -> list[float]:
     """A predicted (x1, y1, x2, y2) in [0, 1], clipped and with its corners ordered."""
     y = np.clip(y, 0.0, 1.0)
-    return [min(y[0], y[2]), min(y[1], y[3]), max(y[0], y[2]), max(y[1], y[3])]
+    return [float(v) for v in (min(y[0], y[2]), min(y[1], y[3]), max(y[0], y[2]), max(y[1], y[3]))]
 
 
 def box_probe(features: dict[str, np.ndarray], categories: dict[str, Sequence[str]], boxes: dict[str, np.ndarray],
@@ -54,12 +54,12 @@ def box_probe(features: dict[str, np.ndarray], categories: dict[str, Sequence[st
         return out
 
     def ious(pred: np.ndarray, split: str) -> list[float]:
-        return [box_iou(_as_box(p), t) for p, t in zip(pred, boxes[split], strict=True)]
+        return [box_iou(_as_box(p), t.tolist()) for p, t in zip(pred, boxes[split], strict=True)]
 
     val = {lam: float(np.mean(ious(predict(lam, "val"), "val"))) for lam in lambdas} if len(boxes["val"]) else {}
     lam = max(val, key=val.__getitem__) if val else float(np.median(lambdas))  # ties: the smallest lam
     test = ious(predict(lam, "test"), "test")
-    prior = [box_iou(mean_box.tolist(), t) for t in boxes["test"]]
+    prior = [box_iou(mean_box.tolist(), t.tolist()) for t in boxes["test"]]
     return {"items": {s: len(boxes[s]) for s in SPLITS}, "lambda": lam, "val_iou_by_lambda": val,
             "train_iou": float(np.mean(ious(predict(lam, "train"), "train"))), "val_iou": val.get(lam),
             "test_iou": float(np.mean(test)) if test else None,
