@@ -203,7 +203,8 @@ def readable_position(model: LocVLM, worlds: dict[str, WorldVideos | None], obje
     feats, cats, boxes = {}, {}, {}
     for split, samples in objects.items():
         world = worlds.get(split)
-        samples = [s for s in samples if world is not None and s.video_id in set(world.ids)]
+        ids = set(world.ids) if world is not None else set()
+        samples = [s for s in samples if s.video_id in ids]
         if not samples:  # a world without val videos: the probe keeps its middle strength (val_iou null)
             feats[split], cats[split], boxes[split] = np.zeros((0, 1)), [], np.zeros((0, 4))
             continue
