@@ -44,7 +44,7 @@ repro: setup
 	$(VENV)/bin/dvc repro
 
 test: setup
-	$(VENV)/bin/pytest -q --durations=12
+	$(VENV)/bin/pytest -q -n auto --dist loadfile --no-loadscope-reorder --durations=12
 
 # the same on torch's AVX2 kernels and oneDNN's AVX2 code (no AVX-512, no AMX: bf16 is emulated, so auto = fp32),
 # to check the fixture budgets of an AVX2-only laptop on any x86 machine; run it in a clone, since float results,
@@ -54,7 +54,7 @@ repro-avx2: setup
 	$(AVX2_ENV) $(VENV)/bin/dvc repro
 
 test-avx2: setup
-	$(AVX2_ENV) $(VENV)/bin/pytest -q
+	$(AVX2_ENV) $(VENV)/bin/pytest -q -n auto --dist loadfile --no-loadscope-reorder
 
 bench: setup
 	$(PY) bench/precision.py
