@@ -226,7 +226,8 @@ eval_metaworld:
   policies: [expert, random, bc_scratch, ltm_s, ltm_h, ltm_h_zero_flow, ltm_h_oracle]  # the last two: LTM-H's controls
   tasks: []                   # empty: demos.tasks (the 11 of AVDC's protocol)
   cameras: [corner]
-  seeds: 3                    # the first 3 of demos.eval_seeds per task and camera
+  seeds: 2                    # the first 2 of demos.eval_seeds per task and camera (22 episodes a row: the
+                              # fixture checks the mechanics; 3 took langtomo + eval_metaworld over its 8 min)
   seeds_by_policy: {}         # rows with other seeds, e.g. {ltm_s: 9}: the claims' rows more than the diagnostics
   max_steps: 500
   workers: 2
