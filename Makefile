@@ -72,9 +72,10 @@ lint: setup
 
 # Quality tier (docs/design.md §2): the fixture pipeline with configs/quality.yaml's overrides, as a DVC
 # experiment; its reports are copied under results/quality/ with the command and commit.
-# STAGES="concepts itp lss": only that stage group at the quality tier, on the fixture outputs above it
+# STAGES="concepts itp lss": only that stage group at the quality tier, on the fixture outputs above it;
+# SET="key=value …" (keys of STAGES' sections): a stated subset on top of the tier, recorded in provenance.json
 quality: setup
 	mkdir -p .dvc/tmp
-	$(PY) -m pipeline tier-args configs/quality.yaml --stages "$(STAGES)" > .dvc/tmp/quality.args
+	$(PY) -m pipeline tier-args configs/quality.yaml --stages "$(STAGES)" --set "$(SET)" > .dvc/tmp/quality.args
 	xargs -a .dvc/tmp/quality.args $(VENV)/bin/dvc exp run $(STAGES)  # xargs undoes tier-args' shell quotes
-	$(PY) -m pipeline keep-results quality --stages "$(STAGES)"
+	$(PY) -m pipeline keep-results quality --stages "$(STAGES)" --set "$(SET)"

@@ -36,11 +36,13 @@ def tier_args(
     tier: Annotated[Path, typer.Argument(help="tier file, e.g. configs/quality.yaml")],
     stages: Annotated[str, typer.Option(help="only these stages' sections, e.g. 'concepts itp lss' (default: all)")]
     = "",
+    set_: Annotated[str, typer.Option("--set", help="key=value words on top of the tier, e.g. "
+                                      "'eval_metaworld.seeds=1' (a stated subset)")] = "",
 ) -> None:
     """Print the `-S ++key=value` arguments that apply a tier file to `dvc exp run` (pipe them through xargs)."""
     from pipeline.tiers import tier_args as args
 
-    typer.echo(args(tier, stages=stages.split() or None))
+    typer.echo(args(tier, stages=stages.split() or None, sets=set_.split()))
 
 
 @app.command("keep-results")
@@ -49,11 +51,12 @@ def keep_results(
     tier: Annotated[str, typer.Argument(help="tier name, e.g. quality")],
     reports: ReportsOpt = Path("reports"),
     stages: Annotated[str, typer.Option(help="the stages that ran at this tier (default: all)")] = "",
+    set_: Annotated[str, typer.Option("--set", help="the key=value words the run added to the tier")] = "",
 ) -> None:
     """Copy reports/*.json and *.md to results/<tier>/ with the command and commit that made them."""
     from pipeline.tiers import keep_results as keep
 
-    keep(tier, reports, Path("results") / tier, stages=stages.split() or None)
+    keep(tier, reports, Path("results") / tier, stages=stages.split() or None, sets=set_.split())
 
 
 @app.command("claims")

@@ -8,11 +8,15 @@ import shlex
 import shutil
 import subprocess
 import sys
+import tempfile
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
-from pipeline.config import flatten, read_yaml
-from pipeline.errors import LangvideoError
+import yaml
+
+from pipeline.config import flatten, merge, read_yaml
+from pipeline.errors import ConfigError, LangvideoError
 from pipeline.io.atomic import write_json
 
 
@@ -21,26 +25,61 @@ def _git(*args: str) -> str:
 
 
 def _stage_names(dvc_yaml: Path = Path("dvc.yaml")) -> list[str]:
-    import yaml
-
     if not dvc_yaml.is_file():
         raise LangvideoError(f"{dvc_yaml}: not found; run this from the repository root")
     return list(yaml.safe_load(dvc_yaml.read_text())["stages"])
 
 
-def tier_args(tier: Path, params: Path = Path("params.yaml"), stages: list[str] | None = None) -> str:
+def parse_sets(words: list[str], stages: list[str] | None = None) -> dict[str, Any]:
+    """`SET="key=value …"` of `make quality`: {dotted key: YAML value}; with `stages`, each key must sit in one
+    of their sections (a run keeps only those stages, so an edit elsewhere would go unrecorded)."""
+    out: dict[str, Any] = {}
+    for word in words:
+        key, sep, value = word.partition("=")
+        if not sep or not key or " " in key:
+            raise LangvideoError(f"SET: '{word}' is not key=value; give e.g. SET=\"eval_metaworld.seeds=1\"")
+        if stages is not None and key.split(".")[0] not in stages:
+            raise LangvideoError(f"SET: '{key}' is outside STAGES {stages}; add its stage to STAGES")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
+def _nested(items: dict[str, Any]) -> dict[str, Any]:
+    """{'a.b': 1} -> {'a': {'b': 1}}: flatten's inverse."""
+    out: dict[str, Any] = {}
+    for key, value in items.items():
+        *parents, last = key.split(".")
+        node = out
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[last] = value
+    return out
+
+
+def tier_args(tier: Path, params: Path = Path("params.yaml"), stages: list[str] | None = None,
+              sets: list[str] | None = None) -> str:
     """The `-S ++key=value` words that apply a tier file to `dvc exp run`, shell-quoted (for xargs); with
     `stages`, only the sections of those stages (a stage's section bears its name), so a quality run of one
-    stage group uses the fixture outputs of the stages above it (docs/design.md §2)."""
+    stage group uses the fixture outputs of the stages above it (docs/design.md §2); `sets` (key=value) go on
+    top: a stated subset of the tier, e.g. fewer evaluation rows, which keep-results records in its command."""
     from pipeline.params import load_all_params
 
-    load_all_params(params, tier)  # validate the merged params before DVC sees them
-    items = flatten(read_yaml(tier))
     if stages is not None:
         unknown = sorted(set(stages) - set(_stage_names()))
         if unknown:
             raise LangvideoError(f"STAGES: unknown stage(s) {unknown}; dvc.yaml has {_stage_names()}")
+    extra = parse_sets(sets or [], stages)
+    with tempfile.TemporaryDirectory() as folder:  # validate the merged params before DVC sees them
+        merged = Path(folder) / tier.name
+        merged.write_text(yaml.safe_dump(merge(read_yaml(tier), _nested(extra)), sort_keys=False))
+        try:
+            load_all_params(params, merged)
+        except ConfigError as exc:  # name the files the user wrote, not the temporary merge
+            raise ConfigError(str(exc).replace(str(merged), f"{tier} + SET")) from None
+    items = flatten(read_yaml(tier))
+    if stages is not None:
         items = {k: v for k, v in items.items() if k.split(".")[0] in stages}
+    items.update(extra)
     # values are written as JSON, which DVC parses as YAML; `++` (Hydra: add or override) also sets the keys
     # that params.yaml leaves at their defaults
     return " ".join(f"-S {shlex.quote(f'++{k}={json.dumps(v)}')}" for k, v in items.items())
@@ -51,8 +90,6 @@ def _owned(stages: list[str] | None, dvc_yaml: Path = Path("dvc.yaml")) -> set[s
     (eval_metaworld writes metaworld.*); None: every report."""
     if stages is None:
         return None
-    import yaml
-
     names = set(stages)
     body = yaml.safe_load(dvc_yaml.read_text()).get("stages", {}) if dvc_yaml.is_file() else {}
     for stage in stages:
@@ -72,7 +109,8 @@ def _ours(path: Path, owned: set[str] | None) -> bool:
     return owned is None or path.stem in owned
 
 
-def keep_results(tier: str, reports_dir: Path, dest: Path, stages: list[str] | None = None) -> list[Path]:
+def keep_results(tier: str, reports_dir: Path, dest: Path, stages: list[str] | None = None,
+                 sets: list[str] | None = None) -> list[Path]:
     """Copy the reports (of `stages` only, when given) to dest with provenance.json. A stage's kept files are
     replaced whole: its reports, and its plots/, timings/ and train/ entries, so no file of an earlier run of it
     stays behind; the other stages' kept results are left as they are. provenance.json holds one entry per stage,
@@ -107,7 +145,8 @@ def keep_results(tier: str, reports_dir: Path, dest: Path, stages: list[str] | N
     before = previous.get("stages") or {  # an older provenance.json: one run made every kept report
         s: {"commit": previous["commit"], "command": previous.get("command", "")}
         for s in names if previous and (dest / f"{s}.json").is_file()}
-    command = f"make {tier}" + (f' STAGES="{" ".join(stages)}"' if stages else "")
+    command = (f"make {tier}" + (f' STAGES="{" ".join(stages)}"' if stages else "")
+               + (f" SET={shlex.quote(' '.join(sets))}" if sets else ""))
     run = {"commit": commit, "dirty": dirty, "command": command, "argv": sys.argv,
            "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
            # the tier each stage's outputs were made at in this run: a STAGES run reuses the fixture outputs of

@@ -119,3 +119,26 @@ def test_tier_args_of_one_stage_group_touch_only_its_sections(root: Path, monkey
     assert not any(k.startswith(("flow.", "world.", "demos.")) for k in keys)
     with pytest.raises(LangvideoError, match="unknown stage"):
         tier_args(root / "configs" / "quality.yaml", root / "params.yaml", stages=["lsss"])
+
+
+def test_set_words_go_on_top_of_the_tier_and_are_checked(root: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`make quality SET="…"`: a stated subset on top of the tier, inside STAGES, validated like the tier."""
+    import shlex
+
+    from pipeline.errors import LangvideoError
+    from pipeline.tiers import tier_args
+
+    monkeypatch.chdir(root)
+    quality, params = root / "configs" / "quality.yaml", root / "params.yaml"
+    stages = ["demos", "langtomo", "eval_metaworld"]
+    words = shlex.split(tier_args(quality, params, stages=stages,
+                                  sets=["eval_metaworld.cameras=[corner]", "eval_metaworld.seeds=2"]))
+    values = dict(w.removeprefix("++").split("=", 1) for w in words if w != "-S")
+    assert values["eval_metaworld.cameras"] == '["corner"]'  # the tier's three cameras replaced
+    assert values["eval_metaworld.seeds"] == "2" and "langtomo.system1.cameras" in values  # the rest kept
+    with pytest.raises(LangvideoError, match="outside STAGES"):
+        tier_args(quality, params, stages=stages, sets=["lss.train.steps=5"])
+    with pytest.raises(LangvideoError, match="not key=value"):
+        tier_args(quality, params, stages=stages, sets=["eval_metaworld.seeds"])
+    with pytest.raises(LangvideoError, match=r"configs/quality.yaml \+ SET: .*not in policies"):  # as the stage would
+        tier_args(quality, params, stages=stages, sets=["eval_metaworld.policies=[expert,random]"])

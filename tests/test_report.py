@@ -77,6 +77,10 @@ def test_keep_results_of_one_stage_group_says_which_tier_each_stage_ran_at(repo:
     prov = json.loads((dest / "provenance.json").read_text())
     assert prov["stages"]["lss"]["stage_tiers"] == {"flow": "fixture", "concepts": "quality", "lss": "quality"}
     assert prov["last_run"]["command"] == 'make quality STAGES="concepts lss"'
+    keep_results("quality", repo / "reports", dest, stages=["lss"], sets=["lss.seeds=1", "lss.rows=[lss]"])
+    assert json.loads((dest / "provenance.json").read_text())["last_run"]["command"] == (
+        "make quality STAGES=\"lss\" SET='lss.seeds=1 lss.rows=[lss]'")  # a stated subset, as it was typed
+    keep_results("quality", repo / "reports", dest, stages=["concepts", "lss"])
     assert prov["stages"]["flow"]["command"] == "make quality" and prov["stages"]["lss"]["command"].endswith('lss"')
     # flow was not kept by the second run: its entry still says the full run made it, every stage at quality
     assert prov["stages"]["flow"]["stage_tiers"] == {"flow": "quality", "concepts": "quality", "lss": "quality"}
