@@ -109,6 +109,7 @@ langtomo:
     cameras: [corner, corner2, corner3]
 
 eval_metaworld:
+  max_steps: 500              # the protocol's episode length (the fixture caps at 300)
   # AVDC's protocol (Table 6.1): 11 tasks × corner/corner2/corner3 × seeds 0–24
   cameras: [corner, corner2, corner3]
   seeds: 25

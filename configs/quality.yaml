@@ -111,6 +111,7 @@ langtomo:
 # The rows that carry the chapter's claims on 3 seeds a task and camera (99 episodes, paired by start); the
 # diagnostic rows on 1 (33). ~9 s of one core an LTM-S episode of 500 rendered steps in fp32, 2 workers.
 eval_metaworld:
+  max_steps: 500              # the protocol's episode length (the fixture caps at 300)
   # (the n10 model's oracle / zero / last-flow rows of the earlier run gave way to the default model's, on 99)
   policies: [expert, random, bc_scratch_n1, ltm_s_n1, bc_scratch_n3, ltm_s_n3, bc_scratch_n10, ltm_s_n10,
              bc_scratch, ltm_s, ltm_s_zero_flow, ltm_s_oracle, ltm_s_fit_exact, ltm_s_last_flow, ltm_s_zero_shot,
