@@ -226,11 +226,11 @@ eval_metaworld:
   policies: [expert, random, bc_scratch, ltm_s, ltm_h, ltm_h_zero_flow, ltm_h_oracle]  # the last two: LTM-H's controls
   tasks: []                   # empty: demos.tasks (the 11 of AVDC's protocol)
   cameras: [corner]
-  seeds: 3                    # the first 3 of demos.eval_seeds per task and camera
+  seeds: 2                    # the first 2 of demos.eval_seeds per task and camera (22 episodes a row)
   seeds_by_policy: {}         # rows with other seeds, e.g. {ltm_s: 9}: the claims' rows more than the diagnostics
-  max_steps: 300              # the fixture's cap (quality and paper: 500, the protocol's). A worker steps its
-                              # episodes in lockstep, so a row costs its longest episode: in fp32, 11 episodes a
-                              # row took as long as 22 (315 s); of the quality run's 254 successes, 11 came after 300
+  max_steps: 300              # the fixture's cap (quality and paper: 500, the protocol's): the eval costs about
+                              # its episodes × steps; 33 × 500 put langtomo + eval_metaworld over its 8 min in fp32;
+                              # of the quality run's 254 successes, 11 came after step 300
   workers: 2
   batch_episodes: 0           # episodes run in lockstep by one worker; 0: a policy's episodes split over the workers
   handcrafted: {track: object}
