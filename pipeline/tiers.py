@@ -8,15 +8,14 @@ import shlex
 import shutil
 import subprocess
 import sys
-import tempfile
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from pipeline.config import flatten, merge, read_yaml
-from pipeline.errors import ConfigError, LangvideoError
+from pipeline.config import flatten, merge, parse_params, read_yaml
+from pipeline.errors import LangvideoError
 from pipeline.io.atomic import write_json
 
 
@@ -62,20 +61,16 @@ def tier_args(tier: Path, params: Path = Path("params.yaml"), stages: list[str] 
     `stages`, only the sections of those stages (a stage's section bears its name), so a quality run of one
     stage group uses the fixture outputs of the stages above it (docs/design.md §2); `sets` (key=value) go on
     top: a stated subset of the tier, e.g. fewer evaluation rows, which keep-results records in its command."""
-    from pipeline.params import load_all_params
+    from pipeline.params import Params, load_all_params
 
     if stages is not None:
         unknown = sorted(set(stages) - set(_stage_names()))
         if unknown:
             raise LangvideoError(f"STAGES: unknown stage(s) {unknown}; dvc.yaml has {_stage_names()}")
     extra = parse_sets(sets or [], stages)
-    with tempfile.TemporaryDirectory() as folder:  # validate the merged params before DVC sees them
-        merged = Path(folder) / tier.name
-        merged.write_text(yaml.safe_dump(merge(read_yaml(tier), _nested(extra)), sort_keys=False))
-        try:
-            load_all_params(params, merged)
-        except ConfigError as exc:  # name the files the user wrote, not the temporary merge
-            raise ConfigError(str(exc).replace(str(merged), f"{tier} + SET")) from None
+    load_all_params(params, tier)  # validate the merged params before DVC sees them
+    if extra:
+        parse_params(merge(merge(read_yaml(params), read_yaml(tier)), _nested(extra)), Params, f"{tier} + SET")
     items = flatten(read_yaml(tier))
     if stages is not None:
         items = {k: v for k, v in items.items() if k.split(".")[0] in stages}
