@@ -73,9 +73,13 @@ lint: setup
 # Quality tier (docs/design.md §2): the fixture pipeline with configs/quality.yaml's overrides, as a DVC
 # experiment; its reports are copied under results/quality/ with the command and commit.
 # STAGES="concepts itp lss": only that stage group at the quality tier, on the fixture outputs above it;
-# SET="key=value …" (keys of STAGES' sections): a stated subset on top of the tier, recorded in provenance.json
+# SET="key=value …" (keys of STAGES' sections): a stated subset on top of the tier, recorded in provenance.json;
+# ONLY="eval_metaworld" (stages of STAGES): only those rerun (dvc exp run -s), on the other STAGES' quality outputs
+# that an earlier make quality STAGES=… left in this workspace, and only they are kept. xargs undoes tier-args'
+# shell quotes.
 quality: setup
 	mkdir -p .dvc/tmp
-	$(PY) -m pipeline tier-args configs/quality.yaml --stages "$(STAGES)" --set "$(SET)" > .dvc/tmp/quality.args
-	xargs -a .dvc/tmp/quality.args $(VENV)/bin/dvc exp run $(STAGES)  # xargs undoes tier-args' shell quotes
-	$(PY) -m pipeline keep-results quality --stages "$(STAGES)" --set "$(SET)"
+	$(PY) -m pipeline tier-args configs/quality.yaml --stages "$(STAGES)" --set "$(SET)" --only "$(ONLY)" \
+		> .dvc/tmp/quality.args
+	xargs -a .dvc/tmp/quality.args $(VENV)/bin/dvc exp run $(if $(ONLY),-s $(ONLY),$(STAGES))
+	$(PY) -m pipeline keep-results quality --stages "$(STAGES)" --set "$(SET)" --only "$(ONLY)"

@@ -38,11 +38,13 @@ def tier_args(
     = "",
     set_: Annotated[str, typer.Option("--set", help="key=value words on top of the tier, e.g. "
                                       "'eval_metaworld.seeds=1' (a stated subset)")] = "",
+    only: Annotated[str, typer.Option(help="stages of --stages that alone rerun, on the tier outputs of the others "
+                                      "already in the workspace")] = "",
 ) -> None:
     """Print the `-S ++key=value` arguments that apply a tier file to `dvc exp run` (pipe them through xargs)."""
     from pipeline.tiers import tier_args as args
 
-    typer.echo(args(tier, stages=stages.split() or None, sets=set_.split()))
+    typer.echo(args(tier, stages=stages.split() or None, sets=set_.split(), only=only.split()))
 
 
 @app.command("keep-results")
@@ -52,11 +54,13 @@ def keep_results(
     reports: ReportsOpt = Path("reports"),
     stages: Annotated[str, typer.Option(help="the stages that ran at this tier (default: all)")] = "",
     set_: Annotated[str, typer.Option("--set", help="the key=value words the run added to the tier")] = "",
+    only: Annotated[str, typer.Option(help="the stages of --stages that alone reran (only they are kept)")] = "",
 ) -> None:
     """Copy reports/*.json and *.md to results/<tier>/ with the command and commit that made them."""
     from pipeline.tiers import keep_results as keep
 
-    keep(tier, reports, Path("results") / tier, stages=stages.split() or None, sets=set_.split())
+    keep(tier, reports, Path("results") / tier, stages=stages.split() or None, sets=set_.split(),
+         only=only.split())
 
 
 @app.command("claims")

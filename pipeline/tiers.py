@@ -55,14 +55,24 @@ def _nested(items: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def check_only(only: list[str] | None, stages: list[str] | None) -> None:
+    """`ONLY="…"` of `make quality`: stages of STAGES that alone rerun (`dvc exp run -s`), on the tier outputs of
+    the other STAGES the workspace already holds from an earlier `make quality STAGES=…` (e.g. the evaluation
+    again on trained models)."""
+    if only and (stages is None or not set(only) <= set(stages)):
+        raise LangvideoError(f"ONLY: {only} must be stages of STAGES {stages or []}; name them in STAGES too")
+
+
 def tier_args(tier: Path, params: Path = Path("params.yaml"), stages: list[str] | None = None,
-              sets: list[str] | None = None) -> str:
+              sets: list[str] | None = None, only: list[str] | None = None) -> str:
     """The `-S ++key=value` words that apply a tier file to `dvc exp run`, shell-quoted (for xargs); with
     `stages`, only the sections of those stages (a stage's section bears its name), so a quality run of one
     stage group uses the fixture outputs of the stages above it (docs/design.md §2); `sets` (key=value) go on
-    top: a stated subset of the tier, e.g. fewer evaluation rows, which keep-results records in its command."""
+    top: a stated subset of the tier, e.g. fewer evaluation rows, which keep-results records in its command;
+    `only` (check_only) is checked here, before the run."""
     from pipeline.params import Params, load_all_params
 
+    check_only(only, stages)
     if stages is not None:
         unknown = sorted(set(stages) - set(_stage_names()))
         if unknown:
@@ -105,22 +115,25 @@ def _ours(path: Path, owned: set[str] | None) -> bool:
 
 
 def keep_results(tier: str, reports_dir: Path, dest: Path, stages: list[str] | None = None,
-                 sets: list[str] | None = None) -> list[Path]:
+                 sets: list[str] | None = None, only: list[str] | None = None) -> list[Path]:
     """Copy the reports (of `stages` only, when given) to dest with provenance.json. A stage's kept files are
     replaced whole: its reports, and its plots/, timings/ and train/ entries, so no file of an earlier run of it
     stays behind; the other stages' kept results are left as they are. provenance.json holds one entry per stage,
-    written only when a run keeps that stage: its commit, command and the tier every other stage ran at in it."""
+    written only when a run keeps that stage: its commit, command and the tier every other stage ran at in it.
+    `only` (check_only): the run reran those stages alone, so only they are kept."""
+    check_only(only, stages)
     # `dvc exp run -S` itself rewrites params.yaml, dvc.lock and the reports: only other edits make it dirty;
     # checked before copying, so the kept results themselves never count
     dirty = bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)params.yaml",
                       ":(exclude)dvc.lock", ":(exclude)reports", f":(exclude){dest}"))
-    owned = _owned(stages)
+    ran = only or stages  # the stages whose reports this run made
+    owned = _owned(ran)
     files = sorted(p for p in reports_dir.glob("*") if p.suffix in {".json", ".md"} and _ours(p, owned))
     if not files:
         raise LangvideoError(f"{reports_dir}: no reports to keep; run the pipeline first (make {tier})")
     dest.mkdir(parents=True, exist_ok=True)
     names = _stage_names() if Path("dvc.yaml").is_file() else stages or []
-    replaced = _owned(stages if stages is not None else names)  # stage reports only: claims.md and the like stay
+    replaced = _owned(ran if ran is not None else names)  # stage reports only: claims.md and the like stay
     for old in [*dest.glob("*.json"), *dest.glob("*.md"), *(i for sub in SUBFOLDERS for i in (dest / sub).glob("*"))]:
         if old.name != "provenance.json" and _ours(old, replaced):
             shutil.rmtree(old) if old.is_dir() else old.unlink()  # the stage's earlier kept files, whole
@@ -136,17 +149,18 @@ def keep_results(tier: str, reports_dir: Path, dest: Path, stages: list[str] | N
                 shutil.copy2(item, dest / sub / item.name)
     commit = _git("rev-parse", "HEAD")
     previous = json.loads((dest / "provenance.json").read_text()) if (dest / "provenance.json").is_file() else {}
-    ran = names if stages is None else stages
+    ran = names if ran is None else ran
     before = previous.get("stages") or {  # an older provenance.json: one run made every kept report
         s: {"commit": previous["commit"], "command": previous.get("command", "")}
         for s in names if previous and (dest / f"{s}.json").is_file()}
     command = (f"make {tier}" + (f' STAGES="{" ".join(stages)}"' if stages else "")
-               + (f" SET={shlex.quote(' '.join(sets))}" if sets else ""))
+               + (f" SET={shlex.quote(' '.join(sets))}" if sets else "")
+               + (f' ONLY="{" ".join(only)}"' if only else ""))
     run = {"commit": commit, "dirty": dirty, "command": command, "argv": sys.argv,
            "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
            # the tier each stage's outputs were made at in this run: a STAGES run reuses the fixture outputs of
            # the stages above it
-           "stage_tiers": {s: tier if s in ran else "fixture" for s in names}}
+           "stage_tiers": {s: tier if s in ran or s in (stages or []) else "fixture" for s in names}}
     write_json(dest / "provenance.json", {
         "tier": tier,
         "overrides": f"configs/{tier}.yaml",

@@ -142,3 +142,6 @@ def test_set_words_go_on_top_of_the_tier_and_are_checked(root: Path, monkeypatch
         tier_args(quality, params, stages=stages, sets=["eval_metaworld.seeds"])
     with pytest.raises(LangvideoError, match=r"configs/quality.yaml \+ SET: .*not in policies"):  # as the stage would
         tier_args(quality, params, stages=stages, sets=["eval_metaworld.policies=[expert,random]"])
+    assert tier_args(quality, params, stages=stages, only=["eval_metaworld"]) == tier_args(quality, params, stages)
+    with pytest.raises(LangvideoError, match="ONLY: .*must be stages of STAGES"):  # refused before the run
+        tier_args(quality, params, stages=stages, only=["lss"])

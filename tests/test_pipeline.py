@@ -1,8 +1,9 @@
 """End to end: `dvc repro` on CI-sized params in a temporary copy of the repository.
 
-Checks the stage order, that an unchanged repro does nothing, that a forced rerun gives the same
-hashes in dvc.lock (byte-identical outputs), that bytecode never makes a stage look changed, that a code
-edit retrains instead of resuming the old checkpoint, and that `dvc exp run -S ...` runs a variant.
+Checks the stage order, that an unchanged repro does nothing, that a forced rerun of every stage after the
+two simulators gives the same hashes in dvc.lock (byte-identical outputs), that bytecode never makes a stage look
+changed, that a code edit retrains instead of resuming the old checkpoint, and that `dvc exp run -S ...` runs a
+variant.
 The params are the fixture's own (params.yaml) with only the sizes shrunk, so the real augmentation path runs.
 """
 
@@ -20,11 +21,13 @@ import yaml
 
 from pipeline.config import merge
 
-CI_SIZES = {  # overrides of params.yaml: sizes only; every other setting (augmentation included) is the fixture's
+# overrides of params.yaml: sizes, and one worker where a stage spawns processes (test_demos / test_langtomo run
+# two); every other setting (augmentation included) is the fixture's
+CI_SIZES = {
     "world": {"num_videos": 6, "num_frames": 8, "size": 64, "max_objects": 2},
     "demos": {"tasks": ["button-press-topdown-v3", "handle-press-v3"], "cameras": ["corner"],
               "train_seeds": {"start": 0, "stop": 1}, "eval_seeds": {"start": 1000, "stop": 1001},
-              "resolution": 64, "workers": 2, "pretrain": {"tasks": ["reach-v3"], "cameras": ["corner2"]}},
+              "resolution": 64, "workers": 1, "pretrain": {"tasks": ["reach-v3"], "cameras": ["corner2"]}},
     "flow": {"train": {"steps": 6, "batch_size": 2, "checkpoint_every": 3, "log_every": 2},
              "model": {"num_updates": 4}, "eval_pairs": 8, "demos": {"offset": 4}},
     "concepts": {"variant_b": {"keep": 4}, "variant_c": {"videos": 2, "keep": 2}},
@@ -40,7 +43,7 @@ CI_SIZES = {  # overrides of params.yaml: sizes only; every other setting (augme
                              "train": {"steps": 2, "batch_size": 4, "checkpoint_every": 2, "log_every": 1}},
                  "bc": {"vit": {"width": 24, "layers": 1, "heads": 2},
                         "train": {"steps": 2, "batch_size": 4, "checkpoint_every": 2, "log_every": 1}}},
-    "eval_metaworld": {"seeds": 1, "max_steps": 12, "batch_episodes": 2},
+    "eval_metaworld": {"seeds": 1, "max_steps": 12, "batch_episodes": 2, "workers": 1},
     "boxes": {"frames": 2},
     "mvu": {"tools": {"caption_frames": 2, "detect_frames": 3}, "max_positions": 2048, "max_new_tokens": 4,
             "metaworld": False,  # the CI demos hold 2 instructions; the QA needs 5 (tests/test_mvu.py runs it)
@@ -53,6 +56,8 @@ CI_SIZES = {  # overrides of params.yaml: sizes only; every other setting (augme
                "stage2": {"steps": 4, "batch_size": 4, "checkpoint_every": 2, "log_every": 1},
                "video": {"frames": 2, "train": {"steps": 2, "batch_size": 2, "checkpoint_every": 2, "log_every": 1}}},
 }
+FORCED = ("flow", "boxes", "concepts", "itp", "lss", "locvlm", "mvu", "langtomo", "eval_metaworld")  # world, demos:
+# their byte identity is tested on their own (test_world.py, test_demos.py), so the forced rerun spares them
 SKIP = {".venv", ".git", "data", "models", "reports", "results", "dvclive", ".pytest_cache", ".ruff_cache"}
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -113,9 +118,11 @@ def test_repro_builds_every_stage_in_order(repo: Path) -> None:
 
 @pytest.mark.slow
 def test_forced_rerun_is_byte_identical_and_leaves_git_clean_but_for_timings(repo: Path) -> None:
+    stages = list(yaml.safe_load((repo / "dvc.yaml").read_text())["stages"])
+    assert stages == ["world", "demos", *FORCED], stages  # a new stage joins FORCED
     before = _lock_hashes(repo)
     assert any(k.startswith("flow:reports/") for k in before) and any(k.startswith("flow:models/") for k in before)
-    _run([sys.executable, "-m", "dvc", "repro", "-f"], repo)
+    _run([sys.executable, "-m", "dvc", "repro", "-f", "-s", *FORCED], repo)
     assert _lock_hashes(repo) == before
     changed = [line[3:] for line in _git(repo, "status", "--porcelain").splitlines()]
     assert changed and all(path.startswith("reports/timings/") for path in changed), changed

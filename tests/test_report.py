@@ -88,6 +88,21 @@ def test_keep_results_of_one_stage_group_says_which_tier_each_stage_ran_at(repo:
     assert json.loads((dest / "lss.json").read_text()) == {"zero_shot": 0.5}
 
 
+def test_keep_results_of_an_only_rerun_keeps_that_stage_and_records_the_tier_of_the_others(repo: Path) -> None:
+    """`make quality STAGES="concepts lss" ONLY="lss"`: lss reran on the quality concepts already in the workspace."""
+    (repo / "dvc.yaml").write_text("stages:\n  flow: {cmd: x}\n  concepts: {cmd: x}\n  lss: {cmd: x}\n")
+    (repo / "reports" / "lss.json").write_text('{"zero_shot": 0.5}')
+    (repo / "reports" / "concepts.json").write_text('{"n": 3}')
+    dest = repo / "results" / "quality"
+    keep_results("quality", repo / "reports", dest, stages=["concepts", "lss"], only=["lss"])
+    prov = json.loads((dest / "provenance.json").read_text())
+    assert set(prov["stages"]) == {"lss"} and not (dest / "concepts.json").exists()  # concepts was not rerun
+    assert prov["last_run"]["command"] == 'make quality STAGES="concepts lss" ONLY="lss"'
+    assert prov["last_run"]["stage_tiers"] == {"flow": "fixture", "concepts": "quality", "lss": "quality"}
+    with pytest.raises(LangvideoError, match="ONLY"):
+        keep_results("quality", repo / "reports", dest, stages=["concepts"], only=["lss"])
+
+
 def test_keeping_a_stage_again_replaces_its_kept_files_whole_and_leaves_the_others(repo: Path) -> None:
     (repo / "dvc.yaml").write_text("stages:\n  flow: {cmd: x}\n  lss: {cmd: x}\n")
     (repo / "reports" / "lss.json").write_text("{}")
