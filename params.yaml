@@ -109,7 +109,8 @@ lss:
   # logit_scale: the text classifier's cosines times the tower's learned scale (§3.2.3, Text4Vis's classifier)
   objective: {lambda_teacher: 0.1, lambda_student: 1.0, tau: 0.5, momentum: 0.9998, logit_scale: tower}
   train:
-    steps: 40
+    steps: 25                 # a row's training costs ~0.3-0.5 s a step here, so 15 rows × 40 steps put concepts +
+                              # itp + lss over their 5 minutes; the quality tier trains the claims
     batch_size: 8
     lr: 0.0001
     weight_decay: 0.05
