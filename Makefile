@@ -28,12 +28,14 @@ apt:
 
 # uv (installed from the package registry into the venv) when it installs, pip otherwise (INSTALLER=pip forces it):
 # the same pins, and tools/uv_args.py hands uv pip's own find-links, indexes and constraints (local torch wheels)
+# --compile-bytecode: uv writes no .pyc by default, and under PYTHONDONTWRITEBYTECODE every stage and test
+# process would then compile torch, transformers and diffusers from source (~10 s a process here)
 INSTALLER ?= uv
 $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
 	@if [ "$(INSTALLER)" = uv ] && $(PY) -m pip install -q uv 2>/dev/null; then \
 	  echo "installing the package with uv"; \
-	  $(VENV)/bin/uv pip install -q --python $(PY) $$($(PY) tools/uv_args.py $(PY)) -e '.[dev]' \
+	  $(VENV)/bin/uv pip install -q --compile-bytecode --python $(PY) $$($(PY) tools/uv_args.py $(PY)) -e '.[dev]' \
 	    || { echo "uv failed; installing with pip"; $(PY) -m pip install -q -e '.[dev]'; }; \
 	else \
 	  echo "installing the package with pip"; $(PY) -m pip install -q -e '.[dev]'; \
