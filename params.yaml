@@ -109,8 +109,8 @@ lss:
   # logit_scale: the text classifier's cosines times the tower's learned scale (§3.2.3, Text4Vis's classifier)
   objective: {lambda_teacher: 0.1, lambda_student: 1.0, tau: 0.5, momentum: 0.9998, logit_scale: tower}
   train:
-    steps: 25                 # a row's training costs ~0.3-0.5 s a step here, so 15 rows × 40 steps put concepts +
-                              # itp + lss over their 5 minutes; the quality tier trains the claims
+    steps: 15                 # a row's training costs ~0.3-0.4 s a step here: at 25 steps concepts + itp + lss took
+                              # 349 s of their 300 from a fresh clone; the quality tier trains the claims
     batch_size: 8
     lr: 0.0001
     weight_decay: 0.05
@@ -118,7 +118,7 @@ lss:
     warmup_steps: 5
     checkpoint_every: 50
     log_every: 10
-  transductive_steps: 20
+  transductive_steps: 10
   rows: [cd_c, cd_c_d, lss, no_udp, no_ws, variant_b, variant_c, svt, unseen_lss, unseen_no_udp, unseen_no_ws,
          plus_words, plus_sentences, transductive, lss_scale_1, no_udp_scale_1]
   seeds: 1                    # training seeds of seed_rows (quality: 3, the claims' paired intervals)
