@@ -160,7 +160,7 @@ def keep_results(tier: str, reports_dir: Path, dest: Path, stages: list[str] | N
            "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
            # the tier each stage's outputs were made at in this run: a STAGES run reuses the fixture outputs of
            # the stages above it
-           "stage_tiers": {s: tier if s in ran or s in (stages or []) else "fixture" for s in names}}
+           "stage_tiers": {s: tier if s in (stages or names) else "fixture" for s in names}}
     write_json(dest / "provenance.json", {
         "tier": tier,
         "overrides": f"configs/{tier}.yaml",
