@@ -43,7 +43,7 @@ def parse_sets(words: list[str], stages: list[str] | None = None) -> dict[str, A
     return out
 
 
-def _nested(items: dict[str, Any]) -> dict[str, Any]:
+def nested(items: dict[str, Any]) -> dict[str, Any]:
     """{'a.b': 1} -> {'a': {'b': 1}}: flatten's inverse."""
     out: dict[str, Any] = {}
     for key, value in items.items():
@@ -80,7 +80,7 @@ def tier_args(tier: Path, params: Path = Path("params.yaml"), stages: list[str] 
     extra = parse_sets(sets or [], stages)
     load_all_params(params, tier)  # validate the merged params before DVC sees them
     if extra:
-        parse_params(merge(merge(read_yaml(params), read_yaml(tier)), _nested(extra)), Params, f"{tier} + SET")
+        parse_params(merge(merge(read_yaml(params), read_yaml(tier)), nested(extra)), Params, f"{tier} + SET")
     items = flatten(read_yaml(tier))
     if stages is not None:
         items = {k: v for k, v in items.items() if k.split(".")[0] in stages}

@@ -168,3 +168,40 @@ def test_probe_loss_is_the_mean_over_fixed_batches_in_eval_mode_without_gradient
     # hand: batch 1 mean((2, 6)^2) = 20, batch 2 (-2)^2 = 4: mean 12; dropout off in eval mode
     assert _probe_loss(model, loss_fn, batches, "cpu") == pytest.approx(12.0)
     assert model.training and model[0].weight.grad is None
+
+
+def test_val_selection_bench_scores_each_variant_on_val_and_refuses_a_bad_key_first(tiny, tmp_path):
+    """bench/locvlm_val_select.py: one stage run per variant, the eval split forced to val, a row each; a variant
+    with an unknown key stops the sweep before any training."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import yaml
+
+    root, cfg, _ = tiny
+    repo = Path(__file__).resolve().parents[1]
+    world = WorldConfig(num_videos=12, num_frames=6, val_fraction=0.35, test_fraction=0.2)  # val videos to score
+    run_world(world, 0, tmp_path / "world", tmp_path / "reports")
+    run_boxes(BoxesConfig(frames=2, demos=False), tmp_path / "world", None, tmp_path / "boxes", tmp_path / "reports")
+    tier = tmp_path / "tier.yaml"  # the tiny stage of the fixture above, one seed, no video stage
+    tiny_cfg = cfg.model_dump(mode="json") | {"seeds": 1, "pseudo_captions": 0}
+    tiny_cfg["video"]["train"]["steps"] = 0
+    tier.write_text(yaml.safe_dump({"locvlm": tiny_cfg}))
+    base = [sys.executable, "bench/locvlm_val_select.py", "--tier", str(tier), "--world", str(tmp_path / "world"),
+            "--boxes", str(tmp_path / "boxes"), "--tower", str(root / "itp"), "--out", str(tmp_path / "out")]
+    bad = subprocess.run([*base, "--variant", "", "--variant", "locvlm.no_such_key=1"], cwd=repo,
+                         capture_output=True, text=True)
+    assert bad.returncode != 0 and "no_such_key" in bad.stderr and not (tmp_path / "out" / "v0").exists()
+    proc = subprocess.run([*base, "--set", "locvlm.stage2.steps=4", "--variant", "", "--variant",
+                           "locvlm.vision_layer=null"], cwd=repo, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert [s["variant"] for s in summary] == ["", "locvlm.vision_layer=null"]
+    for i, layer in ((0, -2), (1, None)):
+        report = json.loads((tmp_path / "out" / f"v{i}" / "reports" / "locvlm.json").read_text())
+        assert report["eval_split"] == "val" and report["vision_layer"] == layer
+        assert report["arms"]["locvlm"]["locpred"]["items"] > 0  # scored on val objects
+        assert report["training"]["stage2_locvlm"]["last_loss"] > 0 and report["over_seeds"]["seeds"] == 1
+    assert "| (tier) |" in proc.stdout and "locvlm.vision_layer=null" in proc.stdout

@@ -26,14 +26,21 @@ def _train(steps: int, lr: float, warmup: int) -> TrainConfig:
                        checkpoint_every=100, log_every=10)
 
 
+class VideoTrainConfig(TrainConfig):
+    """Vid-B's and Vid-B+'s optimiser, where 0 steps means no video stage (the image arms alone)."""
+
+    steps: int = Field(150, ge=0, description="optimiser steps of each of Vid-B and Vid-B+ (0: no video stage)")
+
+
 class VideoConfig(Section):
     """The video stage (§4.2.5, §4.5.4) from the LocVLM arm: Vid-B trains the adapter alone on video QA, Vid-B+ the
     adapter and LM on video QA plus LocPred / NegPred / RevLoc of the videos' static objects."""
 
     frames: int = Field(4, ge=1, description="uniformly spaced frames a video (thesis 8)")
-    train: TrainConfig = Field(TrainConfig(steps=150, batch_size=8, lr=3e-3, weight_decay=0.0, schedule="cosine",
-                                           warmup_steps=15, checkpoint_every=100, log_every=10),
-                               description="each of Vid-B and Vid-B+ (0 steps: no video stage)")
+    train: VideoTrainConfig = Field(VideoTrainConfig(steps=150, batch_size=8, lr=3e-3, weight_decay=0.0,
+                                                     schedule="cosine", warmup_steps=15, checkpoint_every=100,
+                                                     log_every=10),
+                                    description="each of Vid-B and Vid-B+ (0 steps: no video stage)")
 
 
 class LocVLMConfig(Section):
