@@ -8,7 +8,8 @@ scores that pick a setting. The test split is never read here; the kept run scor
         --variant "locvlm.stage2.lr=0.0003" --out /tmp/locvlm_val
 
 Each variant is a space-separated list of key=value over the tier and --set ("" is the tier as it stands). Rows:
-the LocVLM arm's LocPred IoU on val objects beside the mean training box (the trivial predictor), the spatial
+the LocVLM arm's LocPred IoU on val objects beside the mean training box (the trivial predictor), its LocPred IoU
+on training images and the box probe's val IoU (what its visual tokens carry), the spatial
 direct accuracy (§4.5.5's keyword rule on sampled answers) and POPE random accuracy of both arms, image VQA, and
 the stage's minutes. `summary.json` in --out holds the same numbers.
 """
@@ -26,6 +27,7 @@ from typing import Any
 import yaml
 
 from pipeline.config import merge, parse_params, read_yaml
+from pipeline.errors import ConfigError
 from pipeline.params import Params
 from pipeline.report import markdown_table
 from pipeline.tiers import nested, parse_sets
@@ -58,7 +60,8 @@ def row(variant: str, report: dict[str, Any], minutes: float) -> list[Any]:
     arms = ("baseline", "locvlm")
     return [variant or "(tier)", loc["items"], loc["mean_iou"], loc["mean_box_iou"],
             loc["mean_iou"] / loc["mean_box_iou"] if loc["mean_iou"] is not None and loc["mean_box_iou"] else None,
-            loc["parse_rate"],
+            loc["parse_rate"], get(report, "arms", "locvlm", "readable", "locpred_train", "mean_iou"),
+            get(report, "arms", "locvlm", "readable", "probe", "val_iou"),
             *(get(report, "arms", a, "spatial", "direct", "accuracy") for a in arms),
             *(get(report, "arms", a, "pope", "random", "generation", "accuracy") for a in arms),
             *(get(report, "arms", a, "vqa", "accuracy") for a in arms), minutes]
@@ -76,7 +79,10 @@ def main() -> None:
     ap.add_argument("--out", type=Path, required=True, help="a folder per variant, and summary.json")
     args = ap.parse_args()
     variants = args.variant if args.variant is not None else [""]
-    every = [variant_params(args.params, args.tier, args.sets, v) for v in variants]  # all checked before any runs
+    try:  # all checked before any runs
+        every = [variant_params(args.params, args.tier, args.sets, v) for v in variants]
+    except ConfigError as exc:
+        raise SystemExit(f"error: {exc}") from None
     rows, summary = [], []
     for i, (variant, data) in enumerate(zip(variants, every, strict=True)):
         folder = args.out / f"v{i}"
@@ -94,8 +100,9 @@ def main() -> None:
         (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"LocVLM on the world's {SPLIT} videos, one run per variant (--set {args.sets!r})\n")
     print(markdown_table(["variant", "LocPred items", "LocPred IoU", "mean training box IoU", "IoU / mean box",
-                          "parsed", "spatial direct: baseline", "spatial direct: LocVLM", "POPE random acc: baseline",
-                          "POPE random acc: LocVLM", "VQA: baseline", "VQA: LocVLM", "minutes"], rows))
+                          "parsed", "LocPred train IoU", "probe val IoU", "spatial direct: baseline",
+                          "spatial direct: LocVLM", "POPE random acc: baseline", "POPE random acc: LocVLM",
+                          "VQA: baseline", "VQA: LocVLM", "minutes"], rows))
 
 
 if __name__ == "__main__":

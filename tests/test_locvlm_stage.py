@@ -194,6 +194,7 @@ def test_val_selection_bench_scores_each_variant_on_val_and_refuses_a_bad_key_fi
     bad = subprocess.run([*base, "--variant", "", "--variant", "locvlm.no_such_key=1"], cwd=repo,
                          capture_output=True, text=True)
     assert bad.returncode != 0 and "no_such_key" in bad.stderr and not (tmp_path / "out" / "v0").exists()
+    assert "Traceback" not in bad.stderr and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
     proc = subprocess.run([*base, "--set", "locvlm.stage2.steps=4", "--variant", "", "--variant",
                            "locvlm.vision_layer=null"], cwd=repo, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -205,3 +206,4 @@ def test_val_selection_bench_scores_each_variant_on_val_and_refuses_a_bad_key_fi
         assert report["arms"]["locvlm"]["locpred"]["items"] > 0  # scored on val objects
         assert report["training"]["stage2_locvlm"]["last_loss"] > 0 and report["over_seeds"]["seeds"] == 1
     assert "| (tier) |" in proc.stdout and "locvlm.vision_layer=null" in proc.stdout
+    assert summary[0]["row"][7] is not None  # the probe's val IoU: the world has val videos
