@@ -131,6 +131,9 @@ eval_metaworld:
 # cost ~2.3× the baseline's: at 4000 steps stage 2 took 60 min for the LocVLM arm over its 3 seeds and 25 min for
 # the baseline's, the locvlm stage 96 min (at 1600 steps: 24 and 11 min, the stage 46 min). The 4 × 256 Llama
 # planned first measured 0.5 s a pre-training step (18× the fixture's): ~7 h at 3 × 2500 an arm.
+# These settings on the val videos (2c30d3a, results/quality/val/locvlm_tier, docs/findings.md): the box probe
+# reads 0.160 IoU from the visual tokens (mean box 0.070), LocPred 0.255 on training objects (0.078) but 0.061 on
+# val ones: the localisation overfits the training videos. The 3-seed test run waits for a val re-pick.
 boxes:
   frames: 8
 locvlm:
