@@ -2,7 +2,7 @@
 the `locvlm` stage once per variant with `locvlm.eval_split=val`, each in its own folder, and a table of the val
 scores that pick a setting. The test split is never read here; the kept run scores it once.
 
-    # on the outputs of `make quality STAGES="world itp boxes locvlm"` (data/world, data/boxes, models/itp):
+    # on the outputs of `make quality STAGES="world itp boxes"` (data/world, data/boxes, models/itp):
     python bench/locvlm_val_select.py --tier configs/quality.yaml --set "locvlm.seeds=1 locvlm.video.train.steps=0" \\
         --variant "" --variant "locvlm.vision_layer=null" --variant "locvlm.bins=224" \\
         --variant "locvlm.stage2.lr=0.0003" --out /tmp/locvlm_val
