@@ -125,15 +125,16 @@ eval_metaworld:
 # LocVLM group (`make quality STAGES="world itp boxes locvlm"`): the 480-video world above, the tower at its quality
 # training (zero-shot shape 0.18 against the fixture training's 0.07, colour 0.63 against 0.61; the runs before
 # 2026-12-22 kept the fixture tower, `make quality STAGES="world boxes locvlm"`), the adapter on its penultimate
-# block (locvlm.vision_layer, params.yaml) and a bin per frame pixel (locvlm.bins null), a 4 × 128 Llama, stage 2 of both arms 4000 steps (13× the fixture's) for 3 seeds
+# block (locvlm.vision_layer, params.yaml) and a bin per frame pixel (locvlm.bins null), a 4 × 128 Llama, stage 2 of both arms 2500 steps (8× the fixture's) for 3 seeds
 # (the 95 % intervals of reports/locvlm.md "Over stage-2 seeds"), 3 frames a held-out video. Both arms take the
 # same steps on the same baseline items; the LocVLM arm's batches add the localisation items on top, so its steps
 # cost ~2.3× the baseline's: at 4000 steps stage 2 took 60 min for the LocVLM arm over its 3 seeds and 25 min for
 # the baseline's, the locvlm stage 96 min (at 1600 steps: 24 and 11 min, the stage 46 min). The 4 × 256 Llama
 # planned first measured 0.5 s a pre-training step (18× the fixture's): ~7 h at 3 × 2500 an arm.
-# These settings on the val videos (2c30d3a, results/quality/val/locvlm_tier, docs/findings.md): the box probe
-# reads 0.160 IoU from the visual tokens (mean box 0.070), LocPred 0.255 on training objects (0.078) but 0.061 on
-# val ones: the localisation overfits the training videos. The 3-seed test run waits for a val re-pick.
+# Chosen on the val videos (1 seed, no video stage; results/quality/val/locvlm_*, docs/findings.md): at 4000 steps
+# LocPred read 0.255 IoU on training objects but 0.061 on val ones (mean box 0.070): it overfits. At 1500 steps:
+# 0.077, without the stage-1 pseudo-captions (all "a green triangle") 0.084; the adapter on block 0 0.070, lr 3e-4
+# 0.068, lr 2e-3 0.070; at 2500 steps without pseudo-captions 0.091 (training objects 0.118), the best measured.
 boxes:
   frames: 8
 locvlm:
@@ -142,7 +143,8 @@ locvlm:
   vocab_size: 1024
   lm_pretrain: {steps: 2000, warmup_steps: 200, checkpoint_every: 500}
   stage1: {steps: 400, warmup_steps: 40, checkpoint_every: 200}
-  stage2: {steps: 4000, warmup_steps: 1200, checkpoint_every: 1000}   # warm-up 0.3 of the steps, as the paper's
+  stage2: {steps: 2500, warmup_steps: 750, checkpoint_every: 500}   # warm-up 0.3 of the steps, as the paper's
+  pseudo_captions: 0          # the stage-1 model this small names every object "a green triangle" (val: 0.084 vs 0.077)
   video: {frames: 8, train: {steps: 300, warmup_steps: 30, checkpoint_every: 150}}
   seeds: 3
   eval_frames: 3
