@@ -135,6 +135,8 @@ eval_metaworld:
 # LocPred read 0.255 IoU on training objects but 0.061 on val ones (mean box 0.070): it overfits. At 1500 steps:
 # 0.077, without the stage-1 pseudo-captions (all "a green triangle") 0.084; the adapter on block 0 0.070, lr 3e-4
 # 0.068, lr 2e-3 0.070; at 2500 steps without pseudo-captions 0.091 (training objects 0.118), the best measured.
+# The kept test run on these (035becd, 3 seeds): LocPred 0.070 ± 0.028 against a test mean box of 0.087; the seed
+# spread is as wide as the 1-seed val grid, so the next re-pick scores 2+ seeds a variant.
 boxes:
   frames: 8
 locvlm:
