@@ -8,7 +8,8 @@ scores that pick a setting. The test split is never read here; the kept run scor
         --variant "locvlm.stage2.lr=0.0003" --out /tmp/locvlm_val
 
 Each variant is a space-separated list of key=value over the tier and --set ("" is the tier as it stands). Rows:
-the LocVLM arm's LocPred IoU on val objects beside the mean training box (the trivial predictor), its LocPred IoU
+the LocVLM arm's LocPred IoU on val objects (the first seed, then every seed's) beside the mean training box (the
+trivial predictor), its LocPred IoU
 on training images and the box probe's val IoU (what its visual tokens carry), the spatial
 direct accuracy (§4.5.5's keyword rule on sampled answers) and POPE random accuracy of both arms, image VQA, and
 the stage's minutes. `summary.json` in --out holds the same numbers.
@@ -58,7 +59,9 @@ def row(variant: str, report: dict[str, Any], minutes: float) -> list[Any]:
         raise SystemExit(f"{variant!r}: the report scored {report.get('eval_split')!r}, not {SPLIT}")
     loc = get(report, "arms", "locvlm", "locpred")
     arms = ("baseline", "locvlm")
-    return [variant or "(tier)", loc["items"], loc["mean_iou"], loc["mean_box_iou"],
+    seeds = get(report, "over_seeds", "locvlm_locpred_iou") or {}
+    return [variant or "(tier)", loc["items"], loc["mean_iou"], " / ".join(f"{v:.3f}" for v in seeds.get("values", [])),
+            loc["mean_box_iou"],
             loc["mean_iou"] / loc["mean_box_iou"] if loc["mean_iou"] is not None and loc["mean_box_iou"] else None,
             loc["parse_rate"], get(report, "arms", "locvlm", "readable", "locpred_train", "mean_iou"),
             get(report, "arms", "locvlm", "readable", "probe", "val_iou"),
@@ -99,8 +102,8 @@ def main() -> None:
         summary.append({"variant": variant, "folder": str(folder), "row": rows[-1]})
         (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"LocVLM on the world's {SPLIT} videos, one run per variant (--set {args.sets!r})\n")
-    print(markdown_table(["variant", "LocPred items", "LocPred IoU", "mean training box IoU", "IoU / mean box",
-                          "parsed", "LocPred train IoU", "probe val IoU", "spatial direct: baseline",
+    print(markdown_table(["variant", "LocPred items", "LocPred IoU", "LocPred IoU by seed", "mean training box IoU",
+                          "IoU / mean box", "parsed", "LocPred train IoU", "probe val IoU", "spatial direct: baseline",
                           "spatial direct: LocVLM", "POPE random acc: baseline", "POPE random acc: LocVLM",
                           "VQA: baseline", "VQA: LocVLM", "minutes"], rows))
 

@@ -11,8 +11,12 @@ import pytest
 
 from pipeline.locvlm.codecs import decode_box
 from pipeline.locvlm.instructions import (
+    FLIP_LR,
+    FLIP_UD,
     action_items,
     cooccurrence,
+    flip_box,
+    flipped_samples,
     frame_boxes,
     keyword_correct,
     keyword_counts,
@@ -93,6 +97,21 @@ def test_localisation_samples_keep_single_instance_objects_and_parse_back():
             assert "star" not in s.question or s.video_id == "v1"  # negatives come from the absent list
 
 
+def test_flipped_boxes_by_hand_and_flipped_samples_parse_back():
+    # a 64 x 48 frame, the box x 10..20, y 5..9 in pixel edges: mirrored x 44..54, upside down y 39..43
+    assert flip_box((10, 5, 20, 9), 64, 48, FLIP_LR) == (44, 5, 54, 9)
+    assert flip_box((10, 5, 20, 9), 64, 48, FLIP_UD) == (10, 39, 20, 43)
+    assert flip_box((10, 5, 20, 9), 64, 48, FLIP_LR | FLIP_UD) == (44, 39, 54, 43)
+    samples = localisation_samples(VIDEOS, frame_boxes(ROWS), "ivb", "box", 64, random.Random(0))
+    flipped = flipped_samples(samples, 64, 64, "ivb", "box", 64, random.Random(1))
+    assert len(flipped) == 3 * len(samples)
+    assert Counter(s.flip for s in flipped) == {1: len(samples), 2: len(samples), 3: len(samples)}
+    for s in flipped:
+        assert s.task != "negpred" or (s.box is None and s.answer == "There is no such object in the image")
+        if s.task == "locpred":
+            assert decode_box(s.answer, 64, 64, "ivb", 64) == pytest.approx(s.box, abs=0.5)
+
+
 def test_pope_settings_and_metrics_by_hand():
     boxes = frame_boxes(ROWS)
     co = cooccurrence(boxes)
@@ -168,3 +187,19 @@ def test_novel_category_and_absent_action_items():
     acts = action_items(["grow", "swap"], verbs, random.Random(0))  # swap is not a one-object motion: skipped
     assert acts == [(0, "Is there an object that grows in the video?", "yes"),
                     (0, "Is there an object that moves to the left in the video?", "no")]
+
+
+def test_a_flipped_item_sees_its_frame_flipped():
+    import types
+
+    import numpy as np
+
+    from pipeline.locvlm.data import Item, pixels
+
+    frames = np.arange(2 * 3 * 4 * 5 * 3, dtype=np.uint8).reshape(2, 3, 4, 5, 3)  # (videos, T, H, W, 3)
+    world = types.SimpleNamespace(frames=frames)
+    seen = pixels(world, [Item(1, 2, "", "", "locpred", flip) for flip in (0, FLIP_LR, FLIP_UD, FLIP_LR | FLIP_UD)])
+    hwc = (seen * 255).round().permute(0, 2, 3, 1).numpy().astype(np.uint8)
+    f = frames[1, 2]
+    for got, want in zip(hwc, (f, f[:, ::-1], f[::-1], f[::-1, ::-1]), strict=True):
+        assert (got == want).all()

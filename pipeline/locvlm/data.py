@@ -27,6 +27,7 @@ class Item:
     question: str
     answer: str
     task: str
+    flip: int = 0  # pipeline.locvlm.instructions.FLIP_LR | FLIP_UD: the frame as the model sees it
 
 
 def caption_items(world: WorldVideos, frames: dict[str, list[int]]) -> list[Item]:
@@ -66,7 +67,8 @@ def qa_items(world: WorldVideos, qa: Sequence[dict[str, Any]], frames: dict[str,
 
 def sample_items(world: WorldVideos, samples: Sequence[Sample]) -> list[Item]:
     index = {vid: i for i, vid in enumerate(world.ids)}
-    return [Item(index[s.video_id], s.frame, s.question, s.answer, s.task) for s in samples if s.video_id in index]
+    return [Item(index[s.video_id], s.frame, s.question, s.answer, s.task, s.flip) for s in samples
+            if s.video_id in index]
 
 
 def text_corpus(items: Sequence[Item], world: WorldVideos) -> list[str]:
@@ -75,9 +77,17 @@ def text_corpus(items: Sequence[Item], world: WorldVideos) -> list[str]:
     return [f"{prompt_text(it.question)} {it.answer}" for it in items] + [c + "." for c in world.captions]
 
 
+def frame(world: WorldVideos, item: Item) -> np.ndarray:
+    """The item's frame (H, W, 3) as the model sees it: flipped left-right and / or upside down by `item.flip`."""
+    from pipeline.locvlm.instructions import FLIP_LR, FLIP_UD
+
+    f = world.frames[item.video, item.frame]
+    return f[::-1 if item.flip & FLIP_UD else 1, ::-1 if item.flip & FLIP_LR else 1]
+
+
 def pixels(world: WorldVideos, items: Sequence[Item]) -> torch.Tensor:
     """(B, 3, H, W) in [0, 1]."""
-    return to_float(np.stack([world.frames[it.video, it.frame] for it in items]))
+    return to_float(np.stack([frame(world, it) for it in items]))
 
 
 def item_batch_fn(world: WorldVideos, items: Sequence[Item], batch_size: int,

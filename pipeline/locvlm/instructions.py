@@ -25,6 +25,7 @@ class Sample:
     answer: str
     box: tuple[float, float, float, float] | None = None  # the object's, for LocPred IoU
     category: str = ""  # the object's label (LocPred / RevLoc) or the absent one (NegPred)
+    flip: int = 0  # the frame as seen: FLIP_LR (mirrored left-right) | FLIP_UD (upside down), 0 as recorded
 
 
 def location_text(box: Sequence[float], width: int, height: int, codec: str, form: str, bins: int) -> str:
@@ -38,6 +39,38 @@ def frame_boxes(rows: Iterable[dict[str, Any]]) -> dict[tuple[str, int], list[di
     out: dict[tuple[str, int], list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
         out[(r["video_id"], r["frame"])].append(r)
+    return out
+
+
+FLIP_LR, FLIP_UD = 1, 2
+
+
+def flip_box(box: Sequence[float], width: float, height: float, flip: int) -> tuple[float, float, float, float]:
+    """(x1, y1, x2, y2) in pixel edges on the frame mirrored left-right (FLIP_LR) and / or upside down (FLIP_UD)."""
+    x1, y1, x2, y2 = (float(v) for v in box)
+    if flip & FLIP_LR:
+        x1, x2 = width - x2, width - x1
+    if flip & FLIP_UD:
+        y1, y2 = height - y2, height - y1
+    return x1, y1, x2, y2
+
+
+def flipped_samples(samples: Sequence[Sample], width: int, height: int, codec: str, form: str, bins: int,
+                    rng: random.Random) -> list[Sample]:
+    """Each localisation sample again on its frame mirrored, upside down and both, its box flipped with the frame
+    and its question re-drawn: 4x the object positions of the same training videos. Not in the thesis, which has
+    COCO's 118k images where this world has a few hundred videos; it is `locvlm.flips`."""
+    out = []
+    for s in samples:
+        for flip in (FLIP_LR, FLIP_UD, FLIP_LR | FLIP_UD):
+            if s.box is None:  # NegPred: nothing to move, the same question on the new view
+                out.append(Sample(s.video_id, s.frame, s.task, *negpred(s.category, form, rng), None, s.category,
+                                  flip))
+                continue
+            box = flip_box(s.box, width, height, flip)
+            loc = location_text(box, width, height, codec, form, bins)
+            qa = locpred(s.category, loc, form, rng) if s.task == "locpred" else revloc(s.category, loc, rng)
+            out.append(Sample(s.video_id, s.frame, s.task, *qa, box, s.category, flip))
     return out
 
 

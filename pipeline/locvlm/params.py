@@ -68,6 +68,9 @@ class LocVLMConfig(Section):
         ["locpred", "negpred", "revloc"], min_length=1, description="the localisation arm's objectives (Table "
         "4.10 top); at least one, or the two arms would be the same model")
     negatives: int = Field(1, ge=0, description="NegPred questions per annotated frame")
+    # not in the thesis: COCO's 118k images give positions the world's few hundred training videos do not
+    flips: bool = Field(False, description="the localisation arm's samples also on their frames mirrored, upside "
+                        "down and both, boxes flipped with them (4x the positions; the baseline items unflipped)")
     novel_shapes: list[str] = Field(["heart"], description="shapes kept out of stage 2 (the LM and stage 1 still "
                                     "see them): Table 4.7's Hal-ADE analog asks about them")
     seeds: int = Field(1, ge=1, description="stage-2 seeds of both arms (the quality tier's 95 % intervals)")

@@ -42,6 +42,7 @@ from pipeline.locvlm.instructions import (
     Sample,
     action_items,
     cooccurrence,
+    flipped_samples,
     frame_boxes,
     keyword_correct,
     keyword_counts,
@@ -338,7 +339,11 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     base_items = caption_items(train_w, train_frames) + qa_items(train_w, qa, train_frames, absent, rng)
     loc_samples = localisation_samples([v for v in world_videos if v["split"] == "train"], boxes, cfg.codec,
                                        cfg.form, cfg.bins, rng, cfg.negatives)
-    loc_items = sample_items(train_w, [s for s in loc_samples if s.task in cfg.objectives])
+    loc_train = [s for s in loc_samples if s.task in cfg.objectives]
+    if cfg.flips:
+        loc_train += flipped_samples(loc_train, int(train_w.frames.shape[3]), int(train_w.frames.shape[2]),
+                                     cfg.codec, cfg.form, cfg.bins, random.Random(seed + 8))
+    loc_items = sample_items(train_w, loc_train)
     if not loc_items:
         raise ArtifactError(f"{boxes_dir}: no localisation samples on training videos; rerun `dvc repro boxes`")
     live, training = reports_dir / "train" / "locvlm", {}
