@@ -15,7 +15,7 @@ from pipeline.itp.modeling_itp import ImageTower
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.params import LocVLMConfig
 from pipeline.locvlm.report import interval95, locvlm_claims
-from pipeline.locvlm.stage import _probe_loss, run_locvlm
+from pipeline.locvlm.stage import _probe_loss, prior_accuracy, run_locvlm
 
 TRAIN = {"batch_size": 4, "lr": 2e-3, "schedule": "cosine", "warmup_steps": 2, "checkpoint_every": 5,
          "log_every": 2}
@@ -31,7 +31,7 @@ def tiny(tmp_path_factory):
     ImageTower({"kind": "vit", "image_size": 32, "patch_size": 8, "width": 16, "layers": 2, "heads": 2,
                 "mlp_ratio": 2.0, "embed_dim": 24, "text": "minilm"}).save_pretrained(root / "itp")
     cfg = LocVLMConfig.model_validate({
-        "vocab_size": 300, "eval_frames": 1, "max_new_tokens": 12, "seeds": 2,
+        "vocab_size": 300, "eval_frames": 1, "max_new_tokens": 12, "seeds": 2, "flips": True,
         "lm": {"hidden_size": 32, "intermediate_size": 64, "num_hidden_layers": 1, "num_attention_heads": 2,
                "num_key_value_heads": 2},
         "lm_pretrain": {**TRAIN, "steps": 10}, "stage1": {**TRAIN, "steps": 6}, "stage2": {**TRAIN, "steps": 10},
@@ -57,8 +57,12 @@ def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
     for arm in ("baseline", "locvlm"):
         a = m["arms"][arm]
         assert a["locpred"]["items"] > 0 and 0 <= a["locpred"]["parse_rate"] <= 1
+        # the best IoU with any object of the frame is at least the IoU with the question's object
+        assert a["locpred"]["any_object_iou"] >= a["locpred"]["mean_iou"]
+        assert a["locpred"]["mean_box_any_object_iou"] >= a["locpred"]["mean_box_iou"]
         assert set(a["pope"]) == {"random", "popular", "adversarial", "novel"}
         assert a["vqa"]["items"] > 0 and 0 <= a["vqa"]["accuracy"] <= 1
+        assert a["vqa"]["trivial"]["value"] == max(a["vqa"]["chance"], a["vqa"]["training_prior"])
         for p in a["pope"].values():
             assert p["items"] > 0 and 0 <= p["generation"]["yes_ratio"] <= 1
     assert m["mechanics"]["sampling_reproducible"] is True
@@ -122,7 +126,8 @@ def _arm(spatial: float, pope: float, vqa: float, iou: float) -> dict:
     return {"spatial": {"direct": {"items": 40, "accuracy": spatial, "majority": 0.55},
                         "in_context": {"items": 40, "accuracy": spatial, "majority": 0.55}},
             "pope": {"random": yes_no, "popular": yes_no, "adversarial": yes_no},
-            "vqa": {"items": 50, "accuracy": vqa, "majority": 0.3},
+            "vqa": {"items": 50, "accuracy": vqa, "chance": 0.2, "training_prior": 0.3,
+                    "trivial": {"name": "training prior", "value": 0.3}},
             "locpred": {"mean_iou": iou, "mean_box_iou": 0.065}}
 
 
@@ -137,7 +142,8 @@ def test_locvlm_claims_pair_the_seeds_judge_pope_on_accuracy_and_need_the_trivia
             "locvlm_pope_random_accuracy": interval95([0.70, 0.72, 0.71]),
             "baseline_pope_random_accuracy": interval95([0.6, 0.61, 0.62]),  # 0.10 ± 0.025 above, and > 0.5
             "locvlm_pope_popular_accuracy": interval95([0.5, 0.52, 0.51]),
-            "baseline_pope_popular_accuracy": interval95([0.6, 0.61, 0.62])}  # -0.1 ± 0.025: reversed
+            "baseline_pope_popular_accuracy": interval95([0.6, 0.61, 0.62]),  # -0.1 ± 0.025: reversed
+            "locvlm_locpred_iou": interval95([0.2, 0.22, 0.24])}  # against the mean box's 0.065 of every seed
     m = {"arms": {"locvlm": _arm(0.7, 0.71, 0.4, 0.2), "baseline": _arm(0.5, 0.61, 0.35, 0.05)}, "over_seeds": over}
     claims = {c["id"]: c for c in locvlm_claims(m, [0.1, 0.2, 0.15, 0.12])}
     assert claims["locvlm_spatial_direct"]["verdict"] == "does_not_reproduce"
@@ -145,6 +151,11 @@ def test_locvlm_claims_pair_the_seeds_judge_pope_on_accuracy_and_need_the_trivia
     assert c["diff"] == pytest.approx(0.23) and c["ci95"][0] > 0 and c["trivial"] == {"name": "majority class",
                                                                                      "value": 0.55}
     assert c["verdict"] == "does_not_reproduce"  # the interval is above zero, the arm not above the majority class
+    assert claims["locvlm_image_vqa"]["trivial"] == {"name": "training prior", "value": 0.3}
+    loc = claims["locvlm_locpred_vs_mean_box"]  # per seed: 0.22 - 0.065 = 0.155 ± 4.303 * 0.02 / sqrt(3)
+    assert loc["interval_over"] == "seeds" and loc["treatment"] == pytest.approx(0.22)
+    assert loc["diff"] == pytest.approx(0.155) and loc["ci95"][0] == pytest.approx(0.155 - 0.0497, abs=1e-3)
+    assert loc["note"] == "3.38x the mean box" and loc["verdict"] == "reproduces"
     pope = claims["locvlm_pope_random"]
     assert pope["metric"] == "accuracy" and pope["verdict"] == "reproduces" and "always-yes F1 0.667" in pope["note"]
     assert pope["trivial"]["name"] == "always yes" and pope["seeds"] == 3 and pope["n"] == 100
@@ -207,3 +218,13 @@ def test_val_selection_bench_scores_each_variant_on_val_and_refuses_a_bad_key_fi
         assert report["training"]["stage2_locvlm"]["last_loss"] > 0 and report["over_seeds"]["seeds"] == 1
     assert "| (tier) |" in proc.stdout and "locvlm.vision_layer=null" in proc.stdout
     assert summary[0]["row"][7] is not None  # the probe's val IoU: the world has val videos
+
+
+def test_the_training_prior_picks_each_questions_most_often_right_candidate():
+    from collections import Counter
+
+    qa = [{"candidates": ["red", "blue", "green"], "answer_idx": 1},  # blue (3) over red (1): right
+          {"candidates": ["circle", "square"], "answer_idx": 0},  # square (2) over circle (0): wrong
+          {"candidates": ["star", "heart"], "answer_idx": 0}]  # neither seen: the first, star: right
+    assert prior_accuracy(qa, Counter(blue=3, red=1, square=2)) == pytest.approx(2 / 3)
+    assert prior_accuracy([], Counter()) is None

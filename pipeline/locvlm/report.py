@@ -62,12 +62,14 @@ def _get(d: Any, path: tuple[str, ...]) -> Any:
 
 def _trivial(block: dict[str, Any] | None, metric: str) -> tuple[str, float | None]:
     """The best trivial predictor on the items of one scored block: always-yes / always-no for yes-no questions,
-    the majority class for left/right and the 5-way VQA."""
+    the majority class for left/right, the better of chance and the training prior for the 5-way VQA."""
     if not block:
         return "majority class", None
     if "always_yes" in block:
         yes, no = block["always_yes"][metric], block["always_no"][metric]
         return ("always yes", yes) if yes >= no else ("always no", no)
+    if "trivial" in block:
+        return block["trivial"]["name"], block["trivial"]["value"]
     return "majority class", block.get("majority")
 
 
@@ -99,11 +101,16 @@ def locvlm_claims(m: dict[str, Any], locpred_diffs: list[float], split: str = "t
                               rate_counts=(n, n) if diffs is None else None, thesis_figure=figure, note=note,
                               split=split))
     loc = arms["locvlm"]["locpred"]
+    # over seeds when there are several (each seed's mean IoU minus the mean box's, on the same items), else items
+    by_seed = (over.get("locvlm_locpred_iou") or {}).get("values") if seeds > 1 else None
+    iou = float(np.mean(by_seed)) if by_seed else loc["mean_iou"]
+    ratio = f"{iou / loc['mean_box_iou']:.2f}x the mean box" if iou is not None and loc["mean_box_iou"] else ""
     out.append(make_claim("locvlm_locpred_vs_mean_box", "ours (control)", "LocPred's IoU on held-out objects above "
-                          "a constant answer, the mean box of the training objects", "mean IoU", loc["mean_iou"],
+                          "a constant answer, the mean box of the training objects", "mean IoU", iou,
                           loc["mean_box_iou"], n=len(locpred_diffs), trivial=("mean training box", loc["mean_box_iou"]),
-                          diffs=locpred_diffs or None, over="items (seed 0)", seeds=seeds,
-                          note="" if loc["mean_iou"] is not None else "point form: no IoU", split=split))
+                          diffs=list(np.subtract(by_seed, loc["mean_box_iou"])) if by_seed else locpred_diffs or None,
+                          over="seeds" if by_seed else "items (seed 0)", seeds=seeds,
+                          note=ratio if iou is not None else "point form: no IoU", split=split))
     return out
 
 
@@ -116,7 +123,8 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
     train = [[k, v["first_loss"], v["last_loss"], v.get("probe_before", ""), v.get("probe_after", ""), 100 * v["fall"]]
              for k, v in m["training"].items()]
     loc = [[arm, a["locpred"]["items"], _pct(a["locpred"]["parse_rate"]), _pct(a["locpred"]["template_rate"]),
-            a["locpred"]["mean_iou"], a["locpred"].get("mean_box_iou", ""), _pct(a["negpred"]["rejects"]),
+            a["locpred"]["mean_iou"], a["locpred"].get("mean_box_iou", ""), a["locpred"].get("any_object_iou", ""),
+            a["locpred"].get("mean_box_any_object_iou", ""), _pct(a["negpred"]["rejects"]),
             _pct(a["region_description"]["meteor"])]
            for arm, a in arms.items()]
     synonyms = any(a["region_description"]["wordnet"] for a in arms.values())
@@ -170,9 +178,11 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         "METEOR ×100 "
         + ("(nltk, with WordNet 3.0 synonyms from /usr/share/wordnet)" if synonyms else
            "(nltk, exact and stem matching only: no WordNet database here)")
-        + "; thesis Table 4.9: LocVLM-B 11.0–26.2 on the RefCOCO splits, LLaVA 4.2–13.5.\n",
+        + "; thesis Table 4.9: LocVLM-B 11.0–26.2 on the RefCOCO splits, LLaVA 4.2–13.5. \"Any object\": the "
+        "answer's best IoU with any of its frame's single-instance objects (far above the mean IoU: a box of the wrong "
+        "object, the question's object not found), beside the mean box's.\n",
         markdown_table(["arm", "LocPred items", "parsed %", "templated %", "mean IoU", "mean training box IoU",
-                        "NegPred rejected %",
+                        "any-object IoU", "mean box, any object", "NegPred rejected %",
                         "region METEOR"], loc),
         *(["## What the LM could read\n",
            "A ridge probe from each arm's visual tokens (after the adapter, flattened in raster order) to each "
@@ -211,7 +221,10 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
            "Table 4.4, zero-shot GQA top-1: LLaVA-v1 44.7, LocVLM-B 47.3.\n",
            markdown_table(["arm", "items", "accuracy", *sorted(arms["baseline"]["vqa"]["by_type"])],
                           [[arm, a["vqa"]["items"], _pct(a["vqa"]["accuracy"]),
-                            *[_pct(x) for _, x in sorted(a["vqa"]["by_type"].items())]] for arm, a in arms.items()])]
+                            *[_pct(x) for _, x in sorted(a["vqa"]["by_type"].items())]] for arm, a in arms.items()]
+                          + [[f"trivial: {name}", arms["locvlm"]["vqa"]["items"], _pct(value),
+                              *[""] * len(arms["baseline"]["vqa"]["by_type"])]
+                             for name, value in [_trivial(arms["locvlm"]["vqa"], "accuracy")]])]
           if all("vqa" in a for a in arms.values()) else []),
         *(["## Video stage (Table 4.11 analog)\n",
            f"The LocVLM arm on {m['video']['data']['frames']} uniform frames a video (spatio-temporal pooling, "

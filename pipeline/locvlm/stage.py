@@ -9,6 +9,7 @@ from __future__ import annotations
 import copy
 import random
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -170,28 +171,40 @@ def locpred_scores(model: LocVLM, world: WorldVideos, items: list[Item], boxes: 
                    cfg: LocVLMConfig) -> tuple[dict[str, Any], list[str]]:
     """LocPred by generation on `items` (their true `boxes`): parsed and templated shares, mean IoU (an unparsable
     answer scores 0) or, in the point form, the decoded centre's distance to the box's; beside it the trivial
-    predictor, `mean_box` (the mean box of the training objects) for every question. Returns (scores, answers)."""
+    predictor, `mean_box` (the mean box of the training objects) for every question; and both boxes' best IoU with
+    any object of the item's frame (`any_object_iou`: the items of a frame are its objects). Returns (scores,
+    answers)."""
     size = world.frames.shape[2]
     answers = generate_all(model, world, items, cfg)
-    ious, errors, parsed, templated = [], [], 0, 0
+    ious, errors, parsed, templated, anyone = [], [], 0, 0, []
     prior = [box_iou(mean_box, box) for box in boxes]
-    for a, box in zip(answers, boxes, strict=True):
+    # the items of one frame are its single-instance objects: the best IoU with any of them tells a box of the
+    # wrong object (the question's object not found) from a box of none
+    on_frame: dict[tuple[int, int], list[Any]] = {}
+    for it, box in zip(items, boxes, strict=True):
+        on_frame.setdefault((it.video, it.frame), []).append(box)
+    for a, box, it in zip(answers, boxes, items, strict=True):
         templated += a.startswith(LOCATED)
         try:
             got = decode_box(a, size, size, cfg.codec, cfg.bins) if cfg.form == "box" else \
                 decode_point(a, size, size, cfg.codec, cfg.bins)
         except ValueError:
             ious.append(0.0)  # an unparsable answer locates nothing
+            anyone.append(0.0)
             continue
         parsed += 1
         if cfg.form == "box":
             ious.append(box_iou(got, box))
+            anyone.append(max(box_iou(got, b) for b in on_frame[(it.video, it.frame)]))
         else:  # the point form: distance of the decoded centre to the box's
             errors.append(float(np.hypot(got[0] - (box[0] + box[2]) / 2, got[1] - (box[1] + box[3]) / 2)))
+    prior_any = [max(box_iou(mean_box, b) for b in on_frame[(it.video, it.frame)]) for it in items]
     return {"items": len(items), "parse_rate": parsed / max(len(items), 1),
             "template_rate": templated / max(len(items), 1),
             "mean_iou": float(np.mean(ious)) if ious and cfg.form == "box" else None,
             "mean_box_iou": float(np.mean(prior)) if prior else None,
+            "any_object_iou": float(np.mean(anyone)) if anyone and cfg.form == "box" else None,
+            "mean_box_any_object_iou": float(np.mean(prior_any)) if prior_any else None,
             "iou_over_mean_box": np.subtract(ious, prior).tolist() if ious and cfg.form == "box" else [],
             "mean_centre_error_px": float(np.mean(errors)) if errors else None}, answers
 
@@ -248,31 +261,44 @@ def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVL
             "negpred": {"items": len(neg), "rejects": float(np.mean([a.startswith("There is no such object")
                                                                      for a in neg])) if neg else None},
             "spatial": spatial, "pope": pope, "region_description": region,
-            "vqa": qa_scores(model, [pixels(world, [it]) for it, _ in test["vqa"]], [q for _, q in test["vqa"]]),
+            "vqa": qa_scores(model, [pixels(world, [it]) for it, _ in test["vqa"]], [q for _, q in test["vqa"]],
+                             test["answer_prior"]),
             "examples": [{"question": it.question, "answer": a, "video": world.ids[it.video], "frame": it.frame}
                          for it, a in list(zip(loc, answers, strict=True))[:8]]}
 
 
-def qa_scores(model: LocVLM, seen: list[torch.Tensor], qa: list[dict[str, Any]]) -> dict[str, Any]:
+def prior_accuracy(qa: list[dict[str, Any]], prior: Counter) -> float | None:
+    """The training prior, a trivial predictor of multiple-choice QA: each question's candidate that was most
+    often the right answer in training (`prior`: right answers counted over the training QA; ties: the first)."""
+    picks = [max(range(len(q["candidates"])), key=lambda j: (prior[q["candidates"][j]], -j)) for q in qa]
+    return float(np.mean([p == q["answer_idx"] for p, q in zip(picks, qa, strict=True)])) if qa else None
+
+
+def qa_scores(model: LocVLM, seen: list[torch.Tensor], qa: list[dict[str, Any]], prior: Counter | None = None
+              ) -> dict[str, Any]:
     """5-way world QA by likelihood over the candidates, overall and per question type; `seen[i]` is what item i
-    is asked about (a frame, or a pooled video)."""
+    is asked about (a frame, or a pooled video). Beside it the trivial predictors on the same items: chance over
+    the candidates and, with `prior`, the training prior (prior_accuracy); `trivial` the better of them."""
     right: dict[str, list[bool]] = {}
     for pix, q in zip(seen, qa, strict=True):
         nll = model.candidate_nll(pix, q["question"], [c + "." for c in q["candidates"]])
         right.setdefault(q["qtype"], []).append(int(nll.argmin()) == q["answer_idx"])
     every = [r for rs in right.values() for r in rs]
-    answers = [q["candidates"][q["answer_idx"]] for q in qa]  # majority class: the most frequent right answer
-    return {"items": len(every), "accuracy": float(np.mean(every)) if every else None,
-            "majority": max(answers.count(a) for a in set(answers)) / len(answers) if answers else None,
+    chance = float(np.mean([1 / len(q["candidates"]) for q in qa])) if qa else None
+    trained = prior_accuracy(qa, prior) if prior is not None else None
+    trivial = max([("chance", chance), ("training prior", trained)], key=lambda t: -1 if t[1] is None else t[1])
+    return {"items": len(every), "accuracy": float(np.mean(every)) if every else None, "chance": chance,
+            "training_prior": trained, "trivial": {"name": trivial[0], "value": trivial[1]},
             "by_type": {k: float(np.mean(v)) for k, v in sorted(right.items())}}
 
 
-def video_qa_accuracy(model: LocVLM, world: WorldVideos, qa: list[dict[str, Any]], frames: int) -> dict[str, Any]:
+def video_qa_accuracy(model: LocVLM, world: WorldVideos, qa: list[dict[str, Any]], frames: int,
+                      prior: Counter | None = None) -> dict[str, Any]:
     """Held-out video QA (the world's 5-way items, motion included), each video pooled over `frames` frames."""
     model.eval()
     index = {vid: i for i, vid in enumerate(world.ids)}
     return qa_scores(model, [video_pixels(world, [Item(index[q["video_id"]], -1, "", "", "")], frames) for q in qa],
-                     qa)
+                     qa, prior)
 
 
 ACTION_VERBS = {m: CAPTION_VERBS[m] for m in ("move left", "move right", "move up", "move down", "grow", "shrink",
@@ -400,6 +426,8 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
             "pope": {setting: [(Item(index[v], f, q, "", "pope"), a) for v, f, q, a in
                                pope_items(test_videos, boxes, setting, random.Random(seed + 2), co)]
                      for setting in ("random", "popular", "adversarial")}}
+    train_ids = set(train_w.ids)  # the training QA's right answers: the training-prior predictor of the QA scores
+    test["answer_prior"] = Counter(q["candidates"][q["answer_idx"]] for q in qa if q["video_id"] in train_ids)
     test["vqa"] = [(Item(index[q["video_id"]], f, q["question"], "", q["qtype"]), q) for q in qa
                    if q["qtype"] in IMAGE_QA_TYPES and q["video_id"] in index for f in test_frames[q["video_id"]]]
     if cfg.novel_shapes:
@@ -441,14 +469,14 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
         vloc = video_location_items(train_w, [v for v in world_videos if v["split"] == "train"], cfg.codec,
                                     cfg.form, cfg.bins, random.Random(seed + 3), cfg.negatives)
         held_qa = [q for q in qa if q["video_id"] in test_ids]
-        video["image_model"] = video_qa_accuracy(models["locvlm"], test_w, held_qa, n_f)
+        video["image_model"] = video_qa_accuracy(models["locvlm"], test_w, held_qa, n_f, test["answer_prior"])
         for name, items, lm in (("vid_b", vqa, False), ("vid_b_plus", vqa + vloc, True)):
             m = copy.deepcopy(models["locvlm"])
             _trainable(m, adapter=True, lm=lm)
             training[name] = _fit(m, video_batch_fn(train_w, items, cfg.video.train.batch_size, n_f), cfg.video.train,
                                   seed, name, ckpt_dir, live, {"video": name, "items": len(items), "frames": n_f}, dev)
             m.cpu()
-            video[name] = video_qa_accuracy(m, test_w, held_qa, n_f)
+            video[name] = video_qa_accuracy(m, test_w, held_qa, n_f, test["answer_prior"])
             models[name] = m
         actions = action_items(test_w.motions, ACTION_VERBS, random.Random(seed + 6))
         video["absent_actions"] = {name: absent_action_scores(models[key], test_w, actions, n_f, cfg)
