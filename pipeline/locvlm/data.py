@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from pipeline.itp.data import WorldVideos, scene_caption, to_float
-from pipeline.locvlm.instructions import POPE_QUESTION, Sample
+from pipeline.locvlm.instructions import FLIP_LR, FLIP_UD, POPE_QUESTION, Sample
 from pipeline.locvlm.modeling_locvlm import prompt_text
 
 CAPTION_QUESTION = "Describe the image briefly."  # stage 1's prompt, as LLaVA's caption pre-training
@@ -79,8 +79,6 @@ def text_corpus(items: Sequence[Item], world: WorldVideos) -> list[str]:
 
 def frame(world: WorldVideos, item: Item) -> np.ndarray:
     """The item's frame (H, W, 3) as the model sees it: flipped left-right and / or upside down by `item.flip`."""
-    from pipeline.locvlm.instructions import FLIP_LR, FLIP_UD
-
     f = world.frames[item.video, item.frame]
     return f[::-1 if item.flip & FLIP_UD else 1, ::-1 if item.flip & FLIP_LR else 1]
 
