@@ -24,11 +24,11 @@ def tokenizer():
     return train_tokenizer(CORPUS, 300)
 
 
-def tiny_model(tokenizer, adapter: str = "linear") -> LocVLM:
+def tiny_model(tokenizer, adapter: str = "linear", grid_positions: bool = False) -> LocVLM:
     torch.manual_seed(0)
     tower = ImageTower({"kind": "vit", "image_size": 32, "patch_size": 8, "width": 16, "layers": 1, "heads": 2,
                         "mlp_ratio": 2.0, "embed_dim": 24, "text": "minilm"})
-    return LocVLM.build(tower, tokenizer, adapter, LM)
+    return LocVLM.build(tower, tokenizer, adapter, LM, grid_positions=grid_positions)
 
 
 def test_the_tokenizer_splits_every_digit(tokenizer):
@@ -65,6 +65,24 @@ def test_likelihoods_video_pooling_seeded_generation_and_a_folder_round_trip(tok
     assert again.generate(image, ["Where is the red circle?"], max_new_tokens=6, temperature=0.2, seed=3) == a
     with pytest.raises(ArtifactError, match="no LocVLM model"):
         LocVLM.from_pretrained(tmp_path / "nothing")
+
+
+def test_grid_positions_add_one_embedding_per_cell_and_survive_a_round_trip(tokenizer, tmp_path):
+    model = tiny_model(tokenizer, grid_positions=True).eval()
+    plain, grid = model.adapter[0], model.adapter[1]
+    assert grid.embed.shape == (16, 32)  # (32 / 8)² cells at the LM's width
+    frames = torch.rand(2, 3, 32, 32)
+    expected = plain(model.vision(frames)) + grid.embed  # cell i's embedding on patch token i (raster order)
+    assert torch.allclose(model.visual_tokens(frames), expected)
+    video = torch.rand(1, 4, 3, 32, 32)
+    per_frame = model.vision(video.flatten(0, 1)).unflatten(0, (1, 4))
+    tokens = model.visual_tokens(video)
+    assert torch.allclose(tokens[:, :16], plain(per_frame.mean(1)) + grid.embed)  # space-pooled: the cells
+    assert torch.allclose(tokens[:, 16:], plain(per_frame.mean(2)))  # time-pooled: no cell, no embedding
+    model.save_pretrained(tmp_path / "m")
+    again = LocVLM.from_pretrained(tmp_path / "m")
+    assert torch.equal(again.adapter[1].embed, grid.embed)
+    assert torch.allclose(again.visual_tokens(frames), model.visual_tokens(frames), atol=1e-6)
 
 
 def test_the_paper_preset_builds_from_a_tiny_random_llava_folder(tmp_path):

@@ -32,13 +32,34 @@ def prompt_text(question: str) -> str:
     return f"{USER} {question} {ASSISTANT}"
 
 
-def adapter_module(kind: str, vision_width: int, lm_width: int) -> nn.Module:
-    """§4.2.1: a linear projection (LocVLM-B) or a two-layer GELU MLP (LocVLM-L, LLaVA-1.5's)."""
+class GridPositions(nn.Module):
+    """A learned embedding per patch-grid cell, added to the first `cells` adapter outputs (an image's patch tokens;
+    a video's space-pooled ones, its time-pooled tokens after them unchanged). Not in the thesis: Llama's rotary
+    positions are relative, so without it a visual token's cell reaches the LM only through the tower's features."""
+
+    def __init__(self, cells: int, width: int) -> None:
+        super().__init__()
+        self.embed = nn.Parameter(torch.randn(cells, width) * 0.02)  # 0.02: Llama's initializer_range
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        n = self.embed.shape[0]
+        if x.shape[1] < n:
+            raise ArtifactError(f"{x.shape[1]} visual tokens, but the adapter's grid positions are for {n}")
+        return torch.cat([x[:, :n] + self.embed.to(x.dtype), x[:, n:]], 1)
+
+
+def adapter_module(kind: str, vision_width: int, lm_width: int, grid_cells: int = 0) -> nn.Module:
+    """§4.2.1: a linear projection (LocVLM-B) or a two-layer GELU MLP (LocVLM-L, LLaVA-1.5's); with grid_cells > 0
+    followed by GridPositions (`locvlm.grid_positions`)."""
     if kind == "linear":
-        return nn.Linear(vision_width, lm_width)
-    if kind == "mlp":
-        return nn.Sequential(nn.Linear(vision_width, lm_width), nn.GELU(), nn.Linear(lm_width, lm_width))
-    raise ArtifactError(f"unknown adapter {kind!r}; use linear or mlp")
+        layers = [nn.Linear(vision_width, lm_width)]
+    elif kind == "mlp":
+        layers = [nn.Linear(vision_width, lm_width), nn.GELU(), nn.Linear(lm_width, lm_width)]
+    else:
+        raise ArtifactError(f"unknown adapter {kind!r}; use linear or mlp")
+    if grid_cells:
+        return nn.Sequential(*layers, GridPositions(grid_cells, lm_width))
+    return layers[0] if len(layers) == 1 else nn.Sequential(*layers)
 
 
 class TowerTokens(nn.Module):
@@ -58,6 +79,12 @@ class TowerTokens(nn.Module):
     @property
     def width(self) -> int:
         return int(self.tower.visual.transformer.width)
+
+    @property
+    def cells(self) -> int:
+        """Patch tokens an image gives: the tower's grid."""
+        rows, cols = self.tower.visual.grid_size  # open_clip's (H / patch, W / patch)
+        return int(rows) * int(cols)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         x = self.tower.prepare(images)
@@ -182,18 +209,19 @@ class LocVLM(nn.Module):
 
     @classmethod
     def build(cls, tower: nn.Module, tokenizer: Any, adapter: str, lm: dict[str, Any],
-              vision_layer: int | None = None) -> LocVLM:
-        """The fixture model: an itp tower read at `vision_layer` (TowerTokens), a fresh adapter and a Llama from
-        `lm` (LlamaConfig fields)."""
+              vision_layer: int | None = None, grid_positions: bool = False) -> LocVLM:
+        """The fixture model: an itp tower read at `vision_layer` (TowerTokens), a fresh adapter (with a learned
+        embedding per grid cell if `grid_positions`) and a Llama from `lm` (LlamaConfig fields)."""
         from transformers import LlamaConfig, LlamaForCausalLM
 
         vision = TowerTokens(tower, vision_layer)
         cfg = LlamaConfig(**lm, vocab_size=len(tokenizer), bos_token_id=tokenizer.bos_token_id,
                           eos_token_id=tokenizer.eos_token_id, pad_token_id=tokenizer.pad_token_id)
         model = LlamaForCausalLM(cfg)
+        cells = vision.cells if grid_positions else 0
         config = {"kind": "fixture", "adapter": adapter, "vision_width": vision.width, "lm": lm,
-                  "vision_layer": vision_layer}
-        return cls(config, vision, adapter_module(adapter, vision.width, cfg.hidden_size), model, tokenizer)
+                  "vision_layer": vision_layer, "grid_cells": cells}
+        return cls(config, vision, adapter_module(adapter, vision.width, cfg.hidden_size, cells), model, tokenizer)
 
     @classmethod
     def from_llava(cls, folder: str | Path) -> LocVLM:
@@ -247,6 +275,7 @@ class LocVLM(nn.Module):
         except Exception as exc:  # transformers raises OSError, SafetensorError … for a corrupt folder
             raise ArtifactError(f"{folder / 'lm'}: not a readable LM ({one_line(exc)}); run `dvc repro locvlm`") \
                 from None
-        adapter = adapter_module(config["adapter"], config["vision_width"], lm.config.hidden_size)
+        adapter = adapter_module(config["adapter"], config["vision_width"], lm.config.hidden_size,
+                                 config.get("grid_cells", 0))  # folders saved before grid positions have none
         adapter.load_state_dict(load_safetensors(folder / "adapter.safetensors", "run `dvc repro locvlm`"))
         return cls(config, vision, adapter, lm, load_tokenizer(folder / "tokenizer")).eval()

@@ -57,6 +57,9 @@ class LocVLMConfig(Section):
     # §4.2.1 builds on LLaVA, whose adapter reads the vision tower's penultimate layer (vision_feature_layer −2)
     vision_layer: int | None = Field(-2, description="the tower block whose patch tokens feed the adapter (−1 the "
                                      "last, −2 the penultimate); null: the final tokens after the tower's LayerNorm")
+    # not in the thesis: its 7B LLM reads CLIP-L's implicit positions; a small LM trained here may need them explicit
+    grid_positions: bool = Field(False, description="a learned embedding per patch-grid cell added to the adapter's "
+                                 "output, so each visual token tells the LM its 2-D cell directly")
     vocab_size: int = Field(512, ge=300, description="BPE vocabulary of the fixture tokenizer")
     lm: LMConfig = LMConfig()
     lm_pretrain: TrainConfig = Field(_train(200, 2e-3, 30), description="LM pre-training on the fixture corpus "
