@@ -9,7 +9,7 @@ import torch
 
 from pipeline.errors import ArtifactError
 from pipeline.itp.modeling_itp import ImageTower
-from pipeline.locvlm.modeling_locvlm import IGNORE, LocVLM
+from pipeline.locvlm.modeling_locvlm import IGNORE, USER, LocVLM
 from pipeline.locvlm.templates import LOC_QUESTIONS, LOCPRED_TARGET, REPR
 from pipeline.locvlm.tokenizer import train_tokenizer
 
@@ -24,11 +24,12 @@ def tokenizer():
     return train_tokenizer(CORPUS, 300)
 
 
-def tiny_model(tokenizer, adapter: str = "linear", grid_positions: bool = False) -> LocVLM:
+def tiny_model(tokenizer, adapter: str = "linear", grid_positions: bool = False, image_position: str = "before"
+               ) -> LocVLM:
     torch.manual_seed(0)
     tower = ImageTower({"kind": "vit", "image_size": 32, "patch_size": 8, "width": 16, "layers": 1, "heads": 2,
                         "mlp_ratio": 2.0, "embed_dim": 24, "text": "minilm"})
-    return LocVLM.build(tower, tokenizer, adapter, LM, grid_positions=grid_positions)
+    return LocVLM.build(tower, tokenizer, adapter, LM, grid_positions=grid_positions, image_position=image_position)
 
 
 def test_the_tokenizer_splits_every_digit(tokenizer):
@@ -83,6 +84,32 @@ def test_grid_positions_add_one_embedding_per_cell_and_survive_a_round_trip(toke
     again = LocVLM.from_pretrained(tmp_path / "m")
     assert torch.equal(again.adapter[1].embed, grid.embed)
     assert torch.allclose(again.visual_tokens(frames), model.visual_tokens(frames), atol=1e-6)
+
+
+def test_image_after_the_question_sits_between_it_and_the_assistant_turn(tokenizer, tmp_path):
+    model = tiny_model(tokenizer, image_position="after").eval()
+    visual = model.visual_tokens(torch.rand(2, 3, 32, 32))
+    questions, answers = ["Where is it?", "Where is the red circle?"], ["It is located at [1, 2, 3, 4]", "No"]
+    seq = model.sequences(visual, questions, answers)
+    embed = model.lm.get_input_embeddings().weight
+    for i, (q, a) in enumerate(zip(questions, answers, strict=True)):
+        ids = tokenizer(f"{USER} {q}", add_special_tokens=False)["input_ids"]
+        c = len(ids)
+        assert torch.allclose(seq["inputs_embeds"][i, 1:1 + c], embed[ids])  # BOS, then `USER: <question>`
+        assert torch.allclose(seq["inputs_embeds"][i, 1 + c:1 + c + 16], visual[i])  # then the 16 visual tokens
+        after = tokenizer(" ASSISTANT:", add_special_tokens=False)["input_ids"]
+        assert torch.allclose(seq["inputs_embeds"][i, 1 + c + 16:1 + c + 16 + len(after)], embed[after])
+        labelled = seq["labels"][i][seq["labels"][i] != IGNORE].tolist()
+        assert tokenizer.decode(labelled[:-1]).strip() == a and labelled[-1] == tokenizer.eos_token_id
+        assert (seq["labels"][i, :1 + c + 16] == IGNORE).all()
+    image = torch.rand(1, 3, 32, 32)
+    said = model.generate(image, ["Where is the red circle?"], max_new_tokens=6)
+    model.save_pretrained(tmp_path / "m")
+    again = LocVLM.from_pretrained(tmp_path / "m")
+    assert again.config["image_position"] == "after"
+    assert again.generate(image, ["Where is the red circle?"], max_new_tokens=6) == said
+    with pytest.raises(ArtifactError, match="use before or after"):
+        tiny_model(tokenizer, image_position="middle")
 
 
 def test_the_paper_preset_builds_from_a_tiny_random_llava_folder(tmp_path):

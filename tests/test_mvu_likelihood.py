@@ -140,6 +140,12 @@ def test_errors_are_one_line_and_never_truncate(llm, vlm):
         likelihood_select_vlm(vlm, torch.rand(1, 3, 32, 32), "where?", ["table " * 200])
     with pytest.raises(ConfigError, match="question 0"):
         likelihood_scores_vlm(vlm, None, ["where?"], [[]])
+    vlm.config["image_position"] = "after"  # a V-LLM whose image follows the question: not this layout
+    try:
+        with pytest.raises(ConfigError, match="image_position: before"):
+            likelihood_select_vlm(vlm, torch.rand(1, 3, 32, 32), "where?", ["a) mat"])
+    finally:
+        vlm.config["image_position"] = "before"
 
 
 def test_vlm_scores_equal_brute_force_with_image_video_and_just_llm(vlm):

@@ -138,11 +138,13 @@ class LocVLM(nn.Module):
 
     def sequences(self, visual: torch.Tensor, questions: Sequence[str], answers: Sequence[str] | None = None
                   ) -> dict[str, torch.Tensor]:
-        """inputs_embeds [BOS, visual, prompt (, answer, EOS)], attention mask and labels (the answer's tokens and
-        EOS only), right-padded. The answer's tokens are found by character offsets in the tokenised whole text, so
-        a word that tokenises differently after the prompt is labelled as it is actually tokenised."""
+        """inputs_embeds [BOS, visual, prompt (, answer, EOS)], or with the config's image_position "after"
+        [BOS, `USER: <question>`, visual, ` ASSISTANT:` (, answer, EOS)]; attention mask and labels (the answer's
+        tokens and EOS only), right-padded. The answer's tokens are found by character offsets in the tokenised whole
+        text, so a word that tokenises differently after the prompt is labelled as it is actually tokenised."""
         tok, embed = self.tokenizer, self.lm.get_input_embeddings()
-        rows, labels = [], []
+        after = self.config.get("image_position", "before") == "after"
+        rows, labels, cuts = [], [], []
         for i, q in enumerate(questions):
             head = prompt_text(q)
             text = head if answers is None else f"{head} {answers[i]}"
@@ -150,6 +152,10 @@ class LocVLM(nn.Module):
             ids = enc["input_ids"] + ([] if answers is None else [tok.eos_token_id])
             lab = [IGNORE if answers is None or start < len(head) else t
                    for t, (start, _) in zip(enc["input_ids"], enc["offset_mapping"], strict=True)]
+            # the visual tokens go before the first token of ` ASSISTANT:` (after) or of the text (before)
+            question_end = len(f"{USER} {q}")
+            cuts.append(next((k for k, (start, _) in enumerate(enc["offset_mapping"]) if start >= question_end),
+                             len(enc["input_ids"])) if after else 0)
             rows.append(ids)
             labels.append(lab + ([] if answers is None else [tok.eos_token_id]))
         n_vis, width = visual.shape[1], max(map(len, rows))
@@ -157,13 +163,18 @@ class LocVLM(nn.Module):
         ids = torch.full((len(rows), width), tok.pad_token_id, dtype=torch.long, device=device)
         lab = torch.full((len(rows), 1 + n_vis + width), IGNORE, dtype=torch.long, device=device)
         mask = torch.zeros(len(rows), 1 + n_vis + width, dtype=torch.long, device=device)
-        for i, (r, la) in enumerate(zip(rows, labels, strict=True)):
+        for i, (r, la, c) in enumerate(zip(rows, labels, cuts, strict=True)):
             ids[i, :len(r)] = torch.tensor(r)
-            lab[i, 1 + n_vis:1 + n_vis + len(la)] = torch.tensor(la)
+            lab[i, 1:1 + c] = torch.tensor(la[:c], dtype=torch.long)
+            lab[i, 1 + n_vis + c:1 + n_vis + len(la)] = torch.tensor(la[c:], dtype=torch.long)
             mask[i, :1 + n_vis + len(r)] = 1
         bos = embed(torch.full((len(rows), 1), tok.bos_token_id, dtype=torch.long, device=device))
-        return {"inputs_embeds": torch.cat([bos, visual.to(bos.dtype), embed(ids)], 1), "attention_mask": mask,
-                "labels": lab}
+        text, visual = embed(ids), visual.to(bos.dtype)
+        if not after:
+            inputs = torch.cat([bos, visual, text], 1)
+        else:
+            inputs = torch.stack([torch.cat([bos[i], text[i, :c], visual[i], text[i, c:]]) for i, c in enumerate(cuts)])
+        return {"inputs_embeds": inputs, "attention_mask": mask, "labels": lab}
 
     def loss(self, pixels: torch.Tensor, questions: Sequence[str], answers: Sequence[str]) -> torch.Tensor:
         """Next-token cross-entropy over the answers' tokens (teacher forcing)."""
@@ -209,9 +220,13 @@ class LocVLM(nn.Module):
 
     @classmethod
     def build(cls, tower: nn.Module, tokenizer: Any, adapter: str, lm: dict[str, Any],
-              vision_layer: int | None = None, grid_positions: bool = False) -> LocVLM:
+              vision_layer: int | None = None, grid_positions: bool = False, image_position: str = "before"
+              ) -> LocVLM:
         """The fixture model: an itp tower read at `vision_layer` (TowerTokens), a fresh adapter (with a learned
-        embedding per grid cell if `grid_positions`) and a Llama from `lm` (LlamaConfig fields)."""
+        embedding per grid cell if `grid_positions`) and a Llama from `lm` (LlamaConfig fields); its visual tokens
+        before or after the question (`image_position`)."""
+        if image_position not in ("before", "after"):
+            raise ArtifactError(f"image_position {image_position!r}; use before or after")
         from transformers import LlamaConfig, LlamaForCausalLM
 
         vision = TowerTokens(tower, vision_layer)
@@ -220,7 +235,7 @@ class LocVLM(nn.Module):
         model = LlamaForCausalLM(cfg)
         cells = vision.cells if grid_positions else 0
         config = {"kind": "fixture", "adapter": adapter, "vision_width": vision.width, "lm": lm,
-                  "vision_layer": vision_layer, "grid_cells": cells}
+                  "vision_layer": vision_layer, "grid_cells": cells, "image_position": image_position}
         return cls(config, vision, adapter_module(adapter, vision.width, cfg.hidden_size, cells), model, tokenizer)
 
     @classmethod

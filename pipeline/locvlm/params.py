@@ -60,6 +60,9 @@ class LocVLMConfig(Section):
     # not in the thesis: its 7B LLM reads CLIP-L's implicit positions; a small LM trained here may need them explicit
     grid_positions: bool = Field(False, description="a learned embedding per patch-grid cell added to the adapter's "
                                  "output, so each visual token tells the LM its 2-D cell directly")
+    # LLaVA's paper puts the image before or after the question at random; its code (and our default) before it
+    image_position: Literal["before", "after"] = Field("before", description="the visual tokens before the "
+                                                       "question (`USER: <image> q`) or after it (`USER: q <image>`)")
     vocab_size: int = Field(512, ge=300, description="BPE vocabulary of the fixture tokenizer")
     lm: LMConfig = LMConfig()
     lm_pretrain: TrainConfig = Field(_train(200, 2e-3, 30), description="LM pre-training on the fixture corpus "

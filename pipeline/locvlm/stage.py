@@ -381,7 +381,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
         texts = text_corpus(base_items + loc_items, train_w)
         tokenizer = train_tokenizer(texts, cfg.vocab_size)
         model = LocVLM.build(ImageTower.from_pretrained(tower_dir), tokenizer, cfg.adapter, cfg.lm.model_dump(),
-                             cfg.vision_layer, cfg.grid_positions)
+                             cfg.vision_layer, cfg.grid_positions, cfg.image_position)
         training["lm_pretrain"] = _fit(model.lm, text_batch_fn(texts, tokenizer, cfg.lm_pretrain.batch_size,
                                                                cfg.lm.max_position_embeddings),
                                        cfg.lm_pretrain, seed, "lm_pretrain", ckpt_dir, live, {"texts": len(texts)},
@@ -494,6 +494,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     locpred_diffs = {arm: a["locpred"].pop("iou_over_mean_box") for arm, a in arms.items()}["locvlm"]
     metrics = {"codec": cfg.codec, "form": cfg.form, "adapter": cfg.adapter, "bins": cfg.bins,
                "vision_layer": cfg.vision_layer, "grid_positions": cfg.grid_positions,
+               "image_position": cfg.image_position,
                "objectives": list(cfg.objectives),
                "data": {"baseline_items": len(base_items), "localisation_items": len(loc_items),
                         "stage2_baseline_items": len(ift_base), "stage2_localisation_items": len(ift_loc),

@@ -128,6 +128,9 @@ def likelihood_scores_vlm(vlm: Any, pixels: torch.Tensor | None, prompts: Sequen
                           f"{'no' if pixels is None else len(pixels)} pixel rows; give one of each per question")
     for q, cands in enumerate(candidates):
         _check_candidates(cands, f" (question {q})")
+    if vlm.config.get("image_position", "before") != "before":
+        raise ConfigError("likelihood selection lays its sequences out as [BOS, visual tokens, text], but this V-LLM "
+                          "was trained with its image after the question; train it with locvlm.image_position: before")
     tok, embed, limit = vlm.tokenizer, vlm.lm.get_input_embeddings(), _limit(vlm.lm)
     device = next(vlm.parameters()).device
     bos = embed(torch.tensor([tok.bos_token_id], device=device))
