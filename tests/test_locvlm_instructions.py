@@ -30,6 +30,7 @@ from pipeline.locvlm.instructions import (
 from pipeline.locvlm.templates import (
     LOC_QUESTIONS,
     PSEUDO_CAPTION_PROMPT,
+    REPR,
     REVLOC_QUESTIONS,
     locpred,
     negpred,
@@ -95,6 +96,32 @@ def test_localisation_samples_keep_single_instance_objects_and_parse_back():
             assert max(abs(g - b) for g, b in zip(got, s.box, strict=True)) <= 64 / 224 / 2 + 1e-9
         if s.task == "negpred":
             assert "star" not in s.question or s.video_id == "v1"  # negatives come from the absent list
+
+
+def wording(sample) -> str:
+    """The §4.5.2 question a LocPred / NegPred sample was asked in."""
+    (hit,) = [q for q in LOC_QUESTIONS if q.format(category=sample.category, repr=REPR["box"]) == sample.question]
+    return hit
+
+
+def test_a_shared_question_asks_every_object_of_a_frame_in_one_wording():
+    def wordings(shared: bool, seed: int) -> dict:
+        samples = localisation_samples(VIDEOS, frame_boxes(ROWS), "ivb", "box", 64, random.Random(seed),
+                                       shared_question=shared)
+        samples += flipped_samples(samples, 64, 64, "ivb", "box", 64, random.Random(seed), shared)
+        out: dict = {}
+        for s in samples:
+            if s.task != "revloc":
+                out.setdefault((s.video_id, s.frame, s.flip), set()).add(wording(s))
+        return out
+
+    for seed in range(20):
+        assert all(len(w) == 1 for w in wordings(True, seed).values())
+    # the thesis's per-sample draw gives a frame's three samples (v1: two LocPred, one NegPred) several wordings
+    assert any(len(w) > 1 for seed in range(20) for w in wordings(False, seed).values())
+    before = localisation_samples(VIDEOS, frame_boxes(ROWS), "ivb", "box", 64, random.Random(3))
+    assert before == localisation_samples(VIDEOS, frame_boxes(ROWS), "ivb", "box", 64, random.Random(3),
+                                          shared_question=False)
 
 
 def test_flipped_boxes_by_hand_and_flipped_samples_parse_back():

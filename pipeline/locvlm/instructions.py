@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pipeline.locvlm.codecs import encode_box, encode_point
-from pipeline.locvlm.templates import locpred, negpred, revloc, spatial_direct, spatial_in_context
+from pipeline.locvlm.templates import LOC_QUESTIONS, locpred, negpred, revloc, spatial_direct, spatial_in_context
 
 POPE_QUESTION = "Is there a {category} in the image?"  # POPE's question (Li et al., 2023)
 
@@ -56,46 +56,55 @@ def flip_box(box: Sequence[float], width: float, height: float, flip: int) -> tu
 
 
 def flipped_samples(samples: Sequence[Sample], width: int, height: int, codec: str, form: str, bins: int,
-                    rng: random.Random) -> list[Sample]:
+                    rng: random.Random, shared_question: bool = False) -> list[Sample]:
     """Each localisation sample again on its frame mirrored, upside down and both, its box flipped with the frame
-    and its question re-drawn: 4x the object positions of the same training videos. Not in the thesis, which has
-    COCO's 118k images where this world has a few hundred videos; it is `locvlm.flips`."""
-    out = []
+    and its question re-drawn (with `shared_question`, one LocPred / NegPred wording per flipped frame): 4x the
+    object positions of the same training videos. Not in the thesis, which has COCO's 118k images where this world
+    has a few hundred videos; it is `locvlm.flips`."""
+    out, wording = [], {}
     for s in samples:
         for flip in (FLIP_LR, FLIP_UD, FLIP_LR | FLIP_UD):
+            question = None
+            if shared_question and s.task != "revloc":
+                question = wording.setdefault((s.video_id, s.frame, flip), rng.choice(LOC_QUESTIONS))
             if s.box is None:  # NegPred: nothing to move, the same question on the new view
-                out.append(Sample(s.video_id, s.frame, s.task, *negpred(s.category, form, rng), None, s.category,
-                                  flip))
+                out.append(Sample(s.video_id, s.frame, s.task, *negpred(s.category, form, rng, question), None,
+                                  s.category, flip))
                 continue
             box = flip_box(s.box, width, height, flip)
             loc = location_text(box, width, height, codec, form, bins)
-            qa = locpred(s.category, loc, form, rng) if s.task == "locpred" else revloc(s.category, loc, rng)
+            qa = locpred(s.category, loc, form, rng, question) if s.task == "locpred" else \
+                revloc(s.category, loc, rng)
             out.append(Sample(s.video_id, s.frame, s.task, *qa, box, s.category, flip))
     return out
 
 
 def localisation_samples(videos: Sequence[dict[str, Any]], boxes: dict[tuple[str, int], list[dict[str, Any]]],
                          codec: str, form: str, bins: int, rng: random.Random, negatives: int = 1,
-                         revloc_on: bool = True) -> list[Sample]:
+                         revloc_on: bool = True, shared_question: bool = False) -> list[Sample]:
     """Per annotated frame: LocPred and RevLoc for each category boxed exactly once on it (§4.2: single-instance
-    only, as the thesis filters COCO), NegPred for `negatives` categories drawn from the video's absent ones."""
+    only, as the thesis filters COCO), NegPred for `negatives` categories drawn from the video's absent ones. Each
+    LocPred / NegPred sample draws one of the five questions (§4.5.2), or with `shared_question` every sample of a
+    frame is asked in one drawn wording, so the wording never tells a frame's objects apart
+    (`locvlm.shared_question`)."""
     out = []
     for v in videos:
         for f in v["frames"]:
             rows = boxes.get((v["video_id"], f), [])
             counts = Counter(r["category"] for r in rows)
+            question = rng.choice(LOC_QUESTIONS) if shared_question else None
             for r in sorted(rows, key=lambda r: r["category"]):
                 if counts[r["category"]] != 1:
                     continue
                 box = (r["x1"], r["y1"], r["x2"], r["y2"])
                 loc = location_text(box, v["width"], v["height"], codec, form, bins)
-                q, a = locpred(r["category"], loc, form, rng)
+                q, a = locpred(r["category"], loc, form, rng, question)
                 out.append(Sample(v["video_id"], f, "locpred", q, a, box, r["category"]))
                 if revloc_on:
                     q, a = revloc(r["category"], loc, rng)
                     out.append(Sample(v["video_id"], f, "revloc", q, a, box, r["category"]))
             for category in rng.sample(list(v["absent"]), min(negatives, len(v["absent"]))):
-                q, a = negpred(category, form, rng)
+                q, a = negpred(category, form, rng, question)
                 out.append(Sample(v["video_id"], f, "negpred", q, a, None, category))
     return out
 

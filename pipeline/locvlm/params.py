@@ -77,6 +77,10 @@ class LocVLMConfig(Section):
     # not in the thesis: COCO's 118k images give positions the world's few hundred training videos do not
     flips: bool = Field(False, description="the localisation arm's samples also on their frames mirrored, upside "
                         "down and both, boxes flipped with them (4x the positions; the baseline items unflipped)")
+    # not in the thesis, which draws a question per sample: a drawn wording that differs between a frame's objects
+    # lets a small LM memorise its training boxes by the wording instead of the object's name
+    shared_question: bool = Field(False, description="the LocPred / NegPred samples of a training frame asked in "
+                                  "one drawn wording of the five, so the wording never tells its objects apart")
     novel_shapes: list[str] = Field(["heart"], description="shapes kept out of stage 2 (the LM and stage 1 still "
                                     "see them): Table 4.7's Hal-ADE analog asks about them")
     seeds: int = Field(1, ge=1, description="stage-2 seeds of both arms (the quality tier's 95 % intervals)")

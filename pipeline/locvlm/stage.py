@@ -364,11 +364,11 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     train_frames = _frames(world_videos, "train")
     base_items = caption_items(train_w, train_frames) + qa_items(train_w, qa, train_frames, absent, rng)
     loc_samples = localisation_samples([v for v in world_videos if v["split"] == "train"], boxes, cfg.codec,
-                                       cfg.form, cfg.bins, rng, cfg.negatives)
+                                       cfg.form, cfg.bins, rng, cfg.negatives, shared_question=cfg.shared_question)
     loc_train = [s for s in loc_samples if s.task in cfg.objectives]
     if cfg.flips:
         loc_train += flipped_samples(loc_train, int(train_w.frames.shape[3]), int(train_w.frames.shape[2]),
-                                     cfg.codec, cfg.form, cfg.bins, random.Random(seed + 8))
+                                     cfg.codec, cfg.form, cfg.bins, random.Random(seed + 8), cfg.shared_question)
     loc_items = sample_items(train_w, loc_train)
     if not loc_items:
         raise ArtifactError(f"{boxes_dir}: no localisation samples on training videos; rerun `dvc repro boxes`")
@@ -494,7 +494,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     locpred_diffs = {arm: a["locpred"].pop("iou_over_mean_box") for arm, a in arms.items()}["locvlm"]
     metrics = {"codec": cfg.codec, "form": cfg.form, "adapter": cfg.adapter, "bins": cfg.bins,
                "vision_layer": cfg.vision_layer, "grid_positions": cfg.grid_positions,
-               "image_position": cfg.image_position,
+               "image_position": cfg.image_position, "shared_question": cfg.shared_question,
                "objectives": list(cfg.objectives),
                "data": {"baseline_items": len(base_items), "localisation_items": len(loc_items),
                         "stage2_baseline_items": len(ift_base), "stage2_localisation_items": len(ift_loc),

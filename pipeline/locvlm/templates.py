@@ -43,14 +43,17 @@ SPATIAL_PHRASINGS = {"thesis": (SPATIAL_QUESTION, SPATIAL_ANSWER),
                      "training": (TRAINING_SPATIAL_QUESTION, TRAINING_SPATIAL_ANSWER)}
 
 
-def locpred(category: str, loc: str, form: str, rng: random.Random) -> tuple[str, str]:
-    """(question, target) of LocPred for an object present once in the image."""
-    return rng.choice(LOC_QUESTIONS).format(category=category, repr=REPR[form]), LOCPRED_TARGET.format(loc=loc)
+def locpred(category: str, loc: str, form: str, rng: random.Random, question: str | None = None
+            ) -> tuple[str, str]:
+    """(question, target) of LocPred for an object present once in the image, in one of the five questions drawn
+    from `rng`, or in `question` (one of them) when given."""
+    question = question or rng.choice(LOC_QUESTIONS)
+    return question.format(category=category, repr=REPR[form]), LOCPRED_TARGET.format(loc=loc)
 
 
-def negpred(category: str, form: str, rng: random.Random) -> tuple[str, str]:
+def negpred(category: str, form: str, rng: random.Random, question: str | None = None) -> tuple[str, str]:
     """(question, target) of NegPred for a category absent from the image: the same five questions."""
-    return rng.choice(LOC_QUESTIONS).format(category=category, repr=REPR[form]), NEGPRED_TARGET
+    return (question or rng.choice(LOC_QUESTIONS)).format(category=category, repr=REPR[form]), NEGPRED_TARGET
 
 
 def revloc(category: str, loc: str, rng: random.Random) -> tuple[str, str]:
