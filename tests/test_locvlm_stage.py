@@ -33,6 +33,7 @@ def tiny(tmp_path_factory):
     cfg = LocVLMConfig.model_validate({
         "vocab_size": 300, "eval_frames": 1, "max_new_tokens": 12, "seeds": 2, "flips": True, "grid_positions": True,
         "image_position": "after", "shared_question": True,
+        "lm_pretrain_localisation": False,
         "lm": {"hidden_size": 32, "intermediate_size": 64, "num_hidden_layers": 1, "num_attention_heads": 2,
                "num_key_value_heads": 2},
         "lm_pretrain": {**TRAIN, "steps": 10}, "stage1": {**TRAIN, "steps": 6}, "stage2": {**TRAIN, "steps": 10},
@@ -84,6 +85,8 @@ def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
     assert LocVLM.from_pretrained(root / "models" / "locvlm").config["vision_layer"] == -2
     assert m["grid_positions"] and LocVLM.from_pretrained(root / "models" / "baseline").config["grid_cells"] == 16
     assert m["image_position"] == "after" and m["shared_question"]
+    # without the localisation texts the LM pre-trains on the baseline items and one caption a training video
+    assert m["training"]["lm_pretrain"]["texts"] == m["data"]["baseline_items"] + m["data"]["train_videos"]
     for arm in ("baseline", "locvlm"):
         a = m["arms"][arm]
         # §4.5.5 on sampled answers, greedy and likelihood beside; both phrasings, both settings

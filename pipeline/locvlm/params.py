@@ -67,6 +67,11 @@ class LocVLMConfig(Section):
     lm: LMConfig = LMConfig()
     lm_pretrain: TrainConfig = Field(_train(200, 2e-3, 30), description="LM pre-training on the fixture corpus "
                                      "(fixture only: no pretrained LLM exists here)")
+    # not in the thesis (its LLM never saw these boxes): text alone cannot tell where an object is, so pre-training on
+    # the localisation answers teaches the LM a box from the question's words before it ever sees a frame
+    lm_pretrain_localisation: bool = Field(True, description="the LM pre-training corpus holds the localisation "
+                                           "arm's texts (LocPred / NegPred / RevLoc); false: captions and QA only "
+                                           "(the tokenizer still reads every text)")
     stage1: TrainConfig = Field(_train(100, 2e-3, 15), description="adapter only, on frame captions")
     stage2: TrainConfig = Field(_train(300, 1e-3, 90), description="adapter + LM on instruction data (paper: "
                                 "10 epochs, batch 64, lr 2e-5, warm-up 0.3, cosine)")

@@ -382,10 +382,12 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
         tokenizer = train_tokenizer(texts, cfg.vocab_size)
         model = LocVLM.build(ImageTower.from_pretrained(tower_dir), tokenizer, cfg.adapter, cfg.lm.model_dump(),
                              cfg.vision_layer, cfg.grid_positions, cfg.image_position)
+        if not cfg.lm_pretrain_localisation:
+            texts = text_corpus(base_items, train_w)
         training["lm_pretrain"] = _fit(model.lm, text_batch_fn(texts, tokenizer, cfg.lm_pretrain.batch_size,
                                                                cfg.lm.max_position_embeddings),
                                        cfg.lm_pretrain, seed, "lm_pretrain", ckpt_dir, live, {"texts": len(texts)},
-                                       dev, lm_only=True)
+                                       dev, lm_only=True) | {"texts": len(texts)}
     _trainable(model, adapter=True, lm=False)
     captions = [it for it in base_items if it.task == "caption"]
     training["stage1"] = _fit(model, item_batch_fn(train_w, captions, cfg.stage1.batch_size), cfg.stage1, seed,
@@ -495,6 +497,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     metrics = {"codec": cfg.codec, "form": cfg.form, "adapter": cfg.adapter, "bins": cfg.bins,
                "vision_layer": cfg.vision_layer, "grid_positions": cfg.grid_positions,
                "image_position": cfg.image_position, "shared_question": cfg.shared_question,
+               "lm_pretrain_localisation": cfg.lm_pretrain_localisation,
                "objectives": list(cfg.objectives),
                "data": {"baseline_items": len(base_items), "localisation_items": len(loc_items),
                         "stage2_baseline_items": len(ift_base), "stage2_localisation_items": len(ift_loc),
