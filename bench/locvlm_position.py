@@ -30,7 +30,7 @@ from pipeline.itp.data import WorldVideos, to_float
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.locvlm.instructions import frame_boxes, localisation_samples
 from pipeline.locvlm.modeling_locvlm import TowerTokens
-from pipeline.locvlm.probe import LAMBDAS, _as_box, ridge_fit
+from pipeline.locvlm.probe import LAMBDAS, as_box, ridge_fit
 from pipeline.report import markdown_table
 
 SPLITS = ("train", "val")
@@ -92,7 +92,7 @@ def box_iou_val(feats: dict[str, np.ndarray], objs: dict[str, list[tuple[int, in
                 pred = feats["val"][rows] @ w + b
             else:
                 pred = np.tile(mean_box, (len(rows), 1))
-            ious += [box_iou(_as_box(p), objs["val"][i][3].tolist()) for p, i in zip(pred, rows, strict=True)]
+            ious += [box_iou(as_box(p), objs["val"][i][3].tolist()) for p, i in zip(pred, rows, strict=True)]
         best = max(best, float(np.mean(ious)))
     return best
 

@@ -7,11 +7,27 @@ import numpy as np
 import pytest
 import torch
 
+from pipeline.boxes.detect import box_iou
 from pipeline.errors import ArtifactError
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.locvlm.modeling_locvlm import TowerTokens
 from pipeline.locvlm.params import LocVLMConfig
-from pipeline.locvlm.probe import box_probe, ridge_fit
+from pipeline.locvlm.probe import as_box, best_constant_box, box_probe, ridge_fit
+
+
+def test_as_box_clips_and_orders_corners():
+    assert as_box(np.array([0.8, -0.2, 0.3, 1.4])) == [0.3, 0.0, 0.8, 1.0]
+
+
+def test_best_constant_box_beats_the_mean_box_by_hand():
+    # two unit squares at x 0-1 and 2-3 (y 0-1): the mean box [1, 0, 2, 1] touches neither (IoU 0); the best constant
+    # box is either square (mean IoU (1 + 0) / 2 = 0.5) or one spanning both ([0, 0, 3, 1]: 1/3 each); no box on
+    # the corners' grid does better than 0.5
+    boxes = np.array([[0.0, 0.0, 1.0, 1.0], [2.0, 0.0, 3.0, 1.0]])
+    box = best_constant_box(boxes)
+    assert box_iou(boxes.mean(0).tolist(), boxes[0].tolist()) == 0.0
+    assert np.mean([box_iou(box, b.tolist()) for b in boxes]) == pytest.approx(0.5)
+    assert best_constant_box(np.array([[1.0, 2.0, 3.0, 4.0]] * 3)) == [1.0, 2.0, 3.0, 4.0]  # one box: itself
 
 
 def test_ridge_fit_by_hand():

@@ -78,7 +78,9 @@ def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
     assert claims["locvlm_image_vqa"]["seeds"] == 2 and claims["locvlm_image_vqa"]["interval_over"] == "seeds"
     assert claims["locvlm_pope_random"]["metric"] == "accuracy" and "locvlm_locpred_vs_mean_box" in claims
     assert all(c["split"] == "test" and c["trivial"]["value"] is not None for c in claims.values())
-    assert "held-out image VQA accuracy" in text
+    loc = m["arms"]["locvlm"]["locpred"]  # the best constant box, fitted on the training objects, scored beside
+    assert len(loc["best_box"]) == 4 and claims["locvlm_locpred_vs_best_box"]["trivial"]["value"] == loc["best_box_iou"]
+    assert "held-out image VQA accuracy" in text and "best constant box IoU" in text
     assert (root / "reports" / "plots" / "locvlm" / "examples.png").stat().st_size > 0
     # bins null: a bin per pixel of the 64-px frames; the adapter reads the penultimate block (LLaVA's)
     assert m["bins"] == 64 and m["vision_layer"] == -2
@@ -173,6 +175,14 @@ def test_locvlm_claims_pair_the_seeds_judge_pope_on_accuracy_and_need_the_trivia
     assert adv["ci95"] == pytest.approx([0.10 - 0.1306, 0.10 + 0.1306], abs=1e-4)
     box = claims["locvlm_locpred_vs_mean_box"]
     assert box["trivial"] == {"name": "mean training box", "value": 0.065} and box["verdict"] == "reproduces"
+    assert "locvlm_locpred_vs_best_box" not in claims  # scores without a best constant box: no such claim
+    m["arms"]["locvlm"]["locpred"]["best_box_iou"] = 0.12  # per seed: 0.22 - 0.12 = 0.10 ± 4.303 * 0.02 / sqrt(3)
+    best = {c["id"]: c for c in locvlm_claims(m, [0.1], best_diffs=[0.05])}["locvlm_locpred_vs_best_box"]
+    assert best["trivial"] == {"name": "best constant box", "value": 0.12} and best["diff"] == pytest.approx(0.10)
+    assert best["ci95"] == pytest.approx([0.10 - 0.0497, 0.10 + 0.0497], abs=1e-4) and best["verdict"] == "reproduces"
+    m["arms"]["locvlm"]["locpred"]["best_box_iou"] = 0.25  # 0.22 - 0.25 = -0.03 ± 0.0497: holds zero
+    best = {c["id"]: c for c in locvlm_claims(m, [0.1], best_diffs=[0.05])}["locvlm_locpred_vs_best_box"]
+    assert best["verdict"] == "does_not_reproduce"
     assert claims["locvlm_hallucination_novel"]["note"] == "not run"
 
 

@@ -29,10 +29,44 @@ def ridge_fit(x: np.ndarray, y: np.ndarray, lam: float) -> tuple[np.ndarray, np.
     return w, my - mx @ w
 
 
-def _as_box(y: np.ndarray) -> list[float]:
+def as_box(y: np.ndarray) -> list[float]:
     """A predicted (x1, y1, x2, y2) in [0, 1], clipped and with its corners ordered."""
     y = np.clip(y, 0.0, 1.0)
     return [float(v) for v in (min(y[0], y[2]), min(y[1], y[3]), max(y[0], y[2]), max(y[1], y[3]))]
+
+
+def best_constant_box(boxes: np.ndarray, candidates: int = 129, rounds: int = 8) -> list[float]:
+    """The one box of highest mean IoU with `boxes` (n, 4) (x1, y1, x2, y2): the strongest trivial LocPred answer,
+    stronger than the mean box, whose averaged corners give a box of the mean size where IoU favours a larger one.
+    Coordinate ascent from the mean box, each corner over the data's corner values on its axis (at most
+    `candidates` of them, evenly spaced in rank: a grid, not the exact optimum), until a round changes nothing."""
+    boxes = np.asarray(boxes, np.float64)
+    box = boxes.mean(0)
+    grids = []
+    for axis in (0, 1):
+        values = np.unique(boxes[:, [axis, axis + 2]])
+        grids.append(values if len(values) <= candidates else
+                     np.unique(np.quantile(values, np.linspace(0, 1, candidates), method="nearest")))
+
+    def mean_iou(c: np.ndarray) -> float:
+        w = np.clip(np.minimum(c[2], boxes[:, 2]) - np.maximum(c[0], boxes[:, 0]), 0, None)
+        h = np.clip(np.minimum(c[3], boxes[:, 3]) - np.maximum(c[1], boxes[:, 1]), 0, None)
+        inter = w * h
+        union = (c[2] - c[0]) * (c[3] - c[1]) + (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]) - inter
+        return float(np.mean(inter / np.maximum(union, 1e-12)))
+
+    best = mean_iou(box)
+    for _ in range(rounds):
+        moved = False
+        for k in range(4):
+            for v in grids[k % 2]:
+                c = box.copy()
+                c[k] = v
+                if c[2] > c[0] and c[3] > c[1] and (score := mean_iou(c)) > best:
+                    box, best, moved = c, score, True
+        if not moved:
+            break
+    return [float(v) for v in box]
 
 
 def box_probe(features: dict[str, np.ndarray], categories: dict[str, Sequence[str]], boxes: dict[str, np.ndarray],
@@ -54,7 +88,7 @@ def box_probe(features: dict[str, np.ndarray], categories: dict[str, Sequence[st
         return out
 
     def ious(pred: np.ndarray, split: str) -> list[float]:
-        return [box_iou(_as_box(p), t.tolist()) for p, t in zip(pred, boxes[split], strict=True)]
+        return [box_iou(as_box(p), t.tolist()) for p, t in zip(pred, boxes[split], strict=True)]
 
     val = {lam: float(np.mean(ious(predict(lam, "val"), "val"))) for lam in lambdas} if len(boxes["val"]) else {}
     lam = max(val, key=val.__getitem__) if val else float(np.median(lambdas))  # ties: the smallest lam

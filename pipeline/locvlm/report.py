@@ -73,11 +73,13 @@ def _trivial(block: dict[str, Any] | None, metric: str) -> tuple[str, float | No
     return "majority class", block.get("majority")
 
 
-def locvlm_claims(m: dict[str, Any], locpred_diffs: list[float], split: str = "test") -> list[dict[str, Any]]:
+def locvlm_claims(m: dict[str, Any], locpred_diffs: list[float], split: str = "test",
+                  best_diffs: list[float] | None = None) -> list[dict[str, Any]]:
     """Tables 4.3, 4.4, 4.7 and 4.8's claims (pipeline/report/claims.py): the LocVLM arm against the baseline arm
     on the same test items, paired over stage-2 seeds when there are several, else the two-proportion interval
     over the items; POPE judged on accuracy with F1 in the note. And LocPred against the mean training box (a
-    control of ours), paired over items. `locpred_diffs`: the LocVLM arm's per-item IoU minus the mean box's."""
+    control of ours), paired over items, and against the best constant box where the scores hold it.
+    `locpred_diffs` / `best_diffs`: the LocVLM arm's per-item IoU minus the mean box's / the best box's."""
     arms, over = m["arms"], m.get("over_seeds", {})
     seeds = over.get("seeds", 1)
     out = []
@@ -111,6 +113,15 @@ def locvlm_claims(m: dict[str, Any], locpred_diffs: list[float], split: str = "t
                           diffs=list(np.subtract(by_seed, loc["mean_box_iou"])) if by_seed else locpred_diffs or None,
                           over="seeds" if by_seed else "items (seed 0)", seeds=seeds,
                           note=ratio if iou is not None else "point form: no IoU", split=split))
+    best = loc.get("best_box_iou")
+    if best is not None:  # the strongest constant answer: a box fitted to the training objects' mean IoU
+        out.append(make_claim("locvlm_locpred_vs_best_box", "ours (control)", "LocPred's IoU on held-out objects "
+                              "above the best constant answer, the box of highest mean IoU on the training objects",
+                              "mean IoU", iou, best, n=len(best_diffs or []), trivial=("best constant box", best),
+                              diffs=list(np.subtract(by_seed, best)) if by_seed else best_diffs or None,
+                              over="seeds" if by_seed else "items (seed 0)", seeds=seeds,
+                              note=f"{iou / best:.2f}x the best constant box" if iou is not None and best else "",
+                              split=split))
     return out
 
 
@@ -124,7 +135,8 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
              for k, v in m["training"].items()]
     loc = [[arm, a["locpred"]["items"], _pct(a["locpred"]["parse_rate"]), _pct(a["locpred"]["template_rate"]),
             a["locpred"]["mean_iou"], a["locpred"].get("mean_box_iou", ""), a["locpred"].get("any_object_iou", ""),
-            a["locpred"].get("mean_box_any_object_iou", ""), _pct(a["negpred"]["rejects"]),
+            a["locpred"].get("mean_box_any_object_iou", ""), a["locpred"].get("best_box_iou", ""),
+            a["locpred"].get("best_box_any_object_iou", ""), _pct(a["negpred"]["rejects"]),
             _pct(a["region_description"]["meteor"])]
            for arm, a in arms.items()]
     synonyms = any(a["region_description"]["wordnet"] for a in arms.values())
@@ -182,7 +194,8 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         "answer's best IoU with any of its frame's single-instance objects (far above the mean IoU: a box of the wrong "
         "object, the question's object not found), beside the mean box's.\n",
         markdown_table(["arm", "LocPred items", "parsed %", "templated %", "mean IoU", "mean training box IoU",
-                        "any-object IoU", "mean box, any object", "NegPred rejected %",
+                        "any-object IoU", "mean box, any object", "best constant box IoU",
+                        "best constant box, any object", "NegPred rejected %",
                         "region METEOR"], loc),
         *(["## What the LM could read\n",
            "A ridge probe from each arm's visual tokens (after the adapter, flattened in raster order) to each "

@@ -58,7 +58,7 @@ from pipeline.locvlm.instructions import (
 from pipeline.locvlm.meteor import WordNetSynonyms, load_synonyms, meteor
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.params import LocVLMConfig
-from pipeline.locvlm.probe import box_probe, token_features
+from pipeline.locvlm.probe import best_constant_box, box_probe, token_features
 from pipeline.locvlm.report import interval95, locvlm_claims, locvlm_markdown, write_examples
 from pipeline.locvlm.templates import PSEUDO_CAPTION_PROMPT, locpred, revloc
 from pipeline.locvlm.tokenizer import train_tokenizer
@@ -168,12 +168,13 @@ def likelihood_pick(model: LocVLM, world: WorldVideos, item: Item, candidates: l
 
 
 def locpred_scores(model: LocVLM, world: WorldVideos, items: list[Item], boxes: list[Any], mean_box: list[float],
-                   cfg: LocVLMConfig) -> tuple[dict[str, Any], list[str]]:
+                   cfg: LocVLMConfig, best_box: list[float] | None = None) -> tuple[dict[str, Any], list[str]]:
     """LocPred by generation on `items` (their true `boxes`): parsed and templated shares, mean IoU (an unparsable
     answer scores 0) or, in the point form, the decoded centre's distance to the box's; beside it the trivial
     predictor, `mean_box` (the mean box of the training objects) for every question; and both boxes' best IoU with
-    any object of the item's frame (`any_object_iou`: the items of a frame are its objects). Returns (scores,
-    answers)."""
+    any object of the item's frame (`any_object_iou`: the items of a frame are its objects); with `best_box` (the
+    constant box of highest mean IoU on the training objects, probe.best_constant_box) the same rows for it. Returns
+    (scores, answers)."""
     size = world.frames.shape[2]
     answers = generate_all(model, world, items, cfg)
     ious, errors, parsed, templated, anyone = [], [], 0, 0, []
@@ -199,6 +200,13 @@ def locpred_scores(model: LocVLM, world: WorldVideos, items: list[Item], boxes: 
         else:  # the point form: distance of the decoded centre to the box's
             errors.append(float(np.hypot(got[0] - (box[0] + box[2]) / 2, got[1] - (box[1] + box[3]) / 2)))
     prior_any = [max(box_iou(mean_box, b) for b in on_frame[(it.video, it.frame)]) for it in items]
+    best: dict[str, Any] = {}
+    if best_box is not None:
+        fixed = [box_iou(best_box, box) for box in boxes]
+        best = {"best_box": best_box, "best_box_iou": float(np.mean(fixed)) if fixed else None,
+                "best_box_any_object_iou": float(np.mean([max(box_iou(best_box, b) for b in on_frame[(it.video,
+                                                  it.frame)]) for it in items])) if items else None,
+                "iou_over_best_box": np.subtract(ious, fixed).tolist() if ious and cfg.form == "box" else []}
     return {"items": len(items), "parse_rate": parsed / max(len(items), 1),
             "template_rate": templated / max(len(items), 1),
             "mean_iou": float(np.mean(ious)) if ious and cfg.form == "box" else None,
@@ -206,7 +214,7 @@ def locpred_scores(model: LocVLM, world: WorldVideos, items: list[Item], boxes: 
             "any_object_iou": float(np.mean(anyone)) if anyone and cfg.form == "box" else None,
             "mean_box_any_object_iou": float(np.mean(prior_any)) if prior_any else None,
             "iou_over_mean_box": np.subtract(ious, prior).tolist() if ious and cfg.form == "box" else [],
-            "mean_centre_error_px": float(np.mean(errors)) if errors else None}, answers
+            "mean_centre_error_px": float(np.mean(errors)) if errors else None, **best}, answers
 
 
 def readable_position(model: LocVLM, worlds: dict[str, WorldVideos | None], objects: dict[str, list[Sample]],
@@ -249,7 +257,8 @@ def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVL
     region = {"items": len(described), "wordnet": wordnet is not None,
               "meteor": meteor([it.answer for it in test["revloc"]], described, wordnet) if described else None}
     loc = test["locpred"]
-    locpred, answers = locpred_scores(model, world, loc, test["locpred_boxes"], test["mean_train_box"], cfg)
+    locpred, answers = locpred_scores(model, world, loc, test["locpred_boxes"], test["mean_train_box"], cfg,
+                                      test["best_train_box"])
     neg = generate_all(model, world, test["negpred"], cfg)
     spatial = {(kind if phrasing == "thesis" else f"{kind}_training_phrasing"):
                spatial_scores(model, world, [s for s in test["spatial"] if s[1].in_context == (kind == "in_context")
@@ -421,6 +430,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     test = {"locpred": sample_items(test_w, [s for s in held if s.task == "locpred"]),
             "locpred_boxes": [s.box for s in held if s.task == "locpred"],
             "mean_train_box": np.mean([s.box for s in loc_samples if s.task == "locpred"], axis=0).tolist(),
+            "best_train_box": best_constant_box(np.array([s.box for s in loc_samples if s.task == "locpred"])),
             "negpred": sample_items(test_w, [s for s in held if s.task == "negpred"]),
             "revloc": sample_items(test_w, [s for s in held if s.task == "revloc"]),
             "spatial": [(Item(index[s.video_id], s.frame, s.prompt, "", "spatial"), s)
@@ -494,6 +504,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
             m.save_pretrained(tmp / arm)
     seconds = {k: v.pop("seconds") for k, v in training.items()}
     locpred_diffs = {arm: a["locpred"].pop("iou_over_mean_box") for arm, a in arms.items()}["locvlm"]
+    best_diffs = {arm: a["locpred"].pop("iou_over_best_box") for arm, a in arms.items()}["locvlm"]
     metrics = {"codec": cfg.codec, "form": cfg.form, "adapter": cfg.adapter, "bins": cfg.bins,
                "vision_layer": cfg.vision_layer, "grid_positions": cfg.grid_positions,
                "image_position": cfg.image_position, "shared_question": cfg.shared_question,
@@ -512,7 +523,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
                              "locpred_parse_rate": arms["locvlm"]["locpred"]["parse_rate"],
                              "sampling_reproducible": again[0] == again[1], "temperature": cfg.temperature}}
     metrics["eval_split"] = cfg.eval_split
-    metrics["claims"] = locvlm_claims(metrics, locpred_diffs, cfg.eval_split)
+    metrics["claims"] = locvlm_claims(metrics, locpred_diffs, cfg.eval_split, best_diffs)
     write_examples(reports_dir / "plots" / "locvlm" / "examples.png", test_w, test, arms["locvlm"], cfg)
     total = time.perf_counter() - start
     write_report(reports_dir, "locvlm", metrics, locvlm_markdown(metrics),
