@@ -57,6 +57,7 @@ def main() -> None:
     ap.add_argument("--world", type=Path, default=Path("data/world"))
     ap.add_argument("--boxes", type=Path, default=Path("data/boxes"))
     ap.add_argument("--codec", default="ivb")
+    ap.add_argument("--bins", type=int, default=None, help="the model's locvlm.bins (default: the frame side)")
     ap.add_argument("--frames", type=int, default=1, help="annotated frames a val video contributes")
     ap.add_argument("--out", type=Path, default=None, help="write the numbers as JSON here")
     args = ap.parse_args()
@@ -65,7 +66,7 @@ def main() -> None:
     boxes = frame_boxes(r for r in rows if r["source"] == "world")
     world = WorldVideos.load(args.world, (SPLIT,))
     side = int(world.frames.shape[2])
-    cfg = LocVLMConfig(codec=args.codec)
+    cfg = LocVLMConfig(codec=args.codec, bins=args.bins)
     index = {vid: i for i, vid in enumerate(world.ids)}
     frames = []  # (video index, frame, [(category, box)]) with >= 2 single-instance objects
     for v in videos:
