@@ -3,7 +3,7 @@ predictor) and the best constant box (`probe.best_constant_box`, the box of high
 objects), on the items the stage scores (the single-instance objects of each video's first `--eval-frames` boxed
 frames). No model: a LocPred IoU below the best constant box's localises nothing a fixed answer does not.
 
-    python bench/locvlm_constant_box.py --boxes data/boxes --split test --eval-frames 3 --out /tmp/constant.json
+    python bench/locvlm_constant_box.py --boxes data/boxes --split val --eval-frames 3 --out /tmp/constant.json
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ from pipeline.report import markdown_table
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--boxes", type=Path, default=Path("data/boxes"))
-    ap.add_argument("--split", default="test", help="the held-out split scored (val or test)")
+    ap.add_argument("--split", default="val", help="the held-out split scored; a constant answer involves no "
+                    "model and no choice, so it may also be a kept test run's split, beside that run's claim")
     ap.add_argument("--eval-frames", type=int, default=3, help="boxed frames a held-out video (locvlm.eval_frames)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
