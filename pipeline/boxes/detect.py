@@ -29,10 +29,16 @@ class Detection:
     score: float
 
 
+def box_ious(a: Sequence[Sequence[float]] | np.ndarray, b: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
+    """IoU (m, n) of every (x1, y1, x2, y2) row of `a` with every row of `b` (torchvision's); 0 where both have no
+    area."""
+    iou = _box_iou(torch.as_tensor(np.asarray(a, np.float64)), torch.as_tensor(np.asarray(b, np.float64)))
+    return torch.nan_to_num(iou, nan=0.0).numpy()
+
+
 def box_iou(a: Sequence[float], b: Sequence[float]) -> float:
     """Intersection over union of two (x1, y1, x2, y2) boxes (torchvision's); 0 when both have no area."""
-    iou = _box_iou(torch.tensor([a], dtype=torch.float64), torch.tensor([b], dtype=torch.float64))[0, 0]
-    return float(torch.nan_to_num(iou, nan=0.0))
+    return float(box_ious([a], [b])[0, 0])
 
 
 # --- the shapes world: colour, then shape ------------------------------------------------------------------------

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from pipeline.boxes.detect import box_iou
+from pipeline.boxes.detect import box_iou, box_ious
 
 LAMBDAS = (1e-3, 1e-2, 1e-1, 1.0, 10.0)  # ridge strength × the mean squared norm of the centred features
 SPLITS = ("train", "val", "test")
@@ -47,23 +47,18 @@ def best_constant_box(boxes: np.ndarray, candidates: int = 129, rounds: int = 8)
         values = np.unique(boxes[:, [axis, axis + 2]])
         grids.append(values if len(values) <= candidates else
                      np.unique(np.quantile(values, np.linspace(0, 1, candidates), method="nearest")))
-
-    def mean_iou(c: np.ndarray) -> float:
-        w = np.clip(np.minimum(c[2], boxes[:, 2]) - np.maximum(c[0], boxes[:, 0]), 0, None)
-        h = np.clip(np.minimum(c[3], boxes[:, 3]) - np.maximum(c[1], boxes[:, 1]), 0, None)
-        inter = w * h
-        union = (c[2] - c[0]) * (c[3] - c[1]) + (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]) - inter
-        return float(np.mean(inter / np.maximum(union, 1e-12)))
-
-    best = mean_iou(box)
+    best = float(box_ious(box[None], boxes).mean())
     for _ in range(rounds):
         moved = False
-        for k in range(4):
-            for v in grids[k % 2]:
-                c = box.copy()
-                c[k] = v
-                if c[2] > c[0] and c[3] > c[1] and (score := mean_iou(c)) > best:
-                    box, best, moved = c, score, True
+        for k in range(4):  # every value of corner k at once, the others held; the first best one if it gains
+            trial = np.tile(box, (len(grids[k % 2]), 1))
+            trial[:, k] = grids[k % 2]
+            trial = trial[(trial[:, 2] > trial[:, 0]) & (trial[:, 3] > trial[:, 1])]
+            if not len(trial):
+                continue
+            scores = box_ious(trial, boxes).mean(1)
+            if scores.max() > best:
+                box, best, moved = trial[int(scores.argmax())], float(scores.max()), True
         if not moved:
             break
     return [float(v) for v in box]

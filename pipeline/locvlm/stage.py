@@ -178,7 +178,6 @@ def locpred_scores(model: LocVLM, world: WorldVideos, items: list[Item], boxes: 
     size = world.frames.shape[2]
     answers = generate_all(model, world, items, cfg)
     ious, errors, parsed, templated, anyone = [], [], 0, 0, []
-    prior = [box_iou(mean_box, box) for box in boxes]
     # the items of one frame are its single-instance objects: the best IoU with any of them tells a box of the
     # wrong object (the question's object not found) from a box of none
     on_frame: dict[tuple[int, int], list[Any]] = {}
@@ -199,22 +198,21 @@ def locpred_scores(model: LocVLM, world: WorldVideos, items: list[Item], boxes: 
             anyone.append(max(box_iou(got, b) for b in on_frame[(it.video, it.frame)]))
         else:  # the point form: distance of the decoded centre to the box's
             errors.append(float(np.hypot(got[0] - (box[0] + box[2]) / 2, got[1] - (box[1] + box[3]) / 2)))
-    prior_any = [max(box_iou(mean_box, b) for b in on_frame[(it.video, it.frame)]) for it in items]
-    best: dict[str, Any] = {}
-    if best_box is not None:
-        fixed = [box_iou(best_box, box) for box in boxes]
-        best = {"best_box": best_box, "best_box_iou": float(np.mean(fixed)) if fixed else None,
-                "best_box_any_object_iou": float(np.mean([max(box_iou(best_box, b) for b in on_frame[(it.video,
-                                                  it.frame)]) for it in items])) if items else None,
-                "iou_over_best_box": np.subtract(ious, fixed).tolist() if ious and cfg.form == "box" else []}
+
+    def constant(name: str, box: list[float]) -> dict[str, Any]:  # a constant answer's rows, `name`_iou and so on
+        fixed = [box_iou(box, b) for b in boxes]
+        anywhere = [max(box_iou(box, b) for b in on_frame[(it.video, it.frame)]) for it in items]
+        return {f"{name}_iou": float(np.mean(fixed)) if fixed else None,
+                f"{name}_any_object_iou": float(np.mean(anywhere)) if anywhere else None,
+                f"iou_over_{name}": np.subtract(ious, fixed).tolist() if ious and cfg.form == "box" else []}
+
+    best = {} if best_box is None else {"best_box": best_box, **constant("best_box", best_box)}
     return {"items": len(items), "parse_rate": parsed / max(len(items), 1),
             "template_rate": templated / max(len(items), 1),
             "mean_iou": float(np.mean(ious)) if ious and cfg.form == "box" else None,
-            "mean_box_iou": float(np.mean(prior)) if prior else None,
             "any_object_iou": float(np.mean(anyone)) if anyone and cfg.form == "box" else None,
-            "mean_box_any_object_iou": float(np.mean(prior_any)) if prior_any else None,
-            "iou_over_mean_box": np.subtract(ious, prior).tolist() if ious and cfg.form == "box" else [],
-            "mean_centre_error_px": float(np.mean(errors)) if errors else None, **best}, answers
+            "mean_centre_error_px": float(np.mean(errors)) if errors else None,
+            **constant("mean_box", mean_box), **best}, answers
 
 
 def readable_position(model: LocVLM, worlds: dict[str, WorldVideos | None], objects: dict[str, list[Sample]],
