@@ -141,6 +141,7 @@ locvlm:
   stage2: {steps: 300, batch_size: 16, lr: 0.001, weight_decay: 0.0, schedule: cosine, warmup_steps: 90,
            checkpoint_every: 100, log_every: 10}
   objectives: [locpred, negpred, revloc]
+  localisation_batch: null    # the LocVLM arm's localisation items beside each stage-2 batch; null: stage2.batch_size
   negatives: 1
   novel_shapes: [heart]       # kept out of stage 2: the Hal-ADE analog (Table 4.7) asks about them
   seeds: 1                    # stage-2 seeds of both arms (quality: 3, for 95 % intervals)

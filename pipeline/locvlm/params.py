@@ -78,6 +78,10 @@ class LocVLMConfig(Section):
     objectives: list[Literal["locpred", "negpred", "revloc"]] = Field(
         ["locpred", "negpred", "revloc"], min_length=1, description="the localisation arm's objectives (Table "
         "4.10 top); at least one, or the two arms would be the same model")
+    # the thesis's Localize-Instruct-200K outnumbers LLaVA's instruction data; a LocPred answer is learnt only after
+    # tens of thousands of them (bench/locvlm_learn_locpred.py), which 1:1 batches reach slowly
+    localisation_batch: int | None = Field(None, ge=1, description="the LocVLM arm's localisation items beside each "
+                                           "stage-2 batch of base items; null: stage2.batch_size (1:1)")
     negatives: int = Field(1, ge=0, description="NegPred questions per annotated frame")
     # not in the thesis: COCO's 118k images give positions the world's few hundred training videos do not
     flips: bool = Field(False, description="the localisation arm's samples also on their frames mirrored, upside "

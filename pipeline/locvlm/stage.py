@@ -460,7 +460,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
             _trainable(m, adapter=True, lm=True)
             extra = ift_loc if arm == "locvlm" else []
             batch_fn = item_batch_fn(train_w, ift_base, cfg.stage2.batch_size, extra,
-                                     cfg.stage2.batch_size if extra else 0)
+                                     (cfg.localisation_batch or cfg.stage2.batch_size) if extra else 0)
             name = f"stage2_{arm}" + (f"_seed{k}" if k else "")
             fitted = _fit(m, batch_fn, cfg.stage2, seed + k, name, ckpt_dir, live,
                           {"arm": arm, "base": len(ift_base), "extra": len(extra)}, dev)
@@ -507,6 +507,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
                "vision_layer": cfg.vision_layer, "grid_positions": cfg.grid_positions,
                "image_position": cfg.image_position, "shared_question": cfg.shared_question,
                "lm_pretrain_localisation": cfg.lm_pretrain_localisation,
+               "localisation_batch": cfg.localisation_batch or cfg.stage2.batch_size,
                "objectives": list(cfg.objectives),
                "data": {"baseline_items": len(base_items), "localisation_items": len(loc_items),
                         "stage2_baseline_items": len(ift_base), "stage2_localisation_items": len(ift_loc),
