@@ -11,11 +11,13 @@ from pipeline.boxes.stage import run_boxes
 from pipeline.data.world import run_world
 from pipeline.data.world_params import WorldConfig
 from pipeline.errors import ArtifactError
+from pipeline.itp.data import WorldVideos
 from pipeline.itp.modeling_itp import ImageTower
+from pipeline.locvlm.data import Item
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.params import LocVLMConfig
 from pipeline.locvlm.report import interval95, locvlm_claims
-from pipeline.locvlm.stage import _probe_loss, prior_accuracy, run_locvlm
+from pipeline.locvlm.stage import _probe_loss, prior_accuracy, run_locvlm, stage2_batch_fn
 
 TRAIN = {"batch_size": 4, "lr": 2e-3, "schedule": "cosine", "warmup_steps": 2, "checkpoint_every": 5,
          "log_every": 2}
@@ -32,7 +34,7 @@ def tiny(tmp_path_factory):
                 "mlp_ratio": 2.0, "embed_dim": 24, "text": "minilm"}).save_pretrained(root / "itp")
     cfg = LocVLMConfig.model_validate({
         "vocab_size": 300, "eval_frames": 1, "max_new_tokens": 12, "seeds": 2, "flips": True, "grid_positions": True,
-        "image_position": "after", "shared_question": True,
+        "image_position": "after", "shared_question": True, "localisation_batch": 6,
         "lm_pretrain_localisation": False,
         "lm": {"hidden_size": 32, "intermediate_size": 64, "num_hidden_layers": 1, "num_attention_heads": 2,
                "num_key_value_heads": 2},
@@ -100,6 +102,21 @@ def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
         assert r["probe"]["items"]["test"] == a["locpred"]["items"] and r["probe"]["mean_box_test_iou"] is not None
         assert 0 < r["locpred_train"]["items"] <= a["locpred"]["items"]  # as many training objects, at most
     assert "## What the LM could read" in text
+    assert m["localisation_batch"] == 6
+
+
+def test_stage2_batches_hold_the_base_items_and_localisation_batch_extra_ones_beside(tiny):
+    root, cfg, _ = tiny
+    world = WorldVideos.load(root / "world", ("train",))
+    base = [Item(0, 0, "q", "base.", "qa")] * 3
+    extra = [Item(0, 0, "where", "loc.", "locpred")] * 3
+    g = torch.Generator().manual_seed(0)
+    locvlm = stage2_batch_fn(cfg, world, base, extra)(0, g)
+    assert locvlm["answers"] == ["base."] * 4 + ["loc."] * 6  # stage2.batch_size 4, localisation_batch 6
+    assert stage2_batch_fn(cfg, world, base, [])(0, g)["answers"] == ["base."] * 4  # the baseline arm: none
+    one_to_one = cfg.model_copy(update={"localisation_batch": None})  # null: as many as the base items
+    assert stage2_batch_fn(one_to_one, world, base, extra)(0, g)["answers"].count("loc.") == 4
+    assert tuple(locvlm["pixels"].shape[:2]) == (10, 3)
 
 
 def test_missing_boxes_are_refused_before_training(tiny, tmp_path):

@@ -169,7 +169,8 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         + f"Coordinates as `{m['codec']}` {m['form']}es ({m['bins']} bins). Both arms share "
         "the LM pre-training (fixture only) and stage 1 (adapter on captions); in stage 2 the baseline arm trains "
         "on captions and ordinary QA, the LocVLM arm on the same items at every step plus "
-        f"{', '.join(m['objectives'])} ({d['localisation_items']} items). Held-out: {d['test_videos']} test "
+        f"{', '.join(m['objectives'])} ({d['localisation_items']} items, {m.get('localisation_batch', '—')} a step). "
+        f"Held-out: {d['test_videos']} test "
         "videos of the shapes world. The thesis's figures come from COCO at paper scale: they are in their own "
         "columns and are not this run's.\n",
         "## The thesis's claims on this run\n",

@@ -112,6 +112,13 @@ def _trainable(model: LocVLM, adapter: bool, lm: bool) -> None:
         p.requires_grad_(False)  # the vision tower stays frozen in every stage (§4.2.1)
 
 
+def stage2_batch_fn(cfg: LocVLMConfig, world: WorldVideos, base: list[Item], extra: list[Item]) -> Any:
+    """Stage 2's batches: `stage2.batch_size` base items a step, and beside them (the LocVLM arm's) `extra`
+    localisation items, `localisation_batch` of them (null: as many as the base items)."""
+    size = (cfg.localisation_batch or cfg.stage2.batch_size) if extra else 0
+    return item_batch_fn(world, base, cfg.stage2.batch_size, extra, size)
+
+
 def generate_all(model: LocVLM, world: WorldVideos, items: list[Item], cfg: LocVLMConfig, batch: int = 32,
                  frames: int = 0, temperature: float = 0.0, seed: int = 0) -> list[str]:
     """The answers to `items`, about their frames, or with frames > 0 their videos pooled over that many frames;
@@ -459,8 +466,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
             m = copy.deepcopy(model)
             _trainable(m, adapter=True, lm=True)
             extra = ift_loc if arm == "locvlm" else []
-            batch_fn = item_batch_fn(train_w, ift_base, cfg.stage2.batch_size, extra,
-                                     (cfg.localisation_batch or cfg.stage2.batch_size) if extra else 0)
+            batch_fn = stage2_batch_fn(cfg, train_w, ift_base, extra)
             name = f"stage2_{arm}" + (f"_seed{k}" if k else "")
             fitted = _fit(m, batch_fn, cfg.stage2, seed + k, name, ckpt_dir, live,
                           {"arm": arm, "base": len(ift_base), "extra": len(extra)}, dev)
