@@ -261,3 +261,34 @@ def test_the_training_prior_picks_each_questions_most_often_right_candidate():
           {"candidates": ["star", "heart"], "answer_idx": 0}]  # neither seen: the first, star: right
     assert prior_accuracy(qa, Counter(blue=3, red=1, square=2)) == pytest.approx(2 / 3)
     assert prior_accuracy([], Counter()) is None
+
+
+def test_learn_locpred_bench_trains_locpred_alone_on_cached_tokens_and_scores_val_and_train(tiny, tmp_path):
+    """bench/locvlm_learn_locpred.py: the IoU curve at every --eval-every steps on val and training objects, each
+    IoU in [0, 1], beside the constant boxes on the same val objects."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import yaml
+
+    root, cfg, _ = tiny
+    repo = Path(__file__).resolve().parents[1]
+    run_world(WorldConfig(num_videos=12, num_frames=6, val_fraction=0.35, test_fraction=0.2), 0,
+              tmp_path / "world", tmp_path / "reports")
+    run_boxes(BoxesConfig(frames=2, demos=False), tmp_path / "world", None, tmp_path / "boxes", tmp_path / "reports")
+    tier = tmp_path / "tier.yaml"
+    tier.write_text(yaml.safe_dump({"locvlm": {"lm": cfg.lm.model_dump(), "vocab_size": 300, "max_new_tokens": 12}}))
+    out = tmp_path / "learn.json"
+    proc = subprocess.run([sys.executable, "bench/locvlm_learn_locpred.py", "--tier", str(tier), "--world",
+                           str(tmp_path / "world"), "--boxes", str(tmp_path / "boxes"), "--tower", str(root / "itp"),
+                           "--steps", "4", "--eval-every", "2", "--eval-items", "6", "--batch-size", "4",
+                           "--grid-positions", "--out", str(out)], cwd=repo, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    result = json.loads(out.read_text())
+    assert [r["step"] for r in result["curve"]] == [2, 4] and result["grid_positions"]
+    assert all(0 <= r[k] <= 1 for r in result["curve"] for k in ("val_iou", "train_iou"))
+    assert 0 < result["val_objects"] <= 6 and result["train_objects"] > 0
+    assert result["best_box_val_iou"] >= 0 and result["mean_box_val_iou"] >= 0
+    assert "| 4 |" in proc.stdout
