@@ -27,7 +27,7 @@ from pipeline.itp.data import WorldVideos, to_float
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.locvlm.codecs import decode_box
 from pipeline.locvlm.instructions import frame_boxes, localisation_samples
-from pipeline.locvlm.modeling_locvlm import GridPositions, LocVLM, TowerTokens
+from pipeline.locvlm.modeling_locvlm import LocVLM, TowerTokens
 from pipeline.locvlm.params import LocVLMConfig
 from pipeline.locvlm.probe import best_constant_box
 from pipeline.locvlm.tokenizer import train_tokenizer
@@ -106,16 +106,9 @@ def main() -> None:
         feats[split] = features(tower, world, keys)
     print(f"features {tuple(feats['train'].shape)} in {time.perf_counter() - t0:.0f} s")
     tokenizer = train_tokenizer([f"{s.question} {s.answer}" for s in samples["train"]], cfg.vocab_size)
-    from transformers import LlamaConfig, LlamaForCausalLM
-
-    lm = LlamaForCausalLM(LlamaConfig(**cfg.lm.model_dump(), vocab_size=len(tokenizer),
-                                      bos_token_id=tokenizer.bos_token_id, eos_token_id=tokenizer.eos_token_id,
-                                      pad_token_id=tokenizer.pad_token_id))
+    built = LocVLM.build(tower.tower, tokenizer, "linear", cfg.lm.model_dump(), cfg.vision_layer, args.grid_positions)
+    model = CachedLocVLM(built.config, nn.Identity(), built.adapter, built.lm, tokenizer)  # the tower ran above
     width = feats["train"].shape[2]
-    adapter: nn.Module = nn.Linear(width, lm.config.hidden_size)
-    if args.grid_positions:
-        adapter = nn.Sequential(adapter, GridPositions(feats["train"].shape[1], lm.config.hidden_size))
-    model = CachedLocVLM({"kind": "fixture"}, nn.Identity(), adapter, lm, tokenizer)
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=args.lr, weight_decay=0.0)
     warm = max(1, args.steps // 10)
     sched = torch.optim.lr_scheduler.LambdaLR(
