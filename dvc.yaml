@@ -108,6 +108,38 @@ stages:
           x: step
           cache: false
 
+  locvlm_world:  # LocVLM's own world: data/world's generator at locvlm.world_videos videos (null: the same ones)
+    cmd: python -m pipeline locvlm_world
+    deps:
+      - pipeline/__init__.py
+      - pipeline/__main__.py
+      - pipeline/commands/__init__.py
+      - pipeline/commands/locvlm_world.py
+      - pipeline/config.py
+      - pipeline/errors.py
+      - pipeline/data/__init__.py
+      - pipeline/data/locvlm_world.py
+      - pipeline/data/world.py
+      - pipeline/data/world_params.py
+      - pipeline/data/world_qa.py
+      - pipeline/io
+      - pipeline/locvlm/__init__.py
+      - pipeline/locvlm/codecs.py
+      - pipeline/locvlm/params.py
+      - pipeline/report
+      - pipeline/train
+    params:
+      - seed
+      - world
+      - locvlm.world_videos
+    outs:
+      - data/locvlm_world
+      - reports/locvlm_world.md:
+          cache: false
+    metrics:
+      - reports/locvlm_world.json:
+          cache: false
+
   boxes:
     cmd: python -m pipeline boxes
     deps:
@@ -124,7 +156,7 @@ stages:
       - pipeline/data/world_qa.py
       - pipeline/io
       - pipeline/report
-      - data/world
+      - data/locvlm_world
       - data/demos
     params:
       - boxes
@@ -270,7 +302,7 @@ stages:
       - pipeline/locvlm
       - pipeline/report
       - pipeline/train
-      - data/world
+      - data/locvlm_world
       - data/boxes
       - models/itp
     params:

@@ -126,6 +126,7 @@ lss:
   eval: {frames: 4, crops: 3, crop_fraction: 0.875, probe_steps: 300, probe_lr: 0.001}
 
 locvlm:
+  world_videos: null          # LocVLM's own world (stage locvlm_world); null: data/world's videos (quality: 1920)
   codec: ivb                  # nfp | ivb | diga (§4.5.1, Table 4.1)
   bins: null                  # null: a bin per frame pixel (64; DIGA 70, whole anchors); paper: B 224, L 336
   form: box                   # box | point (Table 4.10)

@@ -145,8 +145,15 @@ locvlm:
   vocab_size: 1024
   lm_pretrain: {steps: 2000, warmup_steps: 200, checkpoint_every: 500}
   stage1: {steps: 400, warmup_steps: 40, checkpoint_every: 200}
-  stage2: {steps: 2500, warmup_steps: 750, checkpoint_every: 500}   # warm-up 0.3 of the steps, as the paper's
+  # chosen on val (results/quality/val/, docs/findings.md): on the 480-video world the LocVLM arm memorises its
+  # training boxes (LocPred 0.42 on training objects, 0.093 on val); on 1920 videos with 64 localisation items a
+  # step (about 89k LocPred samples in 3500 steps) and grid positions, val LocPred reads 0.192 against the mean
+  # box's 0.069 and the best constant box's 0.112 (locvlm_world4x_localisation_batch64, 1 seed)
+  world_videos: 1920
+  localisation_batch: 64
+  grid_positions: true
+  stage2: {steps: 3500, warmup_steps: 1050, checkpoint_every: 500}   # warm-up 0.3 of the steps, as the paper's
   pseudo_captions: 0          # the stage-1 model this small names every object "a green triangle" (val: 0.084 vs 0.077)
   video: {frames: 8, train: {steps: 300, warmup_steps: 30, checkpoint_every: 150}}
   seeds: 3
-  eval_frames: 3
+  eval_frames: 1             # the 1920-video world's 289 test videos, a frame each, outnumber 480 videos' 72 x 3

@@ -56,7 +56,8 @@ CI_SIZES = {
                "stage2": {"steps": 4, "batch_size": 4, "checkpoint_every": 2, "log_every": 1},
                "video": {"frames": 2, "train": {"steps": 2, "batch_size": 2, "checkpoint_every": 2, "log_every": 1}}},
 }
-FORCED = ("flow", "boxes", "concepts", "itp", "lss", "locvlm", "mvu", "langtomo", "eval_metaworld")  # world, demos:
+FORCED = ("flow", "locvlm_world", "boxes", "concepts", "itp", "lss", "locvlm", "mvu", "langtomo",
+          "eval_metaworld")  # world, demos:
 # their byte identity is tested on their own (test_world.py, test_demos.py), so the forced rerun spares them
 SKIP = {".venv", ".git", "data", "models", "reports", "results", "dvclive", ".pytest_cache", ".ruff_cache"}
 ROOT = Path(__file__).resolve().parents[1]
@@ -108,8 +109,8 @@ def repo(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.slow
 def test_repro_builds_every_stage_in_order(repo: Path) -> None:
-    for stage in ("world", "demos", "flow", "boxes", "concepts", "itp", "lss", "locvlm", "mvu", "langtomo",
-                  "metaworld"):
+    for stage in ("world", "demos", "flow", "locvlm_world", "boxes", "concepts", "itp", "lss", "locvlm", "mvu",
+                  "langtomo", "metaworld"):
         assert json.loads((repo / "reports" / f"{stage}.json").read_text())
         assert (repo / "reports" / f"{stage}.md").read_text().strip()
     status = _run([sys.executable, "-m", "dvc", "repro"], repo)

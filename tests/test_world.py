@@ -9,6 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
+from pipeline.config import parse_params
+from pipeline.data.locvlm_world import run_locvlm_world
 from pipeline.data.world import (
     COLORS,
     MOTIONS,
@@ -25,6 +27,7 @@ from pipeline.data.world import (
 from pipeline.data.world_params import WorldConfig
 from pipeline.errors import ArtifactError, ConfigError
 from pipeline.io import load_npy, read_table
+from pipeline.locvlm.params import LocVLMWorldParams
 
 # 12 videos cover all 11 motion programs; fractions of 0.25 give every split a video at this size.
 CFG = WorldConfig(num_videos=12, num_frames=8, size=48, max_objects=3, val_fraction=0.25, test_fraction=0.25)
@@ -337,3 +340,24 @@ def test_typical_actor_ties_each_motion_to_its_colour_and_shape_and_zero_leaves_
         h = sample_video(half, 0, index)
         hits += (h.objects[h.actor].color, h.objects[h.actor].category) == TYPICAL_ACTORS[h.motion]
     assert 12 <= hits <= 32  # about half of 44 (and the untied world's chance hits)
+
+
+def test_locvlm_world_holds_data_worlds_videos_in_their_splits_and_more(world: Path, tmp_path: Path) -> None:
+    same = run_locvlm_world(CFG, None, 0, tmp_path / "same", tmp_path / "reports")
+    assert same["videos"] == CFG.num_videos
+    for rel in ("videos.parquet", "qa.parquet", "frames/v00003.npy"):  # null: data/world's videos, byte for byte
+        assert (tmp_path / "same" / rel).read_bytes() == (world / rel).read_bytes(), rel
+    more = run_locvlm_world(CFG, 20, 0, tmp_path / "more", tmp_path / "reports")
+    small, big = _tables(world)[0], read_table(tmp_path / "more" / "videos.parquet", "videos").to_pylist()
+    assert more["videos"] == len(big) == 20 and big[:CFG.num_videos] == small  # the same videos, the same splits
+    assert (tmp_path / "more" / "frames" / "v00011.npy").read_bytes() == (world / "frames" / "v00011.npy").read_bytes()
+    report = json.loads((tmp_path / "reports" / "locvlm_world.json").read_text())
+    assert report["videos"] == 20 and report["world_videos"] == 20 and sum(report["splits"].values()) == 20
+    md = (tmp_path / "reports" / "locvlm_world.md").read_text()
+    assert md.startswith("# LocVLM's shapes world: 20 videos (locvlm.world_videos = 20: its first 12 are data/world")
+    assert "| split | videos |" in md and not (tmp_path / "reports" / "world.json").exists()
+
+
+def test_locvlm_world_videos_below_three_are_one_config_error() -> None:
+    with pytest.raises(ConfigError, match="locvlm.world_videos"):
+        parse_params({"locvlm": {"world_videos": 2}}, LocVLMWorldParams, "params.yaml")

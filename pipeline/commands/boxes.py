@@ -13,7 +13,8 @@ from pipeline.commands import ParamsOpt, ReportsOpt, clean_errors, stage_app
 @clean_errors
 def command(
     params: ParamsOpt = Path("params.yaml"),
-    world_dir: Annotated[Path, typer.Option("--world", help="shapes-world folder (stage world)")] = Path("data/world"),
+    world_dir: Annotated[Path, typer.Option("--world", help="LocVLM's shapes-world folder (stage locvlm_world)")] \
+        = Path("data/locvlm_world"),
     demos_dir: Annotated[Path, typer.Option("--demos", help="demos folder (stage demos)")] = Path("data/demos"),
     out: Annotated[Path, typer.Option(help="output folder")] = Path("data/boxes"),
     reports: ReportsOpt = Path("reports"),

@@ -13,7 +13,8 @@ from pipeline.commands import ParamsOpt, ReportsOpt, clean_errors, stage_app
 @clean_errors
 def command(
     params: ParamsOpt = Path("params.yaml"),
-    world_dir: Annotated[Path, typer.Option("--world", help="shapes-world folder (stage world)")] = Path("data/world"),
+    world_dir: Annotated[Path, typer.Option("--world", help="LocVLM's shapes-world folder (stage locvlm_world)")] \
+        = Path("data/locvlm_world"),
     boxes_dir: Annotated[Path, typer.Option("--boxes", help="boxes folder (stage boxes)")] = Path("data/boxes"),
     tower: Annotated[Path, typer.Option(help="image tower folder (stage itp)")] = Path("models/itp"),
     model: Annotated[Path, typer.Option(help="output models folder")] = Path("models/locvlm"),

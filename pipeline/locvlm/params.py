@@ -7,6 +7,7 @@ from typing import Literal
 from pydantic import Field, model_validator
 
 from pipeline.config import Deterministic, Device, Section, Seed, StageParams
+from pipeline.data.world_params import WorldConfig
 from pipeline.train.params import TrainConfig
 
 
@@ -47,6 +48,11 @@ class LocVLMConfig(Section):
     """Vision tower (the itp stage's) → adapter → LM; LM pre-training on the fixture corpus, stage 1 (adapter on
     captions), stage 2 (adapter + LM on instruction data), for the baseline arm and the localisation arm."""
 
+    # not in the thesis (its 665k + 200k instruction samples): LocPred binds a name to its box only after tens of
+    # thousands of samples, and on a few hundred training videos the LocVLM arm memorises them instead
+    world_videos: int | None = Field(None, ge=3, description="videos of LocVLM's own world (stage locvlm_world: "
+                                     "the world section's generator at this count); null: world.num_videos, the "
+                                     "same videos as data/world")
     codec: Literal["nfp", "ivb", "diga"] = Field("ivb", description="coordinates as text (§4.5.1; Table 4.1)")
     # §4.2.2's 224 bins are the 224-px input's pixels; on 64-px frames they would make a bin a third of a pixel, so
     # null reads "a bin per pixel of the frame" (DIGA: rounded up to whole 14-bin anchors, 64 -> 70)
@@ -132,4 +138,12 @@ class LocVLMParams(StageParams):
     seed: Seed = 0
     device: Device = "auto"
     deterministic: Deterministic = True
+    locvlm: LocVLMConfig = LocVLMConfig()
+
+
+class LocVLMWorldParams(StageParams):
+    """What stage `locvlm_world` reads from params.yaml: the world section and locvlm.world_videos."""
+
+    seed: Seed = 0
+    world: WorldConfig = WorldConfig()
     locvlm: LocVLMConfig = LocVLMConfig()
