@@ -31,7 +31,14 @@ from pipeline.report import markdown_table
 SIDES = ["left.", "right."]
 
 
-def likelihood_accuracy(model: LocVLM, world: WorldVideos, items: list[Item], targets: list[str]) -> float:
+def majority(targets: list[str]) -> float | None:
+    """The share of the most frequent target: the majority-class predictor's accuracy."""
+    return max(targets.count(t) for t in set(targets)) / len(targets) if targets else None
+
+
+def likelihood_accuracy(model: LocVLM, world: WorldVideos, items: list[Item], targets: list[str]) -> float | None:
+    if not items:
+        return None
     picks = [likelihood_pick(model, world, it, SIDES).rstrip(".") for it in items]
     return float(np.mean([p == t for p, t in zip(picks, targets, strict=True)]))
 
@@ -44,11 +51,11 @@ def locpred_side_accuracy(model: LocVLM, world: WorldVideos, frames: list[tuple[
     horizontal centre distance, predicted and true (boxes of one frame's objects that sit together tell no side)."""
     index = {vid: i for i, vid in enumerate(world.ids)}
     size = int(world.frames.shape[3])
+    question = LOC_QUESTIONS[0]  # one fixed wording of the five
     correct, apart, true_apart = [], [], []
     for vid, f in frames:
         rows = boxes[(vid, f)]
         names = sorted(r["category"] for r in rows)
-        question = LOC_QUESTIONS[0]
         seen = pixels(world, [Item(index[vid], f, "", "", "locpred")] * len(names))
         said = model.generate(seen, [question.format(category=n, repr=REPR["box"]) for n in names], max_new_tokens)
         centre: dict[str, float | None] = {}
@@ -62,11 +69,10 @@ def locpred_side_accuracy(model: LocVLM, world: WorldVideos, frames: list[tuple[
         for a in names:
             for b in names:
                 if a != b and (truth[a] < size / 2) != (truth[b] < size / 2):
-                    ok = centre[a] is not None and centre[b] is not None and \
-                        (centre[b] < centre[a]) == (truth[b] < truth[a])
-                    correct.append(ok)
+                    both = centre[a] is not None and centre[b] is not None
+                    correct.append(both and (centre[b] < centre[a]) == (truth[b] < truth[a]))
                     true_apart.append(abs(truth[b] - truth[a]))
-                    if centre[a] is not None and centre[b] is not None:
+                    if both:
                         apart.append(abs(centre[b] - centre[a]))
     return {"direct_from_locpred": float(np.mean(correct)) if correct else float("nan"), "locpred_pairs": len(correct),
             "predicted_dx_px": float(np.mean(apart)) if apart else float("nan"),
@@ -108,14 +114,10 @@ def main() -> None:
         frames = sorted({(s.video_id, s.frame) for s in direct})
         for arm, model in arms.items():
             row = {"training_qa_items": len(own), "direct_items": len(direct),
-                   "training_qa_likelihood": likelihood_accuracy(model, world, own_items, own_targets)
-                   if own else None,
-                   "training_qa_majority": max(own_targets.count(t) for t in set(own_targets)) / len(own)
-                   if own else None,
-                   "direct_likelihood": likelihood_accuracy(model, world, direct_items, direct_targets)
-                   if direct else None,
-                   "direct_majority": max(direct_targets.count(t) for t in set(direct_targets)) / len(direct)
-                   if direct else None}
+                   "training_qa_likelihood": likelihood_accuracy(model, world, own_items, own_targets),
+                   "training_qa_majority": majority(own_targets),
+                   "direct_likelihood": likelihood_accuracy(model, world, direct_items, direct_targets),
+                   "direct_majority": majority(direct_targets)}
             if arm == "locvlm":
                 row |= locpred_side_accuracy(model, world, frames, boxes, args.codec, bins, args.max_new_tokens)
             out[f"{split}/{arm}"] = row
