@@ -274,6 +274,8 @@ stages:
       - models/lss
       - reports/lss.md:
           cache: false
+      - reports/outcomes/lss.parquet:  # one row per (claim, arm, seed, item): what its claims are computed from
+          cache: false
       - reports/plots/lss:  # collapse.png: the teacher's mean concept distribution with and without UDP
           cache: false
       - reports/train/lss:  # one dvclive folder of losses per trained row
@@ -313,6 +315,8 @@ stages:
     outs:
       - models/locvlm
       - reports/locvlm.md:
+          cache: false
+      - reports/outcomes/locvlm.parquet:  # one row per (claim, arm, seed, item): what its claims are computed from
           cache: false
       - reports/plots/locvlm:  # examples.png: LocPred answers drawn on held-out frames
           cache: false
@@ -373,6 +377,8 @@ stages:
       - models/mvu
       - reports/mvu.md:
           cache: false
+      - reports/outcomes/mvu.parquet:  # one row per (claim, arm, seed, item): what its claims are computed from
+          cache: false
       - reports/train/mvu:  # one dvclive folder of losses per fine-tune seed
           cache: false
     metrics:
@@ -416,6 +422,8 @@ stages:
     outs:
       - models/langtomo
       - reports/langtomo.md:
+          cache: false
+      - reports/outcomes/langtomo.parquet:  # one row per (claim, arm, seed, item): what its claims are computed from
           cache: false
       - reports/train/langtomo:  # one dvclive folder of losses per trained model and phase
           cache: false
@@ -467,6 +475,8 @@ stages:
       - eval_metaworld
     outs:
       - reports/eval_metaworld.md:
+          cache: false
+      - reports/outcomes/eval_metaworld.parquet:  # one row per (claim, arm, seed, item): what its claims are computed from
           cache: false
       - reports/metaworld.md:
           cache: false

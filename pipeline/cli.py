@@ -67,10 +67,21 @@ def keep_results(
 @clean_errors
 def claims(
     check: Annotated[bool, typer.Option("--check", help="only say whether the generated files are stale")] = False,
+    audit: Annotated[bool, typer.Option("--audit", help="recompute every committed claim from its outcome table "
+                                        "(<tier>/outcomes/<stage>.parquet); exit 1 naming each mismatch")] = False,
 ) -> None:
     """Render results/quality/claims.md and the README's claims section from the committed reports' claims."""
+    from pipeline.claims import audit as audit_claims
     from pipeline.claims import sync
 
+    if audit:
+        checked, problems = audit_claims(Path("."))
+        for line in problems:
+            typer.echo(f"error: {line}", err=True)
+        if problems:
+            raise typer.Exit(1)
+        typer.echo(f"{checked} claims recomputed from their outcome tables: all match")
+        return
     files = sync(Path("."), check)
     if check and files:
         typer.echo("error: stale, regenerate with `langvideo claims`: " + ", ".join(map(str, files)), err=True)

@@ -106,7 +106,8 @@ def _owned(stages: list[str] | None, dvc_yaml: Path = Path("dvc.yaml")) -> set[s
     return names
 
 
-SUBFOLDERS = ("plots", "timings", "train")  # under reports/: figures, wall times and speeds, training curves
+SUBFOLDERS = ("plots", "timings", "train", "outcomes")  # under reports/: figures, wall times and speeds, training
+# curves, per-item outcomes
 
 
 def _ours(path: Path, owned: set[str] | None) -> bool:

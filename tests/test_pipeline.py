@@ -118,6 +118,18 @@ def test_repro_builds_every_stage_in_order(repo: Path) -> None:
 
 
 @pytest.mark.slow
+def test_every_parquet_artifact_reads_with_pandas_and_every_claim_recomputes_from_its_outcomes(repo: Path) -> None:
+    import pandas as pd
+
+    tables = sorted(p for folder in ("data", "models", "reports") for p in (repo / folder).rglob("*.parquet"))
+    assert len(tables) > 5 and all(len(pd.read_parquet(p).columns) for p in tables)
+    stages = {p.stem for p in (repo / "reports" / "outcomes").glob("*.parquet")}
+    assert stages == {"lss", "locvlm", "mvu", "langtomo", "eval_metaworld"}
+    audit = _run([sys.executable, "-m", "pipeline", "claims", "--audit"], repo)
+    assert "all match" in audit.stdout
+
+
+@pytest.mark.slow
 def test_forced_rerun_is_byte_identical_and_leaves_git_clean_but_for_timings(repo: Path) -> None:
     stages = list(yaml.safe_load((repo / "dvc.yaml").read_text())["stages"])
     assert stages == ["world", "demos", *FORCED], stages  # a new stage joins FORCED
