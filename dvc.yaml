@@ -28,7 +28,8 @@ stages:
       - pipeline/data/world_params.py
       - pipeline/data/world_qa.py
       - pipeline/io
-      - pipeline/report
+      - pipeline/report/__init__.py
+      - pipeline/report/tables.py
     params:
       - seed
       - world
@@ -55,7 +56,8 @@ stages:
       - pipeline/data/demos_params.py
       - pipeline/data/metaworld.py
       - pipeline/io
-      - pipeline/report
+      - pipeline/report/__init__.py
+      - pipeline/report/tables.py
     params:
       - demos  # env seeds are demos.train_seeds; the expert is deterministic
     outs:
@@ -79,7 +81,8 @@ stages:
       - pipeline/data/camera.py
       - pipeline/flow
       - pipeline/io
-      - pipeline/report
+      - pipeline/report/__init__.py
+      - pipeline/report/tables.py
       - pipeline/train
       - data/world
       - data/demos
@@ -126,7 +129,8 @@ stages:
       - pipeline/locvlm/__init__.py
       - pipeline/locvlm/codecs.py
       - pipeline/locvlm/params.py
-      - pipeline/report
+      - pipeline/report/__init__.py
+      - pipeline/report/tables.py
       - pipeline/train
     params:
       - seed
@@ -155,7 +159,8 @@ stages:
       - pipeline/data/world_params.py
       - pipeline/data/world_qa.py
       - pipeline/io
-      - pipeline/report
+      - pipeline/report/__init__.py
+      - pipeline/report/tables.py
       - data/locvlm_world
       - data/demos
     params:
@@ -183,7 +188,8 @@ stages:
       - pipeline/data/world_params.py
       - pipeline/data/world_qa.py
       - pipeline/io
-      - pipeline/report
+      - pipeline/report/__init__.py
+      - pipeline/report/tables.py
       - pipeline/text
       - data/world
       - data/fixtures/concept_vocab.json
@@ -214,7 +220,8 @@ stages:
       - pipeline/data/world_qa.py
       - pipeline/io
       - pipeline/itp
-      - pipeline/report
+      - pipeline/report/__init__.py
+      - pipeline/report/tables.py
       - pipeline/text
       - pipeline/train
       - data/world
@@ -258,7 +265,10 @@ stages:
       - pipeline/itp/data.py
       - pipeline/itp/modeling_itp.py
       - pipeline/lss
-      - pipeline/report
+      - pipeline/report/__init__.py
+      - pipeline/report/claims.py
+      - pipeline/report/outcomes.py
+      - pipeline/report/tables.py
       - pipeline/text
       - pipeline/train
       - data/world
@@ -408,7 +418,10 @@ stages:
       - pipeline/langtomo/params.py
       - pipeline/langtomo/report.py
       - pipeline/langtomo/stage.py
-      - pipeline/report
+      - pipeline/report/__init__.py
+      - pipeline/report/claims.py
+      - pipeline/report/outcomes.py
+      - pipeline/report/tables.py
       - pipeline/text
       - pipeline/train
       - data/demos
@@ -461,7 +474,10 @@ stages:
       - pipeline/langtomo/params.py
       - pipeline/langtomo/policies.py
       - pipeline/langtomo/videos.py
-      - pipeline/report
+      - pipeline/report/__init__.py
+      - pipeline/report/claims.py
+      - pipeline/report/outcomes.py
+      - pipeline/report/tables.py
       - pipeline/text
       - pipeline/train
       - models/langtomo

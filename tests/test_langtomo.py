@@ -9,6 +9,7 @@ from pathlib import Path
 
 import diffusers  # noqa: F401  (before mujoco and cv2, docs/design.md §3)
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
@@ -32,7 +33,8 @@ from pipeline.langtomo.modeling_policy import ActionRegressor
 from pipeline.langtomo.modeling_system2 import System2
 from pipeline.langtomo.params import LangToMoConfig, System2Config
 from pipeline.langtomo.policies import restore_state, save_state
-from pipeline.langtomo.stage import run_langtomo, system2_claim, system2_config
+from pipeline.langtomo.stage import run_langtomo, system2_claim, system2_config, system2_outcomes
+from pipeline.report.claims import VERDICTS, recompute
 
 TINY_UNET = {"resolution": 16, "block_out_channels": [16, 32], "layers_per_block": 1, "attention_head_dim": 8,
              "attention_levels": 2, "norm_num_groups": 8}
@@ -305,13 +307,18 @@ def test_langtomo_stage_trains_both_phases_and_reports_epe(tiny_stages):
     assert e["moving"]["zero_flow"] > e["valid"]["zero_flow"] > 0  # zero flow errs most where things move
     assert "per_pair_moving" not in e and 0 < e["moving_pairs"] <= e["pairs"]
     (claim,) = m["claims"]
-    assert claim["id"] == "system2_vs_last_flow" and claim["trivial"]["name"] == "zero flow"
-    assert claim["better"] == "lower" and claim["split"] == "test"
+    assert claim["id"] == "system2_vs_last_flow" and set(claim["trivial"]["candidates"]) == {"zero_flow", "last_flow"}
+    assert claim["better"] == "lower" and claim["split"].startswith("test") and claim["interval_over"] == "episodes"
+    assert claim["verdict"] in VERDICTS and claim["seeds"] == 1
     # the claim is the closed loop's: System 2 rolled on its own forecasts over the test demos, val beside it
     loop = m["closed_loop"]
     assert set(loop) == {"val", "test"} and m["period"] == 5 and m["system1_flow_source"] == "forecast"
     assert claim["n"] == loop["test"]["moving_calls"] > 0
-    assert claim["trivial"]["value"] == loop["test"]["moving"]["zero_flow"]
+    assert claim["trivial"]["candidates"]["zero_flow"] == pytest.approx(loop["test"]["moving"]["zero_flow"])
+    assert claim["treatment"] == pytest.approx(loop["test"]["moving"]["predicted"])
+    assert claim["control"] == pytest.approx(loop["test"]["moving"]["last_flow"])
+    # the independent unit is the test episode: its calls are nested in it
+    assert claim["clusters"] == m["data"]["held_out_videos"] == 2
     assert loop["test"]["calls"] == sum(len(c) for c in [range(0, len(f), 5) for f in _flow_rows(tmp, "test")])
     assert loop["test"]["magnitude_ratio"] > 0 and "per_call_moving" not in loop["test"]
     assert "Closed loop" in (tmp / "reports" / "langtomo.md").read_text()
@@ -330,24 +337,65 @@ def _flow_rows(tmp: Path, split: str) -> list[np.ndarray]:
             if e["split"] == split and e["task"] in ("handle-press-v3", "button-press-topdown-v3")]
 
 
-def test_system2_claim_pairs_the_moving_pixel_errors_and_favours_the_lower():
-    loop = {"moving": {"predicted": 0.2, "zero_flow": 0.9, "last_flow": 0.3},
-            "per_call_moving": {"predicted": [0.1, 0.3], "last_flow": [0.3, 0.3]}}
-    c = system2_claim(loop)
-    # diffs (pred − last) −0.2, 0.0, sign-flipped for "lower is better": 0.2, 0.0, mean 0.1; two values: a t(1) interval
-    assert c["diff"] == pytest.approx(0.1) and c["interval_over"] == "calls (paired)" and c["n"] == 2
-    assert c["ci95"][0] < 0 < c["ci95"][1] and c["verdict"] == "does_not_reproduce"
+def test_the_langtomo_outcome_table_is_written_and_recomputes_its_claim(tiny_stages):
+    table = pd.read_parquet(tiny_stages["tmp"] / "reports" / "outcomes" / "langtomo.parquet")
+    assert list(table.columns) == ["claim", "arm", "seed", "item", "cluster", "stratum", "value"]
+    assert set(table["arm"]) == {"treatment", "control", "zero_flow", "last_flow"}
+    assert set(table[table["arm"] == "treatment"]["seed"]) == {0}  # System 2's training seed
+    assert set(table[table["arm"] != "treatment"]["seed"]) == {-1}
+    assert all(item.startswith(cluster + "/") for item, cluster in zip(table["item"], table["cluster"], strict=True))
+    for claim in tiny_stages["metrics"]["claims"]:
+        again = recompute(claim, table)
+        assert {k: again[k] for k in ("diff", "ci95", "ci95_trivial", "verdict")} == \
+            {k: claim[k] for k in ("diff", "ci95", "ci95_trivial", "verdict")}
+
+
+def _loop(calls: list[tuple[str, int, float, float, float]]) -> dict:
+    return {"per_call_moving": [{"episode": e, "call": c, "predicted": p, "zero_flow": z, "last_flow": last}
+                                for e, c, p, z, last in calls]}
+
+
+def test_system2_claim_pairs_calls_within_episodes_and_favours_the_lower():
+    # four episodes of three calls, System 2 below the last motion by 0.2 + 0.05 e + 0.01 c px: mean 0.285
+    calls = [(f"e{e}", c, 0.1 + 0.01 * c, 0.9, 0.3 + 0.05 * e + 0.02 * c) for e in range(4) for c in range(3)]
+    table = system2_outcomes(_loop(calls), seed=7)
+    assert set(table["cluster"]) == {"e0", "e1", "e2", "e3"} and "e2/1" in set(table["item"])
+    assert set(table[table["arm"] == "treatment"]["seed"]) == {7}
+    c = system2_claim(table)
+    assert c["diff"] == pytest.approx(0.285) and c["interval_over"] == "episodes" and c["n"] == 12
+    assert c["clusters"] == 4 and c["trivial"]["name"] == "last_flow"  # the better of zero and last motion
+    assert 0 < c["ci95"][0] < 0.285 < c["ci95"][1] and c["ci95_trivial"][0] > 0 and c["verdict"] == "reproduces"
+    # worse than the last motion (lower is better): reversed
+    worse = system2_claim(system2_outcomes(_loop([(e, c, last + 0.3 + 0.05 * int(e[1:]), z, last)
+                                                  for e, c, _, z, last in calls]), seed=7))
+    assert worse["diff"] < 0 and worse["ci95"][1] < 0 and worse["verdict"] == "reversed"
+
+
+def test_system2_claim_without_moving_calls_is_not_measured():
+    c = system2_claim(system2_outcomes(_loop([]), seed=0))
+    assert c["verdict"] == "not_measured" and "no call had moving pixels" in c["note"]
 
 
 def test_every_policy_row_runs_closed_loop_on_identical_starts(tiny_stages):
     tmp = tiny_stages["tmp"]
     cfg = EvalMetaWorldConfig(policies=["bc_scratch", "ltm_s", "ltm_h", "ltm_s_oracle", "ltm_h_zero_flow",
                                         "ltm_s_last_flow", "bc_scratch_n1", "ltm_s_n1", "ltm_h_controller",
-                                        "ltm_s_zero_shot", "ltm_s_same_freq", "ltm_s_same_freq_zero_flow"],
+                                        "ltm_s_zero_shot", "ltm_s_same_freq", "ltm_s_same_freq_zero_flow", "random"],
                               seeds=1, max_steps=12, videos=1)
     m = run_eval_metaworld(cfg, ["handle-press-v3"], [1000], 32, 5, "exact", tmp / "models", tmp / "flow",
                            tmp / "eval", k=4)
     assert m["protocol"]["same_starts"] and all(p["episodes"] == 1 for p in m["policies"].values())
+    # the stage's outcome table: one episode a row (one start), from which every claim of its report recomputes
+    table = pd.read_parquet(tmp / "eval" / "outcomes" / "eval_metaworld.parquet")
+    assert list(table.columns) == ["claim", "arm", "seed", "item", "cluster", "stratum", "value"]
+    assert set(table["item"]) == {"handle-press-v3/corner/1000"} and set(table["cluster"]) == {"handle-press-v3/1000"}
+    claims = json.loads((tmp / "eval" / "eval_metaworld.json").read_text())["claims"]
+    assert [c["id"] for c in claims] == ["ltm_s_vs_bc_scratch", "ltm_s_vs_zero_flow", "ltm_h_vs_zero_flow"]
+    for c in claims:  # ltm_s_zero_flow did not run; one start gives no interval width: never a verdict by chance
+        assert c["verdict"] == "not_measured" and c["trivial"]["candidates"].keys() == {"random_policy"}
+        again = recompute(c, table)
+        assert {k: again[k] for k in ("diff", "ci95", "ci95_trivial", "verdict")} == \
+            {k: c[k] for k in ("diff", "ci95", "ci95_trivial", "verdict")}
     videos = sorted(p.name for p in (tmp / "eval" / "plots" / "metaworld").iterdir())
     assert any(v.startswith("ltm_s__") and v.endswith(".mp4") for v in videos)
     assert "success_vs_demos.png" in videos  # the _n<N> rows ran
@@ -384,6 +432,42 @@ def test_the_report_compares_ltm_s_with_bc_scratch_at_each_n_and_against_zero_fl
     assert forecast_rows(m) == [["ltm_s_n3", 50.0, 0.0, "", "door-open"]]
     text = metaworld_markdown(m)
     assert "## Scarce labels" in text and "## Does System 2's forecast matter?" in text
+
+
+def _episodes(policy: str, seeds: list[int], success) -> list[dict]:
+    return [{"policy": policy, "task": t, "camera": c, "seed": s, "success": success(t, c, s)}
+            for t in ("door-open-v3", "hammer-v3") for c in ("corner", "corner2") for s in seeds]
+
+
+def test_metaworld_claims_pair_by_start_cluster_cameras_and_stratify_by_task():
+    from pipeline.langtomo.metaworld_report import metaworld_claims, metaworld_outcomes
+
+    seeds = [1000, 1001, 1002]
+    episodes = (_episodes("ltm_s", seeds, lambda t, c, s: s != 1002 or t == "hammer-v3")
+                + _episodes("bc_scratch", seeds, lambda t, c, s: s == 1000 and c == "corner")
+                + _episodes("ltm_s_zero_flow", seeds[:2], lambda t, c, s: s == 1001)  # a row with fewer seeds
+                + _episodes("random", seeds, lambda t, c, s: False))
+    m = {"protocol": {"seeds": seeds}, "episodes": episodes,
+         "policies": {p: {} for p in ("ltm_s", "bc_scratch", "ltm_s_zero_flow", "random")}}
+    table = metaworld_outcomes(m)
+    one = table[(table["claim"] == "ltm_s_vs_bc_scratch") & (table["arm"] == "treatment")]
+    assert "hammer-v3/corner2/1001" in set(one["item"]) and len(one) == 12
+    assert set(one["cluster"]) == {f"{t}/{s}" for t in ("door-open-v3", "hammer-v3") for s in seeds}
+    assert set(one["stratum"]) == {"door-open-v3", "hammer-v3"}
+    assert set(table[table["arm"] == "random_policy"]["seed"]) == {-1} and set(one["seed"]) == {0}
+    claims = {c["id"]: c for c in metaworld_claims(m, table)}
+    bc, zero, ltm_h = claims["ltm_s_vs_bc_scratch"], claims["ltm_s_vs_zero_flow"], claims["ltm_h_vs_zero_flow"]
+    # 12 episodes in 6 starts (cameras nested), 3 starts a task: stratified by task
+    assert bc["n"] == 12 and bc["clusters"] == 6 and bc["stratified"] and bc["interval_over"] == "starts (task, seed)"
+    assert bc["thesis_gap"] == pytest.approx(0.374) and bc["interval_seeds"] == "independent"
+    assert bc["diff"] == pytest.approx(10 / 12 - 2 / 12) and bc["trivial"]["candidates"] == {"random_policy": 0.0}
+    # the zero-flow row ran 2 seeds: the claim is scored on the starts every arm ran, and says so
+    assert zero["n"] == 8 and zero["interval_seeds"] == "joint" and "8 episodes every arm ran" in zero["note"]
+    assert zero["diff"] == pytest.approx(1 / 2)
+    assert ltm_h["verdict"] == "not_measured" and "ltm_h" in ltm_h["note"]  # its rows did not run
+    for c in claims.values():
+        assert {k: recompute(c, table)[k] for k in ("diff", "ci95", "ci95_trivial", "verdict")} == \
+            {k: c[k] for k in ("diff", "ci95", "ci95_trivial", "verdict")}
 
 
 def test_same_starts_compares_each_episode_s_initial_simulator_state():

@@ -124,17 +124,20 @@ def test_closed_loop_epe_on_a_two_call_toy_with_a_known_forecast():
     assert loop["moving"]["last_flow"] == pytest.approx((2 + np.sqrt(5)) / 2)
     assert loop["by_call"][1]["moving"]["predicted"] == pytest.approx(np.sqrt(2))
     assert loop["magnitude_ratio"] == pytest.approx(1 / 1.5)
-    assert loop["per_call_moving"]["last_flow"] == pytest.approx([2, np.sqrt(5)], abs=1e-4)
+    assert [c["last_flow"] for c in loop["per_call_moving"]] == pytest.approx([2, np.sqrt(5)])
+    assert [(c["episode"], c["call"]) for c in loop["per_call_moving"]] == [("e0", 0), ("e0", 1)]
 
 
 def test_calls_without_moving_pixels_are_left_out_of_the_moving_means():
-    rows = [{"call": 0, "valid": {"predicted": 1.0, "zero_flow": 1.0, "last_flow": 1.0},
+    rows = [{"episode": "e0", "call": 0, "valid": {"predicted": 1.0, "zero_flow": 1.0, "last_flow": 1.0},
              "moving": {"predicted": np.nan, "zero_flow": np.nan, "last_flow": np.nan}},
-            {"call": 1, "valid": {"predicted": 2.0, "zero_flow": 3.0, "last_flow": 4.0},
+            {"episode": "e0", "call": 1, "valid": {"predicted": 2.0, "zero_flow": 3.0, "last_flow": 4.0},
              "moving": {"predicted": 2.0, "zero_flow": 3.0, "last_flow": 4.0}, "magnitude": (1.0, 2.0)}]
     s = summarise(rows)
     assert s["valid"]["zero_flow"] == 2.0 and s["moving"]["zero_flow"] == 3.0 and s["moving_calls"] == 1
-    assert s["by_call"][0]["moving"]["predicted"] is None and s["per_call_moving"]["predicted"] == [2.0]
+    # the still call is left out of every guess alike, the moving one keeps its episode and call index
+    assert s["by_call"][0]["moving"]["predicted"] is None
+    assert s["per_call_moving"] == [{"episode": "e0", "call": 1, "predicted": 2.0, "zero_flow": 3.0, "last_flow": 4.0}]
 
 
 def test_system1_fitted_on_forecasts_sees_them_in_place_of_the_forward_flow():

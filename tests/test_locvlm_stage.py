@@ -16,8 +16,19 @@ from pipeline.itp.modeling_itp import ImageTower
 from pipeline.locvlm.data import Item
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.params import LocVLMConfig
-from pipeline.locvlm.report import interval95, locvlm_claims
-from pipeline.locvlm.stage import _probe_loss, prior_accuracy, run_locvlm, stage2_batch_fn
+from pipeline.locvlm.report import (
+    ClaimItems,
+    interval95,
+    locpred_claim_items,
+    locvlm_claims,
+    locvlm_outcomes,
+    qa_claim_items,
+    qa_frame,
+)
+from pipeline.locvlm.stage import _probe_loss, pope_object, prior_accuracy, run_locvlm, stage2_batch_fn
+from pipeline.report.claims import VERDICTS, recompute
+from pipeline.report.outcomes import COLUMNS, outcomes_path
+from pipeline.report.trivial import QA_TRIVIALS
 
 TRAIN = {"batch_size": 4, "lr": 2e-3, "schedule": "cosine", "warmup_steps": 2, "checkpoint_every": 5,
          "log_every": 2}
@@ -76,12 +87,30 @@ def test_both_arms_train_and_are_scored_on_held_out_videos(tiny):
     assert m["pseudo_captions"]["objects"] > 0 and m["data"]["localisation_items"] > 0
     text = (root / "reports" / "locvlm.md").read_text()
     assert "## Spatial reasoning" in text and "## Video stage" in text and "## Image VQA" in text and "thesis" in text
-    claims = {c["id"]: c for c in m["claims"]}  # the claims, paired over the 2 seeds
-    assert claims["locvlm_image_vqa"]["seeds"] == 2 and claims["locvlm_image_vqa"]["interval_over"] == "seeds"
-    assert claims["locvlm_pope_random"]["metric"] == "accuracy" and "locvlm_locpred_vs_mean_box" in claims
-    assert all(c["split"] == "test" and c["trivial"]["value"] is not None for c in claims.values())
+    claims = {c["id"]: c for c in m["claims"]}  # from per-item outcomes, both arms over the 2 stage-2 seeds
+    assert set(claims) == {"locvlm_spatial_direct", "locvlm_spatial_in_context", "locvlm_image_vqa",
+                           "locvlm_pope_random", "locvlm_pope_popular", "locvlm_pope_adversarial",
+                           "locvlm_hallucination_novel", "locvlm_locpred"}
+    assert all(c["split"].startswith("test: ") and c["interval_over"] == "videos" and c["seeds"] == 2
+               and c["interval_seeds"] == "independent" and c["verdict"] in VERDICTS for c in claims.values())
+    vqa = claims["locvlm_image_vqa"]  # the same items and accuracy as the arms' own scores, at seed 0 and 1
+    assert vqa["n"] == m["arms"]["locvlm"]["vqa"]["items"] and vqa["clusters"] == m["data"]["test_videos"]
+    assert vqa["treatment"] == pytest.approx(m["over_seeds"]["locvlm_vqa_accuracy"]["mean"])
+    assert set(vqa["trivial"]["candidates"]) == set(QA_TRIVIALS) and vqa["thesis_gap"] == pytest.approx(0.026)
+    pope = claims["locvlm_pope_random"]
+    assert pope["metric"] == "accuracy" and set(pope["trivial"]["candidates"]) == {*QA_TRIVIALS, "object_prior"}
+    assert pope["treatment"] == pytest.approx(m["over_seeds"]["locvlm_pope_random_accuracy"]["mean"])
+    assert "always-yes F1" in pope["note"] and pope["thesis_gap"] == pytest.approx(0.375)
+    # the keyword rule's mean over the sampled answers, per question: the arms' accuracy, averaged over seeds
+    assert claims["locvlm_spatial_direct"]["treatment"] == pytest.approx(
+        m["over_seeds"]["locvlm_spatial_direct_accuracy"]["mean"])
     loc = m["arms"]["locvlm"]["locpred"]  # the best constant box, fitted on the training objects, scored beside
-    assert len(loc["best_box"]) == 4 and claims["locvlm_locpred_vs_best_box"]["trivial"]["value"] == loc["best_box_iou"]
+    lp = claims["locvlm_locpred"]
+    assert len(loc["best_box"]) == 4 and set(lp["trivial"]["candidates"]) == {"mean_box", "best_box"}
+    assert lp["trivial"]["candidates"]["best_box"] == pytest.approx(loc["best_box_iou"])
+    assert lp["control"] == pytest.approx(loc["mean_box_iou"]) and lp["n"] == loc["items"]
+    assert lp["treatment"] == pytest.approx(m["over_seeds"]["locvlm_locpred_iou"]["mean"])
+    assert "the mean box" in lp["note"] and "thesis_gap" not in lp
     assert "held-out image VQA accuracy" in text and "best constant box IoU" in text
     assert (root / "reports" / "plots" / "locvlm" / "examples.png").stat().st_size > 0
     # bins null: a bin per pixel of the 64-px frames; the adapter reads the penultimate block (LLaVA's)
@@ -145,62 +174,106 @@ def test_the_paper_preset_trains_a_llava_checkpoint_from_a_local_folder(tiny, tm
     assert LocVLM.from_pretrained(tmp_path / "models" / "locvlm").config["kind"] == "llava"
 
 
-def _arm(spatial: float, pope: float, vqa: float, iou: float) -> dict:
-    yes_no = {"items": 100, "generation": {"accuracy": pope, "f1": 0.6},
-              "always_yes": {"accuracy": 0.5, "f1": 0.667}, "always_no": {"accuracy": 0.5, "f1": 0.0}}
-    return {"spatial": {"direct": {"items": 40, "accuracy": spatial, "majority": 0.55},
-                        "in_context": {"items": 40, "accuracy": spatial, "majority": 0.55}},
-            "pope": {"random": yes_no, "popular": yes_no, "adversarial": yes_no},
-            "vqa": {"items": 50, "accuracy": vqa, "chance": 0.2, "training_prior": 0.3,
-                    "trivial": {"name": "training prior", "value": 0.3}},
-            "locpred": {"mean_iou": iou, "mean_box_iou": 0.065}}
+VIDEOS = [f"v{v:02d}" for v in range(8)]
 
 
-def test_locvlm_claims_pair_the_seeds_judge_pope_on_accuracy_and_need_the_trivial_predictor_beaten():
-    # t(0.975, 2) = 4.303: [0.1, 0.2, 0.3] -> 0.2 ± 4.303 * 0.1 / sqrt(3) = 0.2 ± 0.248, which holds zero
-    assert interval95([0.1, 0.2, 0.3])["ci95"] == pytest.approx(0.2484, abs=1e-4)
-    over = {"seeds": 3,
-            "locvlm_spatial_direct_accuracy": interval95([0.6, 0.7, 0.8]),
-            "baseline_spatial_direct_accuracy": interval95([0.5, 0.5, 0.5]),  # diffs 0.1, 0.2, 0.3: holds zero
-            "locvlm_spatial_in_context_accuracy": interval95([0.52, 0.53, 0.54]),
-            "baseline_spatial_in_context_accuracy": interval95([0.3, 0.3, 0.3]),  # 0.23 ± 0.025 > 0, but < 0.55
-            "locvlm_pope_random_accuracy": interval95([0.70, 0.72, 0.71]),
-            "baseline_pope_random_accuracy": interval95([0.6, 0.61, 0.62]),  # 0.10 ± 0.025 above, and > 0.5
-            "locvlm_pope_popular_accuracy": interval95([0.5, 0.52, 0.51]),
-            "baseline_pope_popular_accuracy": interval95([0.6, 0.61, 0.62]),  # -0.1 ± 0.025: reversed
-            "locvlm_locpred_iou": interval95([0.2, 0.22, 0.24])}  # against the mean box's 0.065 of every seed
-    m = {"arms": {"locvlm": _arm(0.7, 0.71, 0.4, 0.2), "baseline": _arm(0.5, 0.61, 0.35, 0.05)}, "over_seeds": over}
-    claims = {c["id"]: c for c in locvlm_claims(m, [0.1, 0.2, 0.15, 0.12])}
-    assert claims["locvlm_spatial_direct"]["verdict"] == "does_not_reproduce"
-    c = claims["locvlm_spatial_in_context"]
-    assert c["diff"] == pytest.approx(0.23) and c["ci95"][0] > 0 and c["trivial"] == {"name": "majority class",
-                                                                                     "value": 0.55}
-    assert c["verdict"] == "does_not_reproduce"  # the interval is above zero, the arm not above the majority class
-    assert claims["locvlm_image_vqa"]["trivial"] == {"name": "training prior", "value": 0.3}
-    loc = claims["locvlm_locpred_vs_mean_box"]  # per seed: 0.22 - 0.065 = 0.155 ± 4.303 * 0.02 / sqrt(3)
-    assert loc["interval_over"] == "seeds" and loc["treatment"] == pytest.approx(0.22)
-    assert loc["diff"] == pytest.approx(0.155) and loc["ci95"][0] == pytest.approx(0.155 - 0.0497, abs=1e-3)
-    assert loc["note"] == "3.38x the mean box" and loc["verdict"] == "reproduces"
+def _yes_no_items(treatment: list[float], control: list[float]) -> ClaimItems:
+    """Per video a present object ("red circle", always yes in training) and an absent one ("blue star", always
+    no): the object prior answers every question right. `treatment` / `control`: the 16 outcomes of every seed."""
+    ids = [f"{v}/0/{o}" for v in VIDEOS for o in ("red circle", "blue star")]
+    objects = [i.split("/")[2] for i in ids]
+    frame = qa_frame([f"Is there a {o} in the image?" for o in objects], [["yes", "no"]] * 16,
+                     ["yes" if o == "red circle" else "no" for o in objects], "presence", object=objects)
+    train = qa_frame([f"Is there a {o} in the image?" for o in ("red circle", "blue star")] * 3,
+                     [["yes", "no"]] * 6, ["yes", "no"] * 3, "presence", object=["red circle", "blue star"] * 3)
+    return qa_claim_items(ids, [i.split("/")[0] for i in ids], frame, train, {s: treatment for s in (1, 2, 3)},
+                          {s: control for s in (1, 2, 3)}, prior_key="object")
+
+
+def _spatial_items(treatment: dict[int, list[float]], control: dict[int, list[float]], unusable: str = ""
+                   ) -> ClaimItems:
+    ids = [f"{v}/0/Which side of the a{q} is the b located?" for v in VIDEOS for q in range(2)]
+    targets = ["left" if (k // 2 + k) % 2 else "right" for k in range(16)]
+    frame = qa_frame([i.split("/")[2] for i in ids], [["left", "right"]] * 16, targets, "spatial_direct")
+    train = qa_frame(["Which side of the c is the d located?"] * 2, [["left", "right"]] * 2, ["left", "right"],
+                     "spatial_direct")
+    return qa_claim_items(ids, [i.split("/")[0] for i in ids], frame, train, treatment, control, unusable=unusable)
+
+
+def test_locvlm_claims_come_from_per_item_outcomes_clustered_by_video_and_need_the_best_trivial_beaten():
+    half = [float((k // 2 + k // 3) % 2) for k in range(16)]  # 1 / 0 with no pattern the trivial predictors know
+    all_but_one = [1.0] * 15 + [0.0]
+    scored = {
+        # no answer of the baseline named a side: not measured, whatever the numbers say
+        "locvlm_spatial_direct": _spatial_items({1: all_but_one}, {1: [0.0] * 16},
+                                                unusable="baseline: no answer names a side"),
+        # far above the baseline (independent seeds) and above every QA trivial: reproduces
+        "locvlm_spatial_in_context": _spatial_items({1: all_but_one, 2: [1.0] * 16}, {1: half, 2: half[::-1]}),
+        # above the baseline but below the object prior (right on every question): does not reproduce
+        "locvlm_pope_random": _yes_no_items([1.0] * 12 + [0.0, 1.0, 0.0, 0.0], [0.0, 1.0] * 4 + half[8:]),
+        # below the baseline: reversed
+        "locvlm_pope_popular": _yes_no_items(half[:8] + [0.0] * 8, all_but_one),
+        # LocPred: the arm's per-object IoU per seed against the mean box (control) and the best constant box
+        "locvlm_locpred": locpred_claim_items(
+            [f"{v}/0/{o}" for v in VIDEOS for o in ("a", "b")], [v for v in VIDEOS for _ in "ab"],
+            {1: [0.5 + 0.02 * (k % 5) for k in range(16)], 2: [0.45 + 0.03 * (k % 4) for k in range(16)]},
+            [0.1 + 0.01 * (k % 3) for k in range(16)], [0.2 + 0.02 * (k % 2) for k in range(16)])}
+    table = locvlm_outcomes(scored)
+    assert list(table.columns) == list(COLUMNS)
+    assert (table["cluster"] == table["item"].str.split("/").str[0]).all()  # every item in its video's cluster
+    assert set(table.loc[(table["arm"] == "control") & (table["claim"] == "locvlm_locpred"), "seed"]) == {-1}
+    assert set(table.loc[~table["arm"].isin(["treatment", "control"]), "seed"]) == {-1}  # trivials: no seed
+    arms = {"pope": {k: {"generation": {"f1": 0.6}, "always_yes": {"f1": 0.667}} for k in ("random", "popular")}}
+    claims = {c["id"]: c for c in locvlm_claims({"arms": {"locvlm": arms, "baseline": arms}}, table, "test",
+                                                {k: c.unusable for k, c in scored.items()})}
+    direct = claims["locvlm_spatial_direct"]
+    assert direct["verdict"] == "not_measured" and "no answer names a side" in direct["note"]
+    assert direct["thesis_gap"] == pytest.approx(0.144) and claims["locvlm_spatial_in_context"]["thesis_gap"] == \
+        pytest.approx(0.214)
+    ctx = claims["locvlm_spatial_in_context"]
+    assert ctx["verdict"] == "reproduces" and ctx["seeds"] == 2 and ctx["interval_seeds"] == "independent"
+    assert ctx["clusters"] == 8 and ctx["n"] == 16 and ctx["interval_over"] == "videos"
+    assert set(ctx["trivial"]["candidates"]) == set(QA_TRIVIALS) and ctx["ci95"][0] > 0 and ctx["ci95_trivial"][0] > 0
     pope = claims["locvlm_pope_random"]
-    assert pope["metric"] == "accuracy" and pope["verdict"] == "reproduces" and "always-yes F1 0.667" in pope["note"]
-    assert pope["trivial"]["name"] == "always yes" and pope["seeds"] == 3 and pope["n"] == 100
+    assert pope["ci95"][0] > 0 and pope["trivial"] == {"name": "object_prior", "value": 1.0,
+                                                       "candidates": pope["trivial"]["candidates"]}
+    assert set(pope["trivial"]["candidates"]) == {*QA_TRIVIALS, "object_prior"}
+    assert pope["trivial"]["candidates"]["chance"] == 0.5 and pope["verdict"] == "does_not_reproduce"
+    assert pope["ci95_trivial"][0] < 0 <= -pope["ci95_trivial"][1] and "always-yes F1 0.667" in pope["note"]
     assert claims["locvlm_pope_popular"]["verdict"] == "reversed"
-    # adversarial has no per-seed values: seed 0's rates with the two-proportion interval over the 100 items
-    adv = claims["locvlm_pope_adversarial"]
-    assert adv["interval_over"] == "items (unpaired)" and adv["diff"] == pytest.approx(0.10)
-    # hand: 1.96 * sqrt(0.71 * 0.29 / 100 + 0.61 * 0.39 / 100) = 0.1306
-    assert adv["ci95"] == pytest.approx([0.10 - 0.1306, 0.10 + 0.1306], abs=1e-4)
-    box = claims["locvlm_locpred_vs_mean_box"]
-    assert box["trivial"] == {"name": "mean training box", "value": 0.065} and box["verdict"] == "reproduces"
-    assert "locvlm_locpred_vs_best_box" not in claims  # scores without a best constant box: no such claim
-    m["arms"]["locvlm"]["locpred"]["best_box_iou"] = 0.12  # per seed: 0.22 - 0.12 = 0.10 ± 4.303 * 0.02 / sqrt(3)
-    best = {c["id"]: c for c in locvlm_claims(m, [0.1], best_diffs=[0.05])}["locvlm_locpred_vs_best_box"]
-    assert best["trivial"] == {"name": "best constant box", "value": 0.12} and best["diff"] == pytest.approx(0.10)
-    assert best["ci95"] == pytest.approx([0.10 - 0.0497, 0.10 + 0.0497], abs=1e-4) and best["verdict"] == "reproduces"
-    m["arms"]["locvlm"]["locpred"]["best_box_iou"] = 0.25  # 0.22 - 0.25 = -0.03 ± 0.0497: holds zero
-    best = {c["id"]: c for c in locvlm_claims(m, [0.1], best_diffs=[0.05])}["locvlm_locpred_vs_best_box"]
-    assert best["verdict"] == "does_not_reproduce"
-    assert claims["locvlm_hallucination_novel"]["note"] == "not run"
+    loc = claims["locvlm_locpred"]
+    assert loc["metric"] == "mean IoU" and loc["verdict"] == "reproduces" and "thesis_gap" not in loc
+    assert loc["trivial"]["name"] == "best_box" and set(loc["trivial"]["candidates"]) == {"mean_box", "best_box"}
+    assert loc["control"] == pytest.approx(loc["trivial"]["candidates"]["mean_box"])
+    ratio = loc["treatment"] / loc["control"]
+    assert loc["note"].startswith(f"{ratio:.2f}x the mean box; ") and "x the best constant box" in loc["note"]
+    # not scored (no novel shapes, no VQA rows): not measured, and said so
+    assert claims["locvlm_hallucination_novel"]["verdict"] == "not_measured"
+    assert "not run" in claims["locvlm_image_vqa"]["note"]
+    for c in claims.values():  # each claim is what the table gives back
+        again = recompute(c, table)
+        assert all(again[k] == c[k] for k in ("diff", "ci95", "ci95_trivial", "verdict"))
+    assert pope_object("Is there a red circle in the image?") == "red circle"
+
+
+def test_the_over_seeds_rows_carry_a_t_interval():
+    # t(0.975, 2) = 4.303: [0.1, 0.2, 0.3] -> 0.2 ± 4.303 * 0.1 / sqrt(3) = 0.2 ± 0.248 (a descriptive row only)
+    assert interval95([0.1, 0.2, 0.3])["ci95"] == pytest.approx(0.2484, abs=1e-4)
+
+
+def test_the_stage_writes_its_outcome_table_and_every_claim_recomputes_from_it(tiny):
+    import pandas as pd
+
+    root, _, m = tiny
+    table = pd.read_parquet(outcomes_path(root / "reports", "locvlm"))
+    assert list(table.columns) == list(COLUMNS)
+    assert set(table["claim"]) == {c["id"] for c in m["claims"] if c["n"]}
+    videos = set(WorldVideos.load(root / "world", ("test",)).ids)
+    assert set(table["cluster"]) <= videos and (table["cluster"] == table["item"].str.split("/").str[0]).all()
+    assert set(table.loc[table["arm"] == "treatment", "seed"]) == {0, 1}  # stage-2 seeds 0 and 1 of stage seed 0
+    for c in m["claims"]:
+        again = recompute(c, table)
+        assert all(again[k] == c[k] for k in ("diff", "ci95", "ci95_trivial", "verdict")), c["id"]
 
 
 def test_probe_loss_is_the_mean_over_fixed_batches_in_eval_mode_without_gradients():

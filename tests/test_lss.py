@@ -16,7 +16,7 @@ from lss_tiny import TOWER, tiny_cfg, tiny_model
 from safetensors.torch import load_file
 
 from pipeline.itp.modeling_itp import ImageTower
-from pipeline.lss.evaluate import crops, linear_probe, retrieval_recall, zero_shot_accuracy
+from pipeline.lss.evaluate import crops, linear_probe, retrieval_recall, zero_shot_accuracy, zero_shot_correct
 from pipeline.lss.losses import (
     UniformPrior,
     concept_alignment_loss,
@@ -224,6 +224,14 @@ def test_three_crops_linear_probe_and_retrieval():
     videos = torch.eye(4)
     assert retrieval_recall(torch.eye(4), videos, (1,))["r1"] == 1.0
     assert retrieval_recall(torch.eye(4).roll(1, 0), videos, (1, 5))["r1"] == 0.0
+
+
+def test_zero_shot_correctness_per_video_and_its_accuracy():
+    classes = torch.eye(3)
+    features = torch.tensor([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [0.9, 0.1, 0]])
+    labels = torch.tensor([0, 1, 0, 1])
+    assert zero_shot_correct(features, classes, labels).tolist() == [True, True, False, False]
+    assert zero_shot_accuracy(features, classes, labels) == 0.5
 
 
 def test_torchrun_two_processes_run_lss_steps_and_end_identical(tmp_path):

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 from test_adapters import ucf  # noqa: F401  (a fixture: a tiny UCF-101 tree in the official layout)
@@ -22,8 +23,11 @@ from pipeline.io import load_safetensors, read_table
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.itp.params import ITPConfig
 from pipeline.itp.stage import run_itp
+from pipeline.lss.downstream import Split
 from pipeline.lss.params import ALL_ROWS, LSSConfig
+from pipeline.lss.report import lss_claims, lss_outcomes, scored_videos
 from pipeline.lss.stage import run_lss
+from pipeline.report.claims import VERDICTS, recompute
 from pipeline.text import load_encoder
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -99,17 +103,23 @@ def test_lss_report_has_every_row_of_the_contract(stages):
     assert set(claims) == {"lss_zero_shot_vs_clip_dagger", "lss_udp_prevents_collapse",
                            "lss_zero_shot_vs_clip_dagger_motion"}
     zs = claims["lss_zero_shot_vs_clip_dagger"]
-    assert zs["trivial"] == {"name": "majority class", "value": m["trivial"]["majority_class"]}
-    assert zs["split"] == "test"
-    # two seeds of the seed rows: both claims paired over them (Table 3.6's on the seen rows, said in its note)
+    # the trivial family on the claim's own videos: the majority class and CLIP†'s own zero-shot
+    assert set(zs["trivial"]["candidates"]) == {"majority_class", "clip_dagger"}
+    assert zs["trivial"]["candidates"]["clip_dagger"] == pytest.approx(m["zero_shot_typical"]["clip_dagger"])
+    assert zs["split"].startswith("test: ") and zs["split"].endswith("typical-actor labels")
+    # two seeds of the seed rows, drawn independently per arm; the interval over the test videos
     udp = claims["lss_udp_prevents_collapse"]
-    assert zs["interval_over"] == udp["interval_over"] == "seeds" and zs["seeds"] == udp["seeds"] == 2
-    assert udp["note"].startswith("seen setting, paired over 2 seeds")
+    for c in claims.values():
+        assert c["interval_over"] == "videos" and c["interval_seeds"] == "independent", c["id"]
+        assert c["n"] == c["clusters"] == m["trivial"]["items"] and c["verdict"] in VERDICTS, c["id"]
+    assert zs["seeds"] == udp["seeds"] == 2 and zs["thesis_gap"] == 0.023 and udp["thesis_gap"] == 0.15
+    assert udp["note"].startswith("seen setting, over 2 seeds")
     over = m["over_seeds"]["rows"]
     assert set(over) == {"lss", "no_udp", "lss_scale_1", "no_udp_scale_1"} and m["over_seeds"]["seeds"] == 2
     assert over["lss"]["zero_shot"][0] == m["zero_shot"]["lss"] and len(over["lss"]["teacher_entropy"]) == 2
     assert over["lss"]["zero_shot_typical"][0] == m["zero_shot_typical"]["lss"]
     assert zs["treatment"] == pytest.approx(float(np.mean(over["lss"]["zero_shot_typical"])))
+    assert udp["control"] == pytest.approx(float(np.mean(over["no_udp"]["zero_shot_typical"])))
     # the text classifier's scale: the tower's learned one, except the diagnosis rows at 1
     tower = ImageTower.from_pretrained(stages["tmp"] / "itp")
     scale = m["logit_scale"]
@@ -122,24 +132,78 @@ def test_lss_report_has_every_row_of_the_contract(stages):
     assert "## The text classifier's logit scale: a diagnosis" in md
     # the shapes world's typical-actor labels: every row that scores zero-shot, and the claims read them
     assert set(m["zero_shot_typical"]) >= {"clip", "clip_dagger", "lss", "no_udp", "unseen_lss"}
-    assert zs["statement"].endswith("(the typical-actor labels)") and zs["control"] == m["zero_shot_typical"][
-        "clip_dagger"]
+    assert zs["statement"].endswith("(the typical-actor labels)")
+    assert zs["control"] == pytest.approx(m["zero_shot_typical"]["clip_dagger"])
     motion = claims["lss_zero_shot_vs_clip_dagger_motion"]
-    assert motion["control"] == m["zero_shot"]["clip_dagger"] and "limitation" in motion["thesis"]
+    assert motion["control"] == pytest.approx(m["zero_shot"]["clip_dagger"]) and "limitation" in motion["thesis"]
+    assert motion["split"].endswith("pure-motion labels") and motion["thesis_gap"] == 0.023
     assert motion["treatment"] == pytest.approx(float(np.mean(over["lss"]["zero_shot"])))
     assert 0 <= m["downstream"]["typical_actor_share"] <= 1 and "typical-actor labels" in md
 
 
-def test_lss_claims_are_judged_against_the_majority_class_with_the_two_proportion_interval():
-    from pipeline.lss.report import lss_claims
+def test_lss_writes_per_video_outcomes_every_claim_recomputes_from(stages):
+    reports = stages["reports"]
+    m = json.loads((reports / "lss.json").read_text())
+    table = pd.read_parquet(reports / "outcomes" / "lss.parquet")
+    assert list(table.columns) == ["claim", "arm", "seed", "item", "cluster", "stratum", "value"]
+    for claim in m["claims"]:
+        again = recompute(claim, table)
+        assert again["diff"] == pytest.approx(claim["diff"]) and again["verdict"] == claim["verdict"], claim["id"]
+        assert again["ci95"] == pytest.approx(claim["ci95"]) and again["ci95_trivial"] == pytest.approx(
+            claim["ci95_trivial"]), claim["id"]
+    # items are the world's test videos, each its own cluster; the trained arms at seeds 0 and 1, the rest seed-free
+    test_ids = {v["video_id"] for v in read_table(stages["tmp"] / "world" / "videos.parquet", "videos").to_pylist()
+                if v["split"] == "test"}
+    assert set(table["item"]) == test_ids and (table["item"] == table["cluster"]).all()
+    seeds = table.groupby("arm")["seed"].unique().map(sorted).to_dict()
+    assert seeds["treatment"] == [0, 1] and seeds["majority_class"] == seeds["clip_dagger"] == [-1]
+    assert set(table["value"]) <= {0.0, 1.0} | set(table.loc[table["arm"] == "majority_class", "value"])
+    zs = table[table["claim"] == "lss_zero_shot_vs_clip_dagger"]
+    assert zs[zs["arm"] == "control"]["value"].mean() == pytest.approx(m["zero_shot_typical"]["clip_dagger"])
 
-    m = {"zero_shot": {"lss": 0.6, "clip_dagger": 0.4, "no_udp": 0.3}, "zero_shot_unseen": {"lss": None},
-         "collapse": {"lss_entropy": 0.5, "no_udp_entropy": 0.2}, "trivial": {"majority_class": 0.65, "items": 100}}
-    zs, udp = lss_claims(m)
-    # hand: 1.96 * sqrt(0.6 * 0.4 / 100 + 0.4 * 0.6 / 100) = 0.1358: [0.064, 0.336] above zero, but 0.6 < 0.65
-    assert zs["ci95"] == pytest.approx([0.2 - 0.1358, 0.2 + 0.1358], abs=1e-4)
-    assert zs["verdict"] == "does_not_reproduce"
-    assert udp["treatment"] == 0.6 and udp["control"] == 0.3 and udp["note"].startswith("seen setting")
+
+def _split(train: list[int], test: list[int], name: str = "test") -> Split:
+    frames = np.zeros((0, 1, 1, 1, 3), np.uint8)
+    ids = [f"v{i:03d}" for i in range(len(test))]
+    return Split(name, frames, torch.tensor(train), frames, torch.tensor(test), ids)
+
+
+def _report(typical: bool = False) -> dict:
+    return {"zero_shot": {"lss": 0.5}, "zero_shot_unseen": {"lss": None, "no_udp": None}, "downstream": {
+        "dataset": "world"}, "zero_shot_typical": {"lss": 0.5} if typical else None, "trivial": {"items": 40},
+            "collapse": {"lss_entropy": 0.5, "no_udp_entropy": 0.2}}
+
+
+def test_the_majority_class_is_the_most_frequent_training_label_ties_as_expected_accuracy():
+    videos = scored_videos([_split([0, 0, 1, 1, 2], [0, 1, 2, 0])])
+    assert videos.majority.tolist() == [0.5, 0.5, 0.0, 0.5] and videos.items == videos.clusters
+    two = scored_videos([_split([0], [0, 1]), _split([1], [1], "b")])
+    assert two.items == ["test/v000", "test/v001", "b/v000"] and two.clusters == ["v000", "v001", "v000"]
+
+
+def test_lss_claims_are_judged_against_the_best_of_the_majority_class_and_clip_dagger():
+    n = 40
+    hits = lambda k: np.arange(n) < k  # noqa: E731  (the first k videos right)
+    correct = {"lss": {0: {"zero_shot": hits(30)}, 1: {"zero_shot": hits(28)}}, "no_udp": {0: {"zero_shot": hits(10)}},
+               "clip_dagger": {-1: {"zero_shot": hits(12)}}}
+    # training labels: class 0 most frequent; test labels 0..3 in turn, so the majority class scores 0.25
+    videos = scored_videos([_split([0, 0, 1, 2, 3], [i % 4 for i in range(n)])])
+    m = _report()
+    table = lss_outcomes(m, correct, videos)
+    zs, udp = lss_claims(m, table)
+    assert zs["trivial"]["candidates"] == {"majority_class": 0.25, "clip_dagger": 0.3}
+    assert zs["treatment"] == pytest.approx(0.725) and zs["control"] == 0.3 and zs["seeds"] == 2
+    assert zs["ci95"][0] > 0 and zs["verdict"] == "reproduces" and zs["n"] == zs["clusters"] == n
+    assert udp["control"] == 0.25 and udp["verdict"] == "reproduces" and udp["note"].startswith("seen setting")
+    # a majority class above LSS: above the control but not above the best trivial
+    videos = scored_videos([_split([0], [0] * 36 + [1] * 4)])
+    zs = lss_claims(m, lss_outcomes(m, correct, videos))[0]
+    assert zs["trivial"]["name"] == "majority_class" and zs["ci95_trivial"][1] < 0
+    assert zs["ci95"][0] > 0 and zs["verdict"] == "does_not_reproduce"
+    # the row not run: no arm, not measured
+    del correct["no_udp"]
+    udp = lss_claims(m, lss_outcomes(m, correct, videos))[1]
+    assert udp["verdict"] == "not_measured" and "not run: control" in udp["note"]
 
 
 def test_spectral_dedup_keeps_one_label_per_group_of_near_duplicates():
@@ -235,6 +299,13 @@ def test_lss_self_distils_on_a_video_folder_and_scores_ucf101_over_three_splits(
     assert m["downstream"]["splits"] == ["split 1", "split 2", "split 3"]
     per = m["downstream"]["per_split"]["lss"]["zero_shot"]
     assert len(per) == 3 and m["zero_shot"]["lss"] == pytest.approx(float(np.mean(per)))
+    # three splits: one item per (split, test video), clustered by the video's file under the root
+    table = pd.read_parquet(tmp_path / "reports" / "outcomes" / "lss.parquet")
+    zs = table[(table["claim"] == "lss_zero_shot_vs_clip_dagger") & (table["arm"] == "treatment")]
+    assert len(zs) == m["trivial"]["items"] and zs["item"].str.startswith("split ").all()
+    assert all(i.endswith("/" + c) and (videos / c).is_file() for i, c in zip(zs["item"], zs["cluster"], strict=True))
+    claims = {c["id"]: c for c in m["claims"]}
+    assert claims["lss_udp_prevents_collapse"]["verdict"] == "not_measured"  # no_udp not in rows
     assert "ucf101's 3 classes, averaged over its split 1, split 2, split 3" in (tmp_path / "reports" / "lss.md"
                                                                                    ).read_text()
 

@@ -3,10 +3,12 @@ stage end to end on a tiny world and tiny synthetic demos."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 
 import numpy as np
+import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 import torch
@@ -17,6 +19,7 @@ from pipeline.errors import ArtifactError
 from pipeline.io import write_table
 from pipeline.mvu.extract import Modalities, track_modalities
 from pipeline.mvu.params import MVUConfig
+from pipeline.mvu.report import qa_frame, question_ids
 from pipeline.mvu.stage import OPEN_ROWS, ROWS, Context, Question, Row, read_questions, row_input, run_mvu
 from pipeline.mvu.templates import (
     listed,
@@ -28,6 +31,8 @@ from pipeline.mvu.templates import (
     with_modality,
 )
 from pipeline.mvu.tracker import Track
+from pipeline.report.claims import interval95
+from pipeline.report.trivial import QA_TRIVIALS, qa_trivials
 
 
 def test_modality_items_are_table_5_9s_strings():
@@ -122,10 +127,11 @@ def test_a_qa_file_with_a_missing_or_out_of_range_answer_is_refused_with_one_lin
 
 def _demos(root, tasks=("open the door", "close the door", "press the button", "turn the faucet", "pick the nut",
                         "slide the plate")):
-    """Synthetic demos in the demos stage's layout: episodes.parquet and rgb / seg arrays (object 1, gripper 2)."""
+    """Synthetic demos in the demos stage's layout: episodes.parquet and rgb / seg arrays (object 1, gripper 2); a
+    task a train episode (seed 0) and a test one (seed 200)."""
     rows = []
-    for i, instruction in enumerate(tasks):
-        eid = f"task{i}-v3__corner__0000"
+    for (i, instruction), (seed, split) in itertools.product(enumerate(tasks), ((0, "train"), (200, "test"))):
+        eid = f"task{i}-v3__corner__{seed:04d}"
         folder = root / "episodes" / eid
         folder.mkdir(parents=True)
         seg = np.zeros((6, 32, 32), np.uint8)
@@ -134,7 +140,7 @@ def _demos(root, tasks=("open the door", "close the door", "press the button", "
             seg[t, 20:26, 20:26] = 2
         np.save(folder / "rgb.npy", np.full((6, 32, 32, 3), 40 * i, np.uint8))
         np.save(folder / "seg.npy", seg)
-        rows.append({"episode_id": eid, "task": f"task{i}-v3", "camera": "corner", "seed": 0, "split": "train",
+        rows.append({"episode_id": eid, "task": f"task{i}-v3", "camera": "corner", "seed": seed, "split": split,
                      "num_steps": 6, "success": True, "first_success_step": 5, "height": 32, "width": 32,
                      "instruction": instruction, "object_name": "door_link"})
     write_table(root / "episodes.parquet", rows, "episodes")
@@ -175,9 +181,8 @@ def test_the_stage_scores_every_row_with_one_model_and_writes_its_outputs(tiny):
     assert all(np.asarray(v).shape == (cfg.seeds, n_abl) for v in m["correct"].values())
     assert m["tokens"]["oracle_omt"] > m["tokens"]["sf_vlm"] > m["tokens"]["just_llm"]  # OMT lists cost tokens
     assert m["tokens"]["multi_frame_3"] > m["tokens"]["multi_frame_1"]
-    assert {c["id"] for c in m["claims"]} == {"mvu_omt_motion", "mvu_ls_vs_generation",
-                                              "mvu_just_llm_metaworld_chance"}
-    assert m["metaworld"]["episodes"] == 6 and m["metaworld"]["rows"]["omt"]["n"] == 6
+    assert {c["id"] for c in m["claims"]} == {"mvu_omt_motion", "mvu_ls_vs_generation", "mvu_vs_just_llm_metaworld"}
+    assert m["metaworld"]["episodes"] == 12 and m["metaworld"]["rows"]["omt"]["n"] == 12  # every demo in the table
     assert 0 <= m["tools"]["tracker"]["idf1"] <= 1 and set(m["tools"]["goi"]) == {"captioner", "detector"}
     table = pq.read_table(root / "data" / "modalities.parquet").to_pylist()
     assert {r["source"] for r in table} == {"tools", "oracle"} and len(table) == 2 * 10
@@ -195,6 +200,73 @@ def test_the_stage_scores_every_row_with_one_model_and_writes_its_outputs(tiny):
     timings = json.loads((root / "reports" / "timings" / "mvu.json").read_text())
     assert {"captioner", "detector", "tracker", "fine_tune", "likelihood_selection", "generation", "open_ended"} <= \
         set(timings["tools"])
+
+
+def _world_questions(root, split):
+    videos = pq.read_table(root / "world" / "videos.parquet").to_pylist()
+    splits = {v["video_id"]: v["split"] for v in videos}
+    return [q for q in read_questions(root / "world" / "qa.parquet") if splits[q.video_id] == split]
+
+
+def test_every_claim_recomputes_from_the_outcome_table_the_stage_writes(tiny):
+    from pipeline.report.claims import VERDICTS, judge, recompute
+
+    root, _, m = tiny
+    table = pd.read_parquet(root / "reports" / "outcomes" / "mvu.parquet")
+    assert list(table.columns) == ["claim", "arm", "seed", "item", "cluster", "stratum", "value"]
+    assert set(table["claim"]) == {c["id"] for c in m["claims"]}
+    for c in m["claims"]:
+        again = recompute(c, table)
+        for k in ("diff", "ci95", "ci95_trivial", "verdict", "trivial"):
+            assert again[k] == c[k], (c["id"], k)
+        assert c["verdict"] in VERDICTS and judge(c["ci95"], c["ci95_trivial"])[0] == c["verdict"]
+        assert set(QA_TRIVIALS) <= set(c["trivial"]["candidates"]), c["id"]  # the QA family, question prior included
+        assert c["interval_seeds"] == "joint" and c["ci95"][0] <= c["diff"] <= c["ci95"][1]
+
+
+def test_world_claims_score_videos_questions_with_the_trivials_on_their_own_items(tiny):
+    root, cfg, m = tiny
+    table = pd.read_parquet(root / "reports" / "outcomes" / "mvu.parquet")
+    train, test = _world_questions(root, "train"), _world_questions(root, "test")
+    motion = [q for q in test if q.qtype == "motion"]
+    claims = {c["id"]: c for c in m["claims"]}
+    rows = table[table["claim"] == "mvu_omt_motion"]
+    treated = rows[rows["arm"] == "treatment"]
+    assert sorted(treated["seed"].unique()) == [0, 1] and (rows[~rows["arm"].isin(["treatment", "control"])]["seed"]
+                                                         == -1).all()
+    assert set(treated["item"]) == {f"{q.video_id}/{q.question}" for q in motion}
+    assert (rows["cluster"] == rows["item"].str.split("/").str[0]).all()  # the video is the independent unit
+    c = claims["mvu_omt_motion"]
+    assert c["n"] == len(motion) and c["clusters"] == len({q.video_id for q in motion}) and c["seeds"] == cfg.seeds
+    prior = qa_trivials(qa_frame(motion), qa_frame(train))["question_prior"]  # on the motion items alone
+    assert c["trivial"]["candidates"]["question_prior"] == pytest.approx(prior.mean())
+    assert c["thesis_gap"] == 0.045 and "motion questions" in c["split"]
+    assert claims["mvu_ls_vs_generation"]["n"] == m["questions"]["ablation"]
+    # the descriptive row intervals: over questions, each question's answers averaged over the seeds
+    per_question = np.asarray(m["correct"]["generation"], float).mean(0)
+    _, ci = interval95(per_question)
+    assert m["rows"]["generation"]["ci95"] == pytest.approx(ci)
+    assert m["rows"]["generation"]["n"] == per_question.size * cfg.seeds
+
+
+def test_the_metaworld_claim_scores_the_test_demos_clustered_by_start(tiny):
+    root, _, m = tiny
+    table = pd.read_parquet(root / "reports" / "outcomes" / "mvu.parquet")
+    rows = table[table["claim"] == "mvu_vs_just_llm_metaworld"]
+    assert set(rows["item"]) == {f"task{i}-v3/corner/200" for i in range(6)}  # test demos only
+    assert (rows["cluster"] == rows["item"].str.replace("/corner", "")).all()
+    assert (rows["stratum"] == rows["item"].str.split("/").str[0]).all()
+    assert set(rows[rows["arm"] == "treatment"]["seed"]) == {1}  # the last fine-tune's model
+    c = next(c for c in m["claims"] if c["id"] == "mvu_vs_just_llm_metaworld")
+    assert c["n"] == 6 and c["clusters"] == 6 and not c["stratified"] and c["split"].startswith("test demos")
+    omt = np.asarray(m["metaworld"]["correct"]["omt"], float)[1::2]  # episode order: a task's seed 0, then 200
+    assert c["treatment"] == pytest.approx(omt.mean()) and c["thesis_gap"] == 0.085
+
+
+def test_question_ids_are_unique_when_a_video_repeats_a_question():
+    qs = [Question("v1", "Q?", ("a", "b"), 0, "motion"), Question("v1", "R?", ("a", "b"), 0, "static"),
+          Question("v1", "Q?", ("a", "b"), 1, "motion"), Question("v2", "Q?", ("a", "b"), 1, "motion")]
+    assert question_ids(qs) == ["v1/Q?/0", "v1/R?", "v1/Q?/2", "v2/Q?"]
 
 
 def test_metaworld_questions_hold_the_episodes_instruction_among_four_others(tiny):

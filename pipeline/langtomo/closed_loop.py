@@ -86,7 +86,7 @@ def closed_loop_epe(model: System2, videos: DemoVideos, period: int, seed: int, 
     pixels (|flow| > 0.5 px), beside zero motion and the last observed motion (the reversed demo flow
     x_i → x_{i−k}; zero at the first call, as policies.LastFlow). `by_call[c]` averages call c over episodes;
     `magnitude_ratio` is the mean |forecast| over the mean |true flow| on moving pixels; `per_call_moving` keeps
-    each call's moving-pixel EPE for the paired interval of the claim."""
+    each call's moving-pixel EPE, with its episode id and call index, for the claim's outcome table."""
     forecasts = roll(model, videos, period, seed)
     rows: list[dict[str, Any]] = []
     for e in range(len(videos)):
@@ -94,7 +94,8 @@ def closed_loop_epe(model: System2, videos: DemoVideos, period: int, seed: int, 
             exact, valid = truth(e, i, i + videos.k)
             mov = moving(exact) & valid
             last = -videos.flow[e][i, 1].astype(np.float32) if i >= videos.k else np.zeros_like(exact)
-            row: dict[str, Any] = {"call": c, "valid": {}, "moving": {}}
+            row: dict[str, Any] = {"episode": videos.episodes[e]["episode_id"], "call": c, "valid": {},
+                                   "moving": {}}
             for key, guess in zip(GUESSES, (forecasts[(e, i)], np.zeros_like(exact), last), strict=True):
                 err = endpoint_error(guess, exact)
                 row["valid"][key] = float(err[valid].mean()) if valid.any() else np.nan
@@ -112,8 +113,9 @@ def _mean(values: list[float]) -> float | None:
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """rows: one per (episode, call) with `call`, `valid` / `moving` EPE of each guess and, where pixels moved,
-    `magnitude` (mean |forecast|, mean |truth|) -> overall and per-call means."""
+    """rows: one per (episode, call) with `episode` (its id), `call`, `valid` / `moving` EPE of each guess and,
+    where pixels moved, `magnitude` (mean |forecast|, mean |truth|) -> overall and per-call means, and
+    `per_call_moving`: [{episode, call, <guess>: moving-pixel EPE}] of the calls with moving pixels."""
     mags = [r["magnitude"] for r in rows if "magnitude" in r]
 
     def block(part: list[dict[str, Any]]) -> dict[str, Any]:
@@ -125,5 +127,6 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "magnitude_ratio": float(np.mean([m[0] for m in mags]) / np.mean([m[1] for m in mags]))
             if mags and np.mean([m[1] for m in mags]) > 0 else None,
             "by_call": [block([r for r in rows if r["call"] == c]) for c in calls],
-            "per_call_moving": {k: [round(r["moving"][k], 5) for r in rows if not np.isnan(r["moving"][k])]
-                                for k in GUESSES}}
+            # a call without moving pixels has no moving EPE for any guess: left out of every one alike
+            "per_call_moving": [{"episode": r["episode"], "call": r["call"], **{k: r["moving"][k] for k in GUESSES}}
+                                for r in rows if not any(np.isnan(r["moving"][k]) for k in GUESSES)]}

@@ -27,7 +27,12 @@ from pipeline.flow.modeling_flow import RAFTFlow
 from pipeline.io import atomic_dir, check_replaceable
 from pipeline.langtomo.eval_params import EvalMetaWorldConfig, PolicyName, parse_policy
 from pipeline.langtomo.figures import write_demo_sweep_plot
-from pipeline.langtomo.metaworld_report import metaworld_claims, metaworld_markdown
+from pipeline.langtomo.metaworld_report import (
+    eval_metaworld_markdown,
+    metaworld_claims,
+    metaworld_markdown,
+    metaworld_outcomes,
+)
 from pipeline.langtomo.modeling_policy import ActionRegressor
 from pipeline.langtomo.modeling_system2 import System2
 from pipeline.langtomo.policies import (
@@ -47,7 +52,8 @@ from pipeline.langtomo.policies import (
 )
 from pipeline.langtomo.videos import write_rollout_video
 from pipeline.report import write_report
-from pipeline.report.claims import claims_markdown, interval95
+from pipeline.report.claims import interval95
+from pipeline.report.outcomes import outcomes_path, write_outcomes
 from pipeline.text import load_encoder
 from pipeline.train.device import precision_info
 
@@ -304,11 +310,11 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
     per_policy = {p: round(sum(r["seconds"] for r in results if r["policy"] == p), 1) for p in cfg.policies}
     write_report(reports_dir, "metaworld", metrics, metaworld_markdown(metrics))
     overall = {p: v["overall"] for p, v in metrics["policies"].items()}
-    claims = metaworld_claims(metrics)
+    outcomes = metaworld_outcomes(metrics)  # per-episode success of every claim's arms, paired by start
+    write_outcomes(outcomes_path(reports_dir, "eval_metaworld"), outcomes)
+    claims = metaworld_claims(metrics, outcomes)
     write_report(reports_dir, "eval_metaworld", {"protocol": metrics["protocol"], "overall": overall, "claims": claims},
-                 "# eval_metaworld\n\nOverall success: " + ", ".join(f"{p} {v:.3f}" for p, v in overall.items())
-                 + ". Per task and camera, with the published rows: metaworld.md.\n\n## Claims\n\n"
-                 + claims_markdown(claims),
+                 eval_metaworld_markdown(overall, claims),
                  timings={"precision": precision, "seconds": round(seconds, 2), "episode_seconds_by_policy": per_policy,
                           "workers": cfg.workers})
     print("eval_metaworld: " + ", ".join(f"{p} {v['overall']:.2f}" for p, v in metrics["policies"].items())

@@ -5,18 +5,28 @@ from __future__ import annotations
 
 from typing import Any
 
+import pandas as pd
+
 from pipeline.langtomo.figures import sweep_points
 from pipeline.report import markdown_table
-from pipeline.report.claims import make_claim
+from pipeline.report.claims import claim_from_outcomes, claims_markdown
+from pipeline.report.outcomes import CONTROL, NO_SEED, TREATMENT, concat_outcomes, outcome_rows
 
-# the claims eval_metaworld tests (pipeline/report/claims.py): id, where, statement, treatment row, control row
+# the claims eval_metaworld tests (pipeline/report/claims.py): id, where, statement, treatment row, control row,
+# interval_seeds ("joint": the same System 1 / models in both rows, fed another flow)
 CLAIMS = [
-    ("ltm_s_vs_bc_scratch", "Table 6.1", "LTM-S succeeds more often than BC-Scratch", "ltm_s", "bc_scratch"),
+    ("ltm_s_vs_bc_scratch", "Table 6.1", "LTM-S succeeds more often than BC-Scratch", "ltm_s", "bc_scratch",
+     "independent"),
     ("ltm_s_vs_zero_flow", "ours (control)", "LTM-S succeeds more often fed System 2's forecast than zero flow",
-     "ltm_s", "ltm_s_zero_flow"),
+     "ltm_s", "ltm_s_zero_flow", "joint"),
     ("ltm_h_vs_zero_flow", "ours (control)", "LTM-H succeeds more often fed System 2's forecast than zero flow",
-     "ltm_h", "ltm_h_zero_flow"),
+     "ltm_h", "ltm_h_zero_flow", "joint"),
 ]
+TRIVIAL_ROW, TRIVIAL_ARM = "random", "random_policy"  # MetaWorld's trivial predictor: the random policy
+# every learned row's models come from stage langtomo, trained at params `seed` (0 in params.yaml and
+# configs/quality.yaml), which reports/metaworld.json does not record; the random policy has no training seed
+MODEL_SEED = 0
+INTERVAL_OVER = "starts (task, seed)"
 
 SHORT = {"door-open-v3": "door-open", "door-close-v3": "door-close", "basketball-v3": "basketball",
          "shelf-place-v3": "shelf-place", "button-press-v3": "btn-press", "button-press-topdown-v3": "btn-top",
@@ -36,26 +46,81 @@ NAMES = {"expert": "expert (scripted, bound)", "random": "random (bound)", "bc_s
          "ltm_s": "LTM-S", "ltm_h": "LTM-H"}
 
 
-def metaworld_claims(m: dict[str, Any]) -> list[dict[str, Any]]:
-    """Each claim of CLAIMS on the same (task, camera, seed) starts: success differences paired by start, the
-    random policy on those starts as the trivial predictor; a row that did not run is said so."""
-    success = {(e["policy"], e["task"], e["camera"], e["seed"]): float(e["success"]) for e in m["episodes"]}
-    random = m["policies"].get("random", {}).get("overall")
+def _start_items(episodes: list[dict[str, Any]], row: str) -> dict[str, tuple[float, str, str]]:
+    """{"<task>/<camera>/<seed>": (success, cluster "<task>/<seed>", stratum task)} of one row's episodes."""
+    return {f"{e['task']}/{e['camera']}/{e['seed']}": (float(e["success"]), f"{e['task']}/{e['seed']}", e["task"])
+            for e in episodes if e["policy"] == row}
+
+
+def _common_starts(m: dict[str, Any], rows: list[str]) -> tuple[dict[str, dict[str, tuple[float, str, str]]],
+                                                                 list[str], str]:
+    """Each present row's episodes on the starts every present row ran, the sorted common items, and a note naming
+    the rows that ran more (a row with fewer evaluation seeds shares the first starts of the others)."""
+    by_row = {r: _start_items(m["episodes"], r) for r in rows if r in m["policies"]}
+    common = sorted(set.intersection(*(set(v) for v in by_row.values()))) if by_row else []
+    more = [f"{r} {len(v)}" for r, v in by_row.items() if len(v) > len(common)]
+    note = f"scored on the {len(common)} episodes every arm ran (episodes run: {', '.join(more)})" if more else ""
+    return by_row, common, note
+
+
+def metaworld_outcomes(m: dict[str, Any]) -> pd.DataFrame:
+    """The outcome table of every claim of CLAIMS (pipeline/report/outcomes.py) from reports/metaworld.json's
+    episodes: item "<task>/<camera>/<seed>", cluster the start "<task>/<seed>" (its cameras nested in it), stratum
+    the task (rliable's stratified bootstrap), value the episode's success; arms the treatment row, the control
+    row and the random policy (`random_policy`, seed −1), each on the starts all three ran (paired by start)."""
+    frames = []
+    for cid, _, _, treatment, control, _ in CLAIMS:
+        by_row, common, _ = _common_starts(m, [treatment, control, TRIVIAL_ROW])
+        for row, arm, seed in ((treatment, TREATMENT, MODEL_SEED), (control, CONTROL, MODEL_SEED),
+                               (TRIVIAL_ROW, TRIVIAL_ARM, NO_SEED)):
+            if row in by_row:
+                scored = [by_row[row][item] for item in common]
+                frames.append(outcome_rows(cid, arm, common, [v for v, _, _ in scored], seed=seed,
+                                           clusters=[c for _, c, _ in scored], strata=[s for _, _, s in scored]))
+    return concat_outcomes(frames)
+
+
+def thesis_overall(row: str) -> float | None:
+    """The row's overall success % in Table 6.1 of the thesis, None where the thesis has no such row."""
+    published = THESIS_TABLE_6_1.get(NAMES.get(row, ""))
+    return None if published is None else published[-1]
+
+
+def metaworld_claims(m: dict[str, Any], outcomes: pd.DataFrame | None = None) -> list[dict[str, Any]]:
+    """Each claim of CLAIMS from its rows of `outcomes` (default: metaworld_outcomes(m)): success differences paired
+    by start, bootstrapped over starts within tasks, against the control row and the random policy on the same
+    starts; a row that did not run is said so."""
+    outcomes = metaworld_outcomes(m) if outcomes is None else outcomes
+    seeds = ", ".join(map(str, m["protocol"]["seeds"]))
     out = []
-    for cid, where, statement, treatment, control in CLAIMS:
-        missing = [r for r in (treatment, control) if r not in m["policies"]]
-        starts = [k[1:] for k in success if k[0] == treatment and (control, *k[1:]) in success]
-        diffs = [success[(treatment, *s)] - success[(control, *s)] for s in starts]
-        rates = [m["policies"][r]["overall"] if r in m["policies"] else None for r in (treatment, control)]
-        figure = f"LTM-S {THESIS_TABLE_6_1['LTM-S'][-1]} % vs BC-Scratch {THESIS_TABLE_6_1['BC-Scratch'][-1]} %" \
-            if cid == "ltm_s_vs_bc_scratch" else ""
-        out.append(make_claim(cid, where, statement, "success rate", *rates, n=len(diffs), thesis_figure=figure,
-                              trivial=("random policy" + ("" if random is not None else " (not run)"), random),
-                              diffs=diffs or None, over="episodes (paired by start)",
-                              seeds=min((m["policies"][r].get("seeds", len(m["protocol"]["seeds"]))
-                                         for r in (treatment, control) if r in m["policies"]), default=0),
-                              note=f"not run: {', '.join(missing)}" if missing else ""))
+    for cid, where, statement, treatment, control, interval_seeds in CLAIMS:
+        note = _common_starts(m, [treatment, control, TRIVIAL_ROW])[2]
+        missing = [r for r in (treatment, control, TRIVIAL_ROW) if r not in m["policies"]]
+        published = (thesis_overall(treatment), thesis_overall(control))  # Table 6.1, e.g. 53.6 vs 16.2 %
+        both = None not in published
+        gap = round((published[0] - published[1]) / 100, 6) if both else None
+        figure = f"{NAMES[treatment]} {published[0]} % vs {NAMES[control]} {published[1]} %" if both else ""
+        notes = [f"row(s) not in eval_metaworld.policies: {', '.join(missing)}" if missing else "", note]
+        out.append(claim_from_outcomes(
+            outcomes, cid, where, statement, "success rate", thesis_figure=figure, thesis_gap=gap,
+            split=f"test: closed-loop episodes from the held-out evaluation seeds ({seeds}), every arm on the same "
+                  "(task, camera, seed) starts",
+            interval_over=INTERVAL_OVER, interval_seeds=interval_seeds, note="; ".join(n for n in notes if n)))
     return out
+
+
+CLAIMS_HEADING = "## Claims\n"
+
+
+def claims_section(claims: list[dict[str, Any]]) -> str:
+    """reports/eval_metaworld.md's claims section: its heading and the claims table (pipeline/report/claims.py)."""
+    return f"{CLAIMS_HEADING}\n{claims_markdown(claims)}"
+
+
+def eval_metaworld_markdown(overall: dict[str, float], claims: list[dict[str, Any]]) -> str:
+    """reports/eval_metaworld.md: the overall rates, then the claims."""
+    return ("# eval_metaworld\n\nOverall success: " + ", ".join(f"{p} {v:.3f}" for p, v in overall.items())
+            + ". Per task and camera, with the published rows: metaworld.md.\n\n" + claims_section(claims))
 
 
 def scarce_label_rows(m: dict[str, Any]) -> list[list[Any]]:

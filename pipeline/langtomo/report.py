@@ -6,9 +6,16 @@ from __future__ import annotations
 from typing import Any
 
 from pipeline.langtomo.params import LangToMoConfig
-from pipeline.report import claims_markdown, markdown_table
+from pipeline.report import markdown_table
+from pipeline.report.claims import claims_markdown
 
 GUESSES = ("predicted", "zero_flow", "last_flow")
+CLAIM_HEADING = "## The claim on this run\n"
+
+
+def claim_section(claims: list[dict[str, Any]]) -> str:
+    """The report's claims section: its heading and the claims table (pipeline/report/claims.py)."""
+    return f"{CLAIM_HEADING}\n{claims_markdown(claims)}"
 
 
 def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
@@ -35,8 +42,7 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
         f"({', '.join(d['pretrain_tasks']) or 'none'}), fine-tuned on {d['finetune_videos']} training videos of the "
         f"evaluation tasks" + (" — **fine-tuning skipped: the pre-training-only (zero-shot) row**" if s2.pretrain_only
                                else "") + ".\n",
-        "## The claim on this run\n",
-        claims_markdown(m["claims"]),
+        claim_section(m["claims"]),
         "## Closed loop: System 2 on its own forecasts\n",
         f"System 2 (`{default}`) rolled over every held-out demo episode from its start frame as an episode runs it "
         f"(§6.2.2): a call every {m['period']} frames, the first with "

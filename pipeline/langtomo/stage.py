@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import torch
 
 from pipeline.data.demos_params import DemosConfig
@@ -30,7 +31,17 @@ from pipeline.langtomo.modeling_policy import ActionRegressor, flow_tensor, fram
 from pipeline.langtomo.modeling_system2 import System2
 from pipeline.langtomo.params import LangToMoConfig, PolicyTrainConfig, System2Config
 from pipeline.langtomo.report import GUESSES, langtomo_markdown
-from pipeline.report import make_claim, write_report
+from pipeline.report import write_report
+from pipeline.report.claims import claim_from_outcomes
+from pipeline.report.outcomes import (
+    CONTROL,
+    NO_SEED,
+    TREATMENT,
+    concat_outcomes,
+    outcome_rows,
+    outcomes_path,
+    write_outcomes,
+)
 from pipeline.text import load_encoder
 from pipeline.train import fit
 from pipeline.train.device import resolve_device, set_deterministic
@@ -123,18 +134,34 @@ def flow_epe(model: System2, videos: DemoVideos, count: int, seed: int, demos_di
             "per_pair_moving": {k: [round(x, 5) for x in v if not np.isnan(x)] for k, v in moving_epe.items()}}
 
 
-def system2_claim(loop: dict[str, Any]) -> dict[str, Any]:
+CLAIM = "system2_vs_last_flow"
+TRIVIALS = ("zero_flow", "last_flow")  # System 2's trivial predictors: no motion, the last observed motion
+
+
+def system2_outcomes(loop: dict[str, Any], seed: int) -> pd.DataFrame:
+    """The claim's outcome table from one closed loop (closed_loop_epe): item "<episode_id>/<call index>", cluster
+    the episode (its calls are not independent), value the call's EPE averaged over its moving pixels; arms System
+    2's forecast (`seed`: its training seed), the last observed motion (control) and both trivial predictors. Calls
+    without moving pixels have no moving EPE and are left out of every arm alike (closed_loop.summarise)."""
+    calls = loop["per_call_moving"]
+    items = [f"{c['episode']}/{c['call']}" for c in calls]
+    episodes = [str(c["episode"]) for c in calls]
+    arms = [(TREATMENT, "predicted", seed), (CONTROL, "last_flow", NO_SEED), *((t, t, NO_SEED) for t in TRIVIALS)]
+    return concat_outcomes(outcome_rows(CLAIM, arm, items, [c[guess] for c in calls], seed=s, clusters=episodes)
+                           for arm, guess, s in arms)
+
+
+def system2_claim(outcomes: pd.DataFrame) -> dict[str, Any]:
     """System 2's closed-loop forecast (rolled on its own forecasts from each held-out episode's start) against
-    the last observed motion on the moving pixels of the same calls, paired by call; zero flow is the trivial
-    predictor."""
-    m, per_call = loop["moving"], loop["per_call_moving"]
-    return make_claim("system2_vs_last_flow", "§6.2 (ours: the thesis reports no EPE)", "System 2's forecast of "
-                      "the next k-step motion, rolled on its own forecasts as in an episode, is closer to the true "
-                      "motion than the last observed motion, on moving pixels", "EPE px, moving pixels",
-                      m["predicted"], m["last_flow"], n=len(per_call["predicted"]),
-                      trivial=("zero flow", m["zero_flow"]), better="lower", over="calls (paired)",
-                      diffs=list(np.subtract(per_call["predicted"], per_call["last_flow"])) or None,
-                      note="closed loop, test demos" + ("" if m["predicted"] is not None else "; no moving pixels"))
+    the last observed motion on the moving pixels of the same calls, paired by call, bootstrapped over episodes;
+    zero and last motion are the trivial predictors."""
+    return claim_from_outcomes(
+        outcomes, CLAIM, "§6.2 (ours: the thesis reports no EPE)", "System 2's forecast of the next k-step motion, "
+        "rolled on its own forecasts as in an episode, is closer to the true motion than the last observed motion, "
+        "on moving pixels", "EPE px, moving pixels", better="lower", interval_over="episodes",
+        interval_seeds="independent",  # the last motion has no trained model: no seed to draw jointly
+        split="test: System 2 rolled over the held-out (test) demo episodes, every call with moving pixels",
+        note="" if len(outcomes) else "no call had moving pixels")
 
 
 def choose_target(loops: dict[str, dict[str, Any]], cfg: System2Config) -> str:
@@ -270,7 +297,7 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
                      for k, v in training.items()}
     for v in epe.values():
         v.pop("per_pair_moving")
-    claim = system2_claim(loop["test"])
+    outcomes = system2_outcomes(loop["test"], seed)  # the closed loop's test calls
     for by_split in loops.values():
         for v in by_split.values():
             v.pop("per_call_moving", None)
@@ -288,8 +315,9 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
                  "bc_demos": len(bc_demos),
                  "pretrain_tasks": list(demos.pretrain.tasks)},
     }
-    metrics["claims"] = [claim]
+    metrics["claims"] = [system2_claim(outcomes)]
     seconds = time.perf_counter() - start
+    write_outcomes(outcomes_path(reports_dir, "langtomo"), outcomes)
     write_report(reports_dir, "langtomo", metrics, langtomo_markdown(metrics, cfg),
                  timings={"seconds": round(seconds, 2), "train_seconds": train_seconds})
     e = loop["test"]["moving"]

@@ -150,9 +150,14 @@ def cooccurrence(boxes: dict[tuple[str, int], list[dict[str, Any]]]) -> dict[str
     return out
 
 
+def yes_or_no(answer: str) -> str:
+    """POPE's reading of an answer: "yes" when it starts with yes, else "no"."""
+    return "yes" if answer.strip().lower().startswith("yes") else "no"
+
+
 def pope_metrics(answers: Sequence[str], truth: Sequence[str]) -> dict[str, float]:
     """POPE's accuracy, precision, recall, F1 and yes-ratio; an answer counts as "yes" when it starts with yes."""
-    said = ["yes" if a.strip().lower().startswith("yes") else "no" for a in answers]
+    said = [yes_or_no(a) for a in answers]
     tp = sum(s == t == "yes" for s, t in zip(said, truth, strict=True))
     fp = sum(s == "yes" and t == "no" for s, t in zip(said, truth, strict=True))
     fn = sum(s == "no" and t == "yes" for s, t in zip(said, truth, strict=True))

@@ -3,18 +3,25 @@ localisation examples drawn on held-out frames."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from pipeline.io import atomic_path
-from pipeline.report import claims_markdown, make_claim, markdown_table
-from pipeline.report.claims import t_half_width
+from pipeline.report import markdown_table
+from pipeline.report.claims import claim_from_outcomes, claims_markdown, t_half_width
+from pipeline.report.outcomes import CONTROL, NO_SEED, TREATMENT, concat_outcomes, outcome_rows
+from pipeline.report.trivial import keyed_prior, qa_trivials
 
 # Table 4.3 (left / right and above / below accuracy %, LLaVA against LocVLM-B, COCO-Spatial-27K)
 THESIS_TABLE_4_3 = {"direct": {"LLaVA": (55.1, 58.9), "LocVLM-B": (69.5, 65.4)},
                     "in_context": {"LLaVA": (55.1, 58.2), "LocVLM-B": (76.5, 74.1)}}
+# Table 4.4 (zero-shot GQA top-1 %)
+THESIS_TABLE_4_4 = {"LLaVA": 44.7, "LocVLM-B": 47.3}
 # Table 4.8 (POPE on COCO): accuracy, precision, recall, F1, yes % of LLaVA and LocVLM-B
 THESIS_TABLE_4_8 = {"random": {"LLaVA": (50.4, 50.2, 99.1, 66.6, 98.8), "LocVLM-B": (87.9, 83.6, 93.9, 88.5, 56.2)},
                     "popular": {"LLaVA": (49.9, 49.9, 99.3, 66.4, 99.4), "LocVLM-B": (86.0, 79.7, 93.9, 86.3, 58.9)},
@@ -27,31 +34,113 @@ THESIS_HAL_ACT = {"image_model": None, "vid_b": 68.7, "vid_b_plus": 72.4, "Video
 
 
 def interval95(values: list[float]) -> dict[str, Any]:
-    """Mean and 95 % t-interval half-width (None for one value)."""
+    """Mean and 95 % t-interval half-width (None for one value): a descriptive row of the over-seeds table."""
     v = np.asarray(values, float)
     return {"mean": float(v.mean()), "ci95": t_half_width(v), "values": v.tolist()}
 
 
+def _gap(locvlm: float, llava: float) -> float:
+    """The thesis's LocVLM-B − LLaVA gap in accuracy units (percentage points / 100)."""
+    return round((locvlm - llava) / 100, 4)
+
+
 POPE_FIGURE = {k: "LocVLM-B {} % vs LLaVA {} % accuracy".format(v["LocVLM-B"][0], v["LLaVA"][0])
                for k, v in THESIS_TABLE_4_8.items()}
-# id, where, statement, the arm's metric path, the over_seeds key (with {arm}), the thesis's figure
-CLAIMS = [
-    *[(f"locvlm_spatial_{kind}", "Table 4.3", f"{kind.replace('_', '-')} left/right accuracy of the LocVLM arm above "
-       "the baseline arm's", ("spatial", kind, "accuracy"), f"{{arm}}_spatial_{kind}_accuracy",
-       "LocVLM-B {} % vs LLaVA {} % (left/right)".format(THESIS_TABLE_4_3[kind]["LocVLM-B"][0],
-                                                        THESIS_TABLE_4_3[kind]["LLaVA"][0]))
+
+
+@dataclass(frozen=True)
+class QAClaim:
+    """One of the QA claims: id, where, statement, the block of the arms' scores it reads (for the note), what it
+    scored (its split, after the split's name), the thesis's figure and gap."""
+
+    id: str
+    where: str
+    statement: str
+    block: tuple[str, ...]
+    scored: str
+    figure: str
+    gap: float
+
+
+QA_CLAIMS = [
+    *[QAClaim(f"locvlm_spatial_{kind}", "Table 4.3", f"{kind.replace('_', '-')} left/right accuracy of the LocVLM "
+              "arm above the baseline arm's", ("spatial", kind),
+              f"{kind.replace('_', '-')} left/right questions (thesis phrasing), keyword rule on sampled answers",
+              "LocVLM-B {} % vs LLaVA {} % (left/right)".format(THESIS_TABLE_4_3[kind]["LocVLM-B"][0],
+                                                               THESIS_TABLE_4_3[kind]["LLaVA"][0]),
+              _gap(THESIS_TABLE_4_3[kind]["LocVLM-B"][0], THESIS_TABLE_4_3[kind]["LLaVA"][0]))
       for kind in ("direct", "in_context")],
-    ("locvlm_image_vqa", "Table 4.4", "held-out image VQA accuracy (likelihood over the candidates) of the LocVLM "
-     "arm above the baseline arm's", ("vqa", "accuracy"), "{arm}_vqa_accuracy",
-     "LocVLM-B 47.3 % vs LLaVA 44.7 % (GQA)"),
-    *[(f"locvlm_pope_{k}", "Table 4.8", f"POPE {k} accuracy of the LocVLM arm above the baseline arm's",
-       ("pope", k, "generation", "accuracy"), f"{{arm}}_pope_{k}_accuracy", POPE_FIGURE[k])
+    QAClaim("locvlm_image_vqa", "Table 4.4", "held-out image VQA accuracy (likelihood over the candidates) of the "
+            "LocVLM arm above the baseline arm's", ("vqa",), "5-way static / spatial / presence questions of each "
+            "evaluated frame", "LocVLM-B {} % vs LLaVA {} % (GQA)".format(THESIS_TABLE_4_4["LocVLM-B"],
+                                                                         THESIS_TABLE_4_4["LLaVA"]),
+            _gap(THESIS_TABLE_4_4["LocVLM-B"], THESIS_TABLE_4_4["LLaVA"])),
+    *[QAClaim(f"locvlm_pope_{k}", "Table 4.8", f"POPE {k} accuracy of the LocVLM arm above the baseline arm's",
+              ("pope", k), f"POPE {k} presence questions, by generation", POPE_FIGURE[k],
+              _gap(THESIS_TABLE_4_8[k]["LocVLM-B"][0], THESIS_TABLE_4_8[k]["LLaVA"][0]))
       for k in ("random", "popular", "adversarial")],
-    ("locvlm_hallucination_novel", "Table 4.7", "accuracy on presence questions about shapes kept out of "
-     "instruction tuning (the Hal-ADE analog) of the LocVLM arm above the baseline arm's",
-     ("pope", "novel", "generation", "accuracy"), "{arm}_pope_novel_accuracy",
-     "LocVLM-B {} % vs LLaVA {} % (Hal-ADE)".format(THESIS_HAL_ADE["LocVLM-B"], THESIS_HAL_ADE["LLaVA"])),
+    QAClaim("locvlm_hallucination_novel", "Table 4.7", "accuracy on presence questions about shapes kept out of "
+            "instruction tuning (the Hal-ADE analog) of the LocVLM arm above the baseline arm's", ("pope", "novel"),
+            "presence questions about the novel shapes, by generation",
+            "LocVLM-B {} % vs LLaVA {} % (Hal-ADE)".format(THESIS_HAL_ADE["LocVLM-B"], THESIS_HAL_ADE["LLaVA"]),
+            _gap(THESIS_HAL_ADE["LocVLM-B"], THESIS_HAL_ADE["LLaVA"])),
 ]
+LOCPRED_CLAIM = "locvlm_locpred"
+INTERVAL_OVER = "videos"  # the questions and objects of one video are not independent
+
+
+@dataclass(frozen=True)
+class ClaimItems:
+    """One claim's scored items (stable ids, each in its video's cluster) and each arm's per-item values by seed:
+    "treatment" and "control" by stage-2 seed (or -1), every trivial predictor at seed -1. `unusable`: why an arm
+    gave no usable answer ("" when both did)."""
+
+    items: list[str]
+    clusters: list[str]
+    arms: dict[str, dict[int, Sequence[float]]]
+    unusable: str = ""
+
+
+def qa_frame(questions: Sequence[str], candidates: Sequence[Sequence[str]], answers: Sequence[str],
+             qtype: Sequence[str] | str, **columns: Sequence[str]) -> pd.DataFrame:
+    """Items (or training items) as pipeline/report/trivial.py reads them: question, candidates, answer_idx, qtype,
+    and any further key columns (e.g. POPE's object)."""
+    qtypes = [qtype] * len(questions) if isinstance(qtype, str) else list(qtype)
+    return pd.DataFrame({"question": list(questions), "candidates": [list(c) for c in candidates],
+                         "answer_idx": [list(c).index(a) for c, a in zip(candidates, answers, strict=True)],
+                         "qtype": qtypes, **{k: list(v) for k, v in columns.items()}})
+
+
+def qa_claim_items(items: list[str], clusters: list[str], frame: pd.DataFrame, train: pd.DataFrame,
+                   treatment: dict[int, Sequence[float]], control: dict[int, Sequence[float]],
+                   prior_key: str | None = None, unusable: str = "") -> ClaimItems:
+    """A QA claim's items with the QA family of trivial predictors scored on them (learnt from `train`); with
+    `prior_key` also the prior keyed on that column, "<key>_prior" (POPE's object name: the training yes rate)."""
+    trivials = qa_trivials(frame, train)
+    if prior_key is not None:
+        trivials[f"{prior_key}_prior"] = keyed_prior(frame, train, prior_key, "qtype")
+    return ClaimItems(items, clusters, {TREATMENT: treatment, CONTROL: control,
+                                        **{k: {NO_SEED: v} for k, v in trivials.items()}}, unusable)
+
+
+def locpred_claim_items(items: list[str], clusters: list[str], treatment: dict[int, Sequence[float] | None],
+                        mean_box: Sequence[float], best_box: Sequence[float] | None, unusable: str = "") -> ClaimItems:
+    """LocPred: the LocVLM arm's per-object IoU by seed (none in the point form) against the mean training box's
+    (the control, seed -1); trivial predictors the mean and the best constant box on the same objects; `unusable`
+    when no answer of any seed parses as a box."""
+    arms: dict[str, dict[int, Sequence[float]]] = {CONTROL: {NO_SEED: mean_box}, "mean_box": {NO_SEED: mean_box}}
+    if all(v is not None for v in treatment.values()):
+        arms[TREATMENT] = {k: v for k, v in treatment.items() if v is not None}
+    if best_box is not None:
+        arms["best_box"] = {NO_SEED: best_box}
+    return ClaimItems(items, clusters, arms, unusable)
+
+
+def locvlm_outcomes(scored: dict[str, ClaimItems]) -> pd.DataFrame:
+    """The stage's outcome table (reports/outcomes/locvlm.parquet): every claim's arms, seeds and items."""
+    return concat_outcomes(outcome_rows(cid, arm, c.items, values, seed=seed, clusters=c.clusters)
+                           for cid, c in scored.items() for arm, by_seed in c.arms.items()
+                           for seed, values in by_seed.items())
 
 
 def _get(d: Any, path: tuple[str, ...]) -> Any:
@@ -60,69 +149,52 @@ def _get(d: Any, path: tuple[str, ...]) -> Any:
     return d
 
 
-def _trivial(block: dict[str, Any] | None, metric: str) -> tuple[str, float | None]:
-    """The best trivial predictor on the items of one scored block: always-yes / always-no for yes-no questions,
-    the majority class for left/right, the better of chance and the training prior for the 5-way VQA."""
-    if not block:
-        return "majority class", None
-    if "always_yes" in block:
-        yes, no = block["always_yes"][metric], block["always_no"][metric]
-        return ("always yes", yes) if yes >= no else ("always no", no)
-    if "trivial" in block:
-        return block["trivial"]["name"], block["trivial"]["value"]
-    return "majority class", block.get("majority")
-
-
-def locvlm_claims(m: dict[str, Any], locpred_diffs: list[float], split: str = "test",
-                  best_diffs: list[float] | None = None) -> list[dict[str, Any]]:
-    """Tables 4.3, 4.4, 4.7 and 4.8's claims (pipeline/report/claims.py): the LocVLM arm against the baseline arm
-    on the same test items, paired over stage-2 seeds when there are several, else the two-proportion interval
-    over the items; POPE judged on accuracy with F1 in the note. And LocPred against the mean training box (a
-    control of ours), paired over items, and against the best constant box where the scores hold it.
-    `locpred_diffs` / `best_diffs`: the LocVLM arm's per-item IoU minus the mean box's / the best box's."""
-    arms, over = m["arms"], m.get("over_seeds", {})
-    seeds = over.get("seeds", 1)
+def locvlm_claims(m: dict[str, Any], outcomes: pd.DataFrame, split: str = "test",
+                  unusable: dict[str, str] | None = None) -> list[dict[str, Any]]:
+    """Tables 4.3, 4.4, 4.7 and 4.8's claims (pipeline/report/claims.py) from the per-item `outcomes`: the LocVLM
+    arm against the baseline arm on the same test items, each trained per stage-2 seed (seeds independent), the
+    intervals over test videos; POPE judged on accuracy with F1 in the note. And LocPred against the mean training
+    box (a control of ours), the mean and the best constant box its trivial predictors. `unusable`: claim id ->
+    why an arm gave no usable answer."""
+    arms, unusable = m["arms"], unusable or {}
     out = []
-    for cid, where, statement, path, key, figure in CLAIMS:
-        blocks = {arm: _get(arms[arm], path[:-2] if path[0] == "pope" else path[:-1]) for arm in arms}
-        values = {arm: _get(arms[arm], path) for arm in arms}
-        per_arm = {arm: over.get(key.format(arm=arm)) for arm in arms} if seeds > 1 else {}
-        diffs = None
-        if per_arm and all(per_arm.values()):
-            values = {arm: v["mean"] for arm, v in per_arm.items()}
-            diffs = list(np.subtract(per_arm["locvlm"]["values"], per_arm["baseline"]["values"]))
-        block = blocks["locvlm"] or {}
-        n = block.get("items", 0)
-        note = "" if values["locvlm"] is not None else "not run"
-        if path[0] == "pope" and values["locvlm"] is not None:
-            f1 = {arm: _get(arms[arm], (*path[:-1], "f1")) for arm in arms}
+    for c in QA_CLAIMS:
+        note = ""
+        if c.block[0] == "pope" and _get(arms["locvlm"], (*c.block, "generation")) is not None:
+            f1 = {arm: _get(arms[arm], (*c.block, "generation", "f1")) for arm in arms}
             note = (f"F1 {f1['locvlm']:.3f} vs {f1['baseline']:.3f} (seed 0), always-yes F1 "
-                    f"{block['always_yes']['f1']:.3f}")
-        out.append(make_claim(cid, where, statement, "accuracy", values["locvlm"], values["baseline"], n=n,
-                              trivial=_trivial(block, "accuracy"), diffs=diffs, seeds=seeds,
-                              rate_counts=(n, n) if diffs is None else None, thesis_figure=figure, note=note,
-                              split=split))
-    loc = arms["locvlm"]["locpred"]
-    # over seeds when there are several (each seed's mean IoU minus the mean box's, on the same items), else items
-    by_seed = (over.get("locvlm_locpred_iou") or {}).get("values") if seeds > 1 else None
-    iou = float(np.mean(by_seed)) if by_seed else loc["mean_iou"]
-    ratio = f"{iou / loc['mean_box_iou']:.2f}x the mean box" if iou is not None and loc["mean_box_iou"] else ""
-    out.append(make_claim("locvlm_locpred_vs_mean_box", "ours (control)", "LocPred's IoU on held-out objects above "
-                          "a constant answer, the mean box of the training objects", "mean IoU", iou,
-                          loc["mean_box_iou"], n=len(locpred_diffs), trivial=("mean training box", loc["mean_box_iou"]),
-                          diffs=list(np.subtract(by_seed, loc["mean_box_iou"])) if by_seed else locpred_diffs or None,
-                          over="seeds" if by_seed else "items (seed 0)", seeds=seeds,
-                          note=ratio if iou is not None else "point form: no IoU", split=split))
-    best = loc.get("best_box_iou")
-    if best is not None:  # the strongest constant answer: a box fitted to the training objects' mean IoU
-        out.append(make_claim("locvlm_locpred_vs_best_box", "ours (control)", "LocPred's IoU on held-out objects "
-                              "above the best constant answer, the box of highest mean IoU on the training objects",
-                              "mean IoU", iou, best, n=len(best_diffs or []), trivial=("best constant box", best),
-                              diffs=list(np.subtract(by_seed, best)) if by_seed else best_diffs or None,
-                              over="seeds" if by_seed else "items (seed 0)", seeds=seeds,
-                              note=f"{iou / best:.2f}x the best constant box" if iou is not None and best else "",
-                              split=split))
+                    f"{_get(arms['locvlm'], (*c.block, 'always_yes', 'f1')):.3f}")
+        if c.block[0] == "spatial":
+            note = "each question's value: the keyword rule's mean over its sampled answers"
+        out.append(claim_from_outcomes(outcomes, c.id, c.where, c.statement, "accuracy", split=f"{split}: {c.scored}",
+                                       interval_over=INTERVAL_OVER, interval_seeds="independent",
+                                       thesis_figure=c.figure, thesis_gap=c.gap, unusable=unusable.get(c.id, ""),
+                                       note=note))
+    loc = claim_from_outcomes(outcomes, LOCPRED_CLAIM, "ours (control)", "LocPred's IoU on held-out objects above "
+                              "a constant answer's: the mean box of the training objects (the control) and the box of "
+                              "highest mean IoU on them (the best constant box)", "mean IoU",
+                              split=f"{split}: LocPred questions about single-instance objects",
+                              interval_over=INTERVAL_OVER, interval_seeds="independent",
+                              unusable=unusable.get(LOCPRED_CLAIM, ""))
+    out.append(_with_note(loc, _locpred_ratios(loc)))
     return out
+
+
+def _locpred_ratios(claim: dict[str, Any]) -> str:
+    """The LocVLM arm's mean IoU as a multiple of the mean box's and of the best constant box's."""
+    iou, boxes = claim["treatment"], claim["trivial"]["candidates"]
+    if iou is None:
+        return "point form: no IoU" if boxes else ""
+    return "; ".join(f"{iou / boxes[k]:.2f}x the {name}" for k, name in (("mean_box", "mean box"),
+                                                                          ("best_box", "best constant box"))
+                     if boxes.get(k))
+
+
+def _with_note(claim: dict[str, Any], note: str) -> dict[str, Any]:
+    """The claim with `note` first in its note (notes are not audited: pipeline/report/claims.py AUDITED)."""
+    if note:
+        claim["note"] = "; ".join(n for n in (note, claim.get("note", "")) if n)
+    return claim
 
 
 def _pct(v: float | None) -> Any:
@@ -174,8 +246,11 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         "videos of the shapes world. The thesis's figures come from COCO at paper scale: they are in their own "
         "columns and are not this run's.\n",
         "## The thesis's claims on this run\n",
-        "The LocVLM arm against the baseline arm on the same test items; POPE and Hal-ADE judged on accuracy (Tables "
-        "4.7, 4.8), F1 in the note; the trivial predictor on the same items beside each.\n",
+        "The LocVLM arm against the baseline arm on the same test items (both trained per stage-2 seed), from the "
+        "per-item outcomes of `reports/outcomes/locvlm.parquet`; intervals a bootstrap over test videos, seeds a "
+        "second level drawn per arm; POPE and Hal-ADE judged on accuracy (Tables 4.7, 4.8), F1 in the note; the best "
+        "trivial predictor on the same items beside each (QA: chance, majority answer, constant position, shortest / "
+        "longest candidate, question prior, POPE's object prior; LocPred: the mean and the best constant box).\n",
         claims_markdown(m["claims"]),
         "## Mechanics (fixture acceptance)\n",
         f"Smallest training-loss fall: {100 * mech['min_loss_fall']:.1f} % "
@@ -215,9 +290,10 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
         "## Spatial reasoning, left / right (§4.5.5)\n",
         "Accuracy %: §4.5.5's keyword rule (the target word in the answer) on answers sampled at the temperature "
         "of §4.3.1 (the mean over the samples; the claims' measure), on greedy answers, and the likelihood of "
-        "`left.` against `right.`; the majority class of the targets is the trivial predictor. The target is the "
-        "side of the question's second object relative to its first, in the question, the in-context examples and "
-        "the answer. Phrasing: the thesis's \"Which side of A is B located?\", or the training QA's \"Is the B to "
+        "`left.` against `right.`; the majority class of the test targets beside them (the claims judge against "
+        "the best of the QA family of trivial predictors on the same questions). The target is the side of the "
+        "question's second object relative to its first, in the question, the in-context examples and the answer. "
+        "Phrasing: the thesis's \"Which side of A is B located?\", or the training QA's \"Is the B to "
         "the left or to the right of the A?\". Thesis: Table 4.3 (LLaVA for the baseline arm, LocVLM-B for ours).\n",
         markdown_table(["setting", "phrasing", "arm", "items", "sampled", "greedy", "likelihood", "majority",
                         "thesis"], spatial),
@@ -238,7 +314,7 @@ def locvlm_markdown(m: dict[str, Any]) -> str:
                             *[_pct(x) for _, x in sorted(a["vqa"]["by_type"].items())]] for arm, a in arms.items()]
                           + [[f"trivial: {name}", arms["locvlm"]["vqa"]["items"], _pct(value),
                               *[""] * len(arms["baseline"]["vqa"]["by_type"])]
-                             for name, value in [_trivial(arms["locvlm"]["vqa"], "accuracy")]])]
+                             for name, value in [tuple(arms["locvlm"]["vqa"]["trivial"].values())]])]
           if all("vqa" in a for a in arms.values()) else []),
         *(["## Video stage (Table 4.11 analog)\n",
            f"The LocVLM arm on {m['video']['data']['frames']} uniform frames a video (spatio-temporal pooling, "

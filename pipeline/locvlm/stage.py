@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import torch
 
 from pipeline.boxes.detect import box_iou
@@ -40,7 +41,9 @@ from pipeline.locvlm.data import (
     video_qa_items,
 )
 from pipeline.locvlm.instructions import (
+    POPE_QUESTION,
     Sample,
+    SpatialItem,
     action_items,
     cooccurrence,
     flipped_samples,
@@ -54,15 +57,27 @@ from pipeline.locvlm.instructions import (
     pope_items,
     pope_metrics,
     spatial_items,
+    yes_or_no,
 )
 from pipeline.locvlm.meteor import WordNetSynonyms, load_synonyms, meteor
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.params import LocVLMConfig
 from pipeline.locvlm.probe import best_constant_box, box_probe, token_features
-from pipeline.locvlm.report import interval95, locvlm_claims, locvlm_markdown, write_examples
+from pipeline.locvlm.report import (
+    ClaimItems,
+    interval95,
+    locpred_claim_items,
+    locvlm_claims,
+    locvlm_markdown,
+    locvlm_outcomes,
+    qa_claim_items,
+    qa_frame,
+    write_examples,
+)
 from pipeline.locvlm.templates import PSEUDO_CAPTION_PROMPT, locpred, revloc
 from pipeline.locvlm.tokenizer import train_tokenizer
 from pipeline.report import write_report
+from pipeline.report.outcomes import outcomes_path, write_outcomes
 from pipeline.train import fit, to_device
 from pipeline.train.device import resolve_device, set_deterministic
 
@@ -132,26 +147,32 @@ def generate_all(model: LocVLM, world: WorldVideos, items: list[Item], cfg: LocV
 
 
 def yes_no_scores(model: LocVLM, world: WorldVideos, items: list[Item], truth: list[str], cfg: LocVLMConfig,
-                  batch: int = 32, frames: int = 0) -> dict[str, Any]:
-    """POPE's metrics (§4.3.4) of yes / no questions, by generation and by likelihood over "Yes." and "No."."""
+                  batch: int = 32, frames: int = 0) -> tuple[dict[str, Any], list[float]]:
+    """POPE's metrics (§4.3.4) of yes / no questions, by generation and by likelihood over "Yes." and "No.", and
+    each question's outcome by generation (1 / 0: the measure the claims judge)."""
     gen = generate_all(model, world, items, cfg, batch, frames)
     lik = []
     for it in items:
         seen = video_pixels(world, [it], frames) if frames else pixels(world, [it])
         lik.append(["Yes.", "No."][int(model.candidate_nll(seen, it.question, ["Yes.", "No."]).argmin())])
     # the trivial predictors on the same items: a model that always says yes, or always no
-    return {"items": len(items), "generation": pope_metrics(gen, truth), "likelihood": pope_metrics(lik, truth),
-            "always_yes": pope_metrics(["yes"] * len(truth), truth),
-            "always_no": pope_metrics(["no"] * len(truth), truth)}
+    return ({"items": len(items), "generation": pope_metrics(gen, truth), "likelihood": pope_metrics(lik, truth),
+             "always_yes": pope_metrics(["yes"] * len(truth), truth),
+             "always_no": pope_metrics(["no"] * len(truth), truth)},
+            [float(yes_or_no(a) == t) for a, t in zip(gen, truth, strict=True)])
+
+
+SIDES = {"left": "right", "right": "left", "above": "below", "below": "above"}  # a target and the other side
 
 
 def spatial_scores(model: LocVLM, world: WorldVideos, items: list[tuple[Item, Any]], cfg: LocVLMConfig
-                   ) -> dict[str, Any]:
+                   ) -> tuple[dict[str, Any], dict[str, list[float]]]:
     """§4.5.5 / §4.3.1: `accuracy` the keyword rule on cfg.spatial_samples answers sampled at cfg.temperature (the
     mean over items and samples, sample j seeded j); beside it greedy answers, the likelihood of "left." against
-    "right.", and the majority class of the targets (the trivial predictor)."""
+    "right.", and the majority class of the targets. Per question: `keyword`, the rule's mean over its samples,
+    and `named`, the share of its samples naming either side (none at all: no usable answer)."""
     if not items:
-        return {"items": 0}
+        return {"items": 0}, {"keyword": [], "named": []}
     targets = [s.target for _, s in items]
     questions = [it for it, _ in items]
     sampled = [generate_all(model, world, questions, cfg, temperature=cfg.temperature, seed=j)
@@ -162,10 +183,15 @@ def spatial_scores(model: LocVLM, world: WorldVideos, items: list[tuple[Item, An
     def keyword(answers: list[str]) -> float:
         return float(np.mean([keyword_correct(a, t) for a, t in zip(answers, targets, strict=True)]))
 
+    per_item = {"keyword": np.mean([[keyword_correct(a, t) for a, t in zip(answers, targets, strict=True)]
+                                    for answers in sampled], axis=0).tolist(),
+                "named": np.mean([[keyword_correct(a, t) or keyword_correct(a, SIDES[t])
+                                   for a, t in zip(answers, targets, strict=True)] for answers in sampled],
+                                 axis=0).tolist()}
     return {"items": len(items), "majority": max(targets.count(t) for t in set(targets)) / len(targets),
             "accuracy": float(np.mean([keyword(answers) for answers in sampled])), "samples": cfg.spatial_samples,
             "temperature": cfg.temperature, "greedy_accuracy": keyword(greedy),
-            "likelihood_accuracy": float(np.mean([p == t for p, t in zip(picks, targets, strict=True)]))}
+            "likelihood_accuracy": float(np.mean([p == t for p, t in zip(picks, targets, strict=True)]))}, per_item
 
 
 def likelihood_pick(model: LocVLM, world: WorldVideos, item: Item, candidates: list[str]) -> str:
@@ -175,13 +201,14 @@ def likelihood_pick(model: LocVLM, world: WorldVideos, item: Item, candidates: l
 
 
 def locpred_scores(model: LocVLM, world: WorldVideos, items: list[Item], boxes: list[Any], mean_box: list[float],
-                   cfg: LocVLMConfig, best_box: list[float] | None = None) -> tuple[dict[str, Any], list[str]]:
+                   cfg: LocVLMConfig, best_box: list[float] | None = None
+                   ) -> tuple[dict[str, Any], list[str], dict[str, list[float] | None]]:
     """LocPred by generation on `items` (their true `boxes`): parsed and templated shares, mean IoU (an unparsable
     answer scores 0) or, in the point form, the decoded centre's distance to the box's; beside it the trivial
     predictor, `mean_box` (the mean box of the training objects) for every question; and both boxes' best IoU with
     any object of the item's frame (`any_object_iou`: the items of a frame are its objects); with `best_box` (the
     constant box of highest mean IoU on the training objects, probe.best_constant_box) the same rows for it. Returns
-    (scores, answers)."""
+    (scores, answers, per-object IoU of the answers — None in the point form —, of `mean_box` and of `best_box`)."""
     size = world.frames.shape[2]
     answers = generate_all(model, world, items, cfg)
     ious, errors, parsed, templated, anyone = [], [], 0, 0, []
@@ -209,17 +236,18 @@ def locpred_scores(model: LocVLM, world: WorldVideos, items: list[Item], boxes: 
     def constant(name: str, box: list[float]) -> dict[str, Any]:  # a constant answer's rows, `name`_iou and so on
         fixed = [box_iou(box, b) for b in boxes]
         anywhere = [max(box_iou(box, b) for b in on_frame[(it.video, it.frame)]) for it in items]
+        per_object[name] = fixed
         return {f"{name}_iou": float(np.mean(fixed)) if fixed else None,
-                f"{name}_any_object_iou": float(np.mean(anywhere)) if anywhere else None,
-                f"iou_over_{name}": np.subtract(ious, fixed).tolist() if ious and cfg.form == "box" else []}
+                f"{name}_any_object_iou": float(np.mean(anywhere)) if anywhere else None}
 
+    per_object: dict[str, Any] = {"iou": [float(x) for x in ious] if cfg.form == "box" else None, "parsed": parsed}
     best = {} if best_box is None else {"best_box": best_box, **constant("best_box", best_box)}
     return {"items": len(items), "parse_rate": parsed / max(len(items), 1),
             "template_rate": templated / max(len(items), 1),
             "mean_iou": float(np.mean(ious)) if ious and cfg.form == "box" else None,
             "any_object_iou": float(np.mean(anyone)) if anyone and cfg.form == "box" else None,
             "mean_centre_error_px": float(np.mean(errors)) if errors else None,
-            **constant("mean_box", mean_box), **best}, answers
+            **constant("mean_box", mean_box), **best}, answers, per_object
 
 
 def readable_position(model: LocVLM, worlds: dict[str, WorldVideos | None], objects: dict[str, list[Sample]],
@@ -248,37 +276,50 @@ def readable_position(model: LocVLM, worlds: dict[str, WorldVideos | None], obje
     train = objects["train"]
     picked = [train[int(i)] for i in np.unique(np.linspace(0, len(train) - 1, min(train_items, len(train))).round())]
     mean_box = np.mean([s.box for s in train], axis=0).tolist()
-    seen, _ = locpred_scores(model, worlds["train"], sample_items(worlds["train"], picked), [s.box for s in picked],
-                             mean_box, cfg)
-    seen.pop("iou_over_mean_box")
+    seen, _, _ = locpred_scores(model, worlds["train"], sample_items(worlds["train"], picked),
+                                [s.box for s in picked], mean_box, cfg)
     return {"probe": probe, "locpred_train": seen}
 
 
 def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVLMConfig,
-             wordnet: WordNetSynonyms | None = None) -> dict[str, Any]:
-    """Held-out scores of one arm, by generation and by likelihood."""
+             wordnet: WordNetSynonyms | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Held-out scores of one arm, by generation and by likelihood, and the per-item outcomes of the claims
+    (pipeline/locvlm/report.py): `spatial_direct` / `spatial_in_context` (thesis phrasing: keyword and named per
+    question), `vqa` (1 / 0), `pope_<setting>` (1 / 0 by generation), `locpred` (per-object IoU of the answers and
+    of the constant boxes)."""
     model.eval()
     described = generate_all(model, world, test["revloc"], cfg)  # region description (§4.3.6): RevLoc's answers
     region = {"items": len(described), "wordnet": wordnet is not None,
               "meteor": meteor([it.answer for it in test["revloc"]], described, wordnet) if described else None}
     loc = test["locpred"]
-    locpred, answers = locpred_scores(model, world, loc, test["locpred_boxes"], test["mean_train_box"], cfg,
-                                      test["best_train_box"])
+    locpred, answers, per_object = locpred_scores(model, world, loc, test["locpred_boxes"], test["mean_train_box"],
+                                                  cfg, test["best_train_box"])
     neg = generate_all(model, world, test["negpred"], cfg)
-    spatial = {(kind if phrasing == "thesis" else f"{kind}_training_phrasing"):
-               spatial_scores(model, world, [s for s in test["spatial"] if s[1].in_context == (kind == "in_context")
-                                             and s[1].phrasing == phrasing], cfg)
-               for kind in ("direct", "in_context") for phrasing in ("thesis", "training")}
-    pope = {setting: yes_no_scores(model, world, [it for it, _ in items], [t for _, t in items], cfg)
-            for setting, items in test["pope"].items()}
+    spatial, outcomes = {}, {"locpred": per_object}
+    for kind in ("direct", "in_context"):
+        for phrasing in ("thesis", "training"):
+            key = kind if phrasing == "thesis" else f"{kind}_training_phrasing"
+            spatial[key], per_item = spatial_scores(model, world, spatial_subset(test["spatial"], kind, phrasing), cfg)
+            if phrasing == "thesis":  # the claims' questions (Table 4.3)
+                outcomes[f"spatial_{kind}"] = per_item
+    pope = {}
+    for setting, items in test["pope"].items():
+        pope[setting], outcomes[f"pope_{setting}"] = yes_no_scores(model, world, [it for it, _ in items],
+                                                                   [t for _, t in items], cfg)
+    vqa_correct = qa_correct(model, [pixels(world, [it]) for it, _ in test["vqa"]], [q for _, q in test["vqa"]])
+    outcomes["vqa"] = [float(c) for c in vqa_correct]
     return {"locpred": locpred,
             "negpred": {"items": len(neg), "rejects": float(np.mean([a.startswith("There is no such object")
                                                                      for a in neg])) if neg else None},
             "spatial": spatial, "pope": pope, "region_description": region,
-            "vqa": qa_scores(model, [pixels(world, [it]) for it, _ in test["vqa"]], [q for _, q in test["vqa"]],
-                             test["answer_prior"]),
+            "vqa": qa_summary([q for _, q in test["vqa"]], vqa_correct, test["answer_prior"]),
             "examples": [{"question": it.question, "answer": a, "video": world.ids[it.video], "frame": it.frame}
-                         for it, a in list(zip(loc, answers, strict=True))[:8]]}
+                         for it, a in list(zip(loc, answers, strict=True))[:8]]}, outcomes
+
+
+def spatial_subset(items: list[tuple[Item, Any]], kind: str, phrasing: str) -> list[tuple[Item, Any]]:
+    """The spatial questions of one setting ("direct" | "in_context") and phrasing ("thesis" | "training")."""
+    return [s for s in items if s[1].in_context == (kind == "in_context") and s[1].phrasing == phrasing]
 
 
 def prior_accuracy(qa: list[dict[str, Any]], prior: Counter) -> float | None:
@@ -288,15 +329,26 @@ def prior_accuracy(qa: list[dict[str, Any]], prior: Counter) -> float | None:
     return float(np.mean([p == q["answer_idx"] for p, q in zip(picks, qa, strict=True)])) if qa else None
 
 
+def qa_correct(model: LocVLM, seen: list[torch.Tensor], qa: list[dict[str, Any]]) -> list[bool]:
+    """Each 5-way world question answered by likelihood over its candidates: right or not; `seen[i]` is what item
+    i is asked about (a frame, or a pooled video)."""
+    return [int(model.candidate_nll(pix, q["question"], [c + "." for c in q["candidates"]]).argmin())
+            == q["answer_idx"] for pix, q in zip(seen, qa, strict=True)]
+
+
 def qa_scores(model: LocVLM, seen: list[torch.Tensor], qa: list[dict[str, Any]], prior: Counter | None = None
               ) -> dict[str, Any]:
-    """5-way world QA by likelihood over the candidates, overall and per question type; `seen[i]` is what item i
-    is asked about (a frame, or a pooled video). Beside it the trivial predictors on the same items: chance over
-    the candidates and, with `prior`, the training prior (prior_accuracy); `trivial` the better of them."""
+    """5-way world QA by likelihood over the candidates (qa_correct), summarised by qa_summary."""
+    return qa_summary(qa, qa_correct(model, seen, qa), prior)
+
+
+def qa_summary(qa: list[dict[str, Any]], correct: list[bool], prior: Counter | None = None) -> dict[str, Any]:
+    """Accuracy overall and per question type of `correct` (one per question of `qa`). Beside it the trivial
+    predictors on the same items: chance over the candidates and, with `prior`, the training prior
+    (prior_accuracy); `trivial` the better of them."""
     right: dict[str, list[bool]] = {}
-    for pix, q in zip(seen, qa, strict=True):
-        nll = model.candidate_nll(pix, q["question"], [c + "." for c in q["candidates"]])
-        right.setdefault(q["qtype"], []).append(int(nll.argmin()) == q["answer_idx"])
+    for q, r in zip(qa, correct, strict=True):
+        right.setdefault(q["qtype"], []).append(r)
     every = [r for rs in right.values() for r in rs]
     chance = float(np.mean([1 / len(q["candidates"]) for q in qa])) if qa else None
     trained = prior_accuracy(qa, prior) if prior is not None else None
@@ -325,7 +377,7 @@ def absent_action_scores(model: LocVLM, world: WorldVideos, actions: list[tuple[
     absent from it, by generation and by likelihood (POPE's metrics)."""
     model.eval()
     items = [Item(i, -1, q, "", "action") for i, q, _ in actions]
-    return yes_no_scores(model, world, items, [a for *_, a in actions], cfg, batch=16, frames=frames)
+    return yes_no_scores(model, world, items, [a for *_, a in actions], cfg, batch=16, frames=frames)[0]
 
 
 def over_seeds(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
@@ -357,10 +409,88 @@ def over_seeds(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def pope_object(question: str) -> str:
+    """The object a POPE question names ("Is there a {category} in the image?")."""
+    head, tail = POPE_QUESTION.split("{category}")
+    if not (question.startswith(head) and question.endswith(tail)):
+        raise ValueError(f"not a POPE question: {question!r}")
+    return question[len(head):len(question) - len(tail)]
+
+
+def _by_seed(outcomes: dict[tuple[str, int], dict[str, Any]], arm: str, key: str, part: str | None = None
+             ) -> dict[int, Any]:
+    """One arm's per-item outcomes of `key` (and `part`) at each stage-2 seed."""
+    return {seed: o[key] if part is None else o[key][part] for (a, seed), o in outcomes.items() if a == arm}
+
+
+def claim_items(test: dict[str, Any], world: WorldVideos, outcomes: dict[tuple[str, int], dict[str, Any]],
+                train_spatial: list[SpatialItem], train_items: list[Item], qa: list[dict[str, Any]],
+                train_world: WorldVideos) -> dict[str, ClaimItems]:
+    """Every claim's items on the test split (ids "<video>/<frame>/<question or object>", clustered by video),
+    both arms' outcomes by stage-2 seed (`outcomes[(arm, seed)]`, evaluate's) and the trivial predictors of its
+    family learnt from the training split: the spatial questions of the same generator on the training videos
+    (Table 4.3), the training VQA items (Table 4.4), the training presence questions (Tables 4.7, 4.8: POPE's yes /
+    no with the object prior), and the constant boxes for LocPred."""
+    out: dict[str, ClaimItems] = {}
+    for kind in ("direct", "in_context"):  # Table 4.3: left / right, thesis phrasing, 1 / 0 by the keyword rule
+        items = [s for _, s in spatial_subset(test["spatial"], kind, "thesis")]
+        train = [s for s in train_spatial if s.in_context == (kind == "in_context") and s.phrasing == "thesis"]
+        named = {arm: sum(sum(v) for v in _by_seed(outcomes, arm, f"spatial_{kind}", "named").values())
+                 for arm in ARMS}
+        out[f"locvlm_spatial_{kind}"] = qa_claim_items(
+            [f"{s.video_id}/{s.frame}/{s.prompt}" for s in items], [s.video_id for s in items],
+            _spatial_frame(items, kind), _spatial_frame(train, kind),
+            _by_seed(outcomes, "locvlm", f"spatial_{kind}", "keyword"),
+            _by_seed(outcomes, "baseline", f"spatial_{kind}", "keyword"),
+            unusable="; ".join(f"{arm}: no answer names a side" for arm in ARMS if items and not named[arm]))
+    vqa = [q for _, q in test["vqa"]]  # Table 4.4: the 5-way image questions of each evaluated frame
+    train_ids = set(train_world.ids)
+    train_vqa = [q for q in qa if q["qtype"] in IMAGE_QA_TYPES and q["video_id"] in train_ids]
+    out["locvlm_image_vqa"] = qa_claim_items(
+        [f"{q['video_id']}/{it.frame}/{q['question']}" for it, q in test["vqa"]], [q["video_id"] for q in vqa],
+        qa_frame(*_qa_columns(vqa)), qa_frame(*_qa_columns(train_vqa)),
+        _by_seed(outcomes, "locvlm", "vqa"), _by_seed(outcomes, "baseline", "vqa"))
+    presence = [it for it in train_items if it.task == "qa" and it.answer in ("Yes.", "No.")]
+    train_pope = qa_frame([it.question for it in presence], [["yes", "no"]] * len(presence),
+                          [it.answer.rstrip(".").lower() for it in presence], "presence",
+                          object=[pope_object(it.question) for it in presence])
+    for setting, pairs in test["pope"].items():  # Tables 4.7 / 4.8: 1 / 0 by generation, POPE's accuracy
+        cid = "locvlm_hallucination_novel" if setting == "novel" else f"locvlm_pope_{setting}"
+        objects = [pope_object(it.question) for it, _ in pairs]
+        videos = [world.ids[it.video] for it, _ in pairs]
+        out[cid] = qa_claim_items(
+            [f"{v}/{it.frame}/{o}" for v, (it, _a), o in zip(videos, pairs, objects, strict=True)], videos,
+            qa_frame([it.question for it, _ in pairs], [["yes", "no"]] * len(pairs), [a for _, a in pairs],
+                     "presence", object=objects), train_pope,
+            _by_seed(outcomes, "locvlm", f"pope_{setting}"), _by_seed(outcomes, "baseline", f"pope_{setting}"),
+            prior_key="object")
+    ids = test["locpred_ids"]  # LocPred: per-object IoU against the constant boxes
+    first = next(iter(_by_seed(outcomes, "locvlm", "locpred").values()))
+    parsed = sum(_by_seed(outcomes, "locvlm", "locpred", "parsed").values())
+    out["locvlm_locpred"] = locpred_claim_items(
+        [f"{v}/{f}/{c}" for v, f, c in ids], [v for v, _, _ in ids], _by_seed(outcomes, "locvlm", "locpred", "iou"),
+        first["mean_box"], first.get("best_box"),
+        unusable="" if parsed or not ids else "locvlm: no LocPred answer parses as a box")
+    return out
+
+
+def _spatial_frame(rows: list[SpatialItem], kind: str) -> pd.DataFrame:
+    """Spatial questions as two-way QA (their side and the other) for the trivial predictors."""
+    return qa_frame([s.prompt for s in rows], [sorted((s.target, SIDES[s.target])) for s in rows],
+                    [s.target for s in rows], f"spatial_{kind}")
+
+
+def _qa_columns(qa: list[dict[str, Any]]) -> tuple[list[str], list[list[str]], list[str], list[str]]:
+    """The world's QA rows as qa_frame's columns: questions, candidates, answers, question types."""
+    return ([q["question"] for q in qa], [list(q["candidates"]) for q in qa],
+            [q["candidates"][q["answer_idx"]] for q in qa], [q["qtype"] for q in qa])
+
+
 def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, tower_dir: Path, model_dir: Path,
                reports_dir: Path, ckpt_dir: Path, *, device: str = "auto", deterministic: bool = True
                ) -> dict[str, Any]:
-    """Stage entry point: models/locvlm/{baseline, locvlm, vid_b, vid_b_plus} and reports/locvlm.{json,md}."""
+    """Stage entry point: models/locvlm/{baseline, locvlm, vid_b, vid_b_plus}, reports/locvlm.{json,md} and the
+    claims' per-item outcomes, reports/outcomes/locvlm.parquet."""
     start = time.perf_counter()
     set_deterministic(deterministic)
     check_replaceable(model_dir, "locvlm")
@@ -434,6 +564,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     index = {vid: i for i, vid in enumerate(test_w.ids)}
     test = {"locpred": sample_items(test_w, [s for s in held if s.task == "locpred"]),
             "locpred_boxes": [s.box for s in held if s.task == "locpred"],
+            "locpred_ids": [(s.video_id, s.frame, s.category) for s in held if s.task == "locpred"],
             "mean_train_box": np.mean([s.box for s in loc_samples if s.task == "locpred"], axis=0).tolist(),
             "best_train_box": best_constant_box(np.array([s.box for s in loc_samples if s.task == "locpred"])),
             "negpred": sample_items(test_w, [s for s in held if s.task == "negpred"]),
@@ -459,9 +590,9 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
     novel = list(cfg.novel_shapes)
     ift_base = [it for it in base_items if not mentions(f"{it.question} {it.answer}", novel)]
     ift_loc = [it for it in loc_items if not mentions(f"{it.question} {it.answer}", novel)]
-    arms, models, wordnet, per_seed = {}, {}, load_synonyms(), []
+    arms, models, wordnet, per_seed, outcomes = {}, {}, load_synonyms(), [], {}
     for k in range(cfg.seeds):  # stage 2 of both arms per seed, from the one pre-trained LM and stage-1 adapter
-        scores = {}
+        scores: dict[str, Any] = {}
         for arm in ARMS:
             m = copy.deepcopy(model)
             _trainable(m, adapter=True, lm=True)
@@ -471,7 +602,7 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
             fitted = _fit(m, batch_fn, cfg.stage2, seed + k, name, ckpt_dir, live,
                           {"arm": arm, "base": len(ift_base), "extra": len(extra)}, dev)
             m.cpu()
-            scores[arm] = evaluate(m, test_w, test, cfg, wordnet)
+            scores[arm], outcomes[(arm, seed + k)] = evaluate(m, test_w, test, cfg, wordnet)
             if k == 0:  # what the LM could read: the probe and LocPred on training images
                 scores[arm]["readable"] = readable_position(m, {"train": train_w, "val": val_w, "test": test_w},
                                                             objects, cfg, len(test["locpred"]))
@@ -507,8 +638,6 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
         for arm, m in models.items():
             m.save_pretrained(tmp / arm)
     seconds = {k: v.pop("seconds") for k, v in training.items()}
-    locpred_diffs = {arm: a["locpred"].pop("iou_over_mean_box") for arm, a in arms.items()}["locvlm"]
-    best_diffs = {arm: a["locpred"].pop("iou_over_best_box") for arm, a in arms.items()}["locvlm"]
     metrics = {"codec": cfg.codec, "form": cfg.form, "adapter": cfg.adapter, "bins": cfg.bins,
                "vision_layer": cfg.vision_layer, "grid_positions": cfg.grid_positions,
                "image_position": cfg.image_position, "shared_question": cfg.shared_question,
@@ -528,7 +657,11 @@ def run_locvlm(cfg: LocVLMConfig, seed: int, world_dir: Path, boxes_dir: Path, t
                              "locpred_parse_rate": arms["locvlm"]["locpred"]["parse_rate"],
                              "sampling_reproducible": again[0] == again[1], "temperature": cfg.temperature}}
     metrics["eval_split"] = cfg.eval_split
-    metrics["claims"] = locvlm_claims(metrics, locpred_diffs, cfg.eval_split, best_diffs)
+    train_videos = [v for v in world_videos if v["split"] == "train"]
+    scored = claim_items(test, test_w, outcomes, spatial_items(train_videos, boxes), base_items, qa, train_w)
+    table = locvlm_outcomes(scored)
+    metrics["claims"] = locvlm_claims(metrics, table, cfg.eval_split, {k: c.unusable for k, c in scored.items()})
+    write_outcomes(outcomes_path(reports_dir, "locvlm"), table)
     write_examples(reports_dir / "plots" / "locvlm" / "examples.png", test_w, test, arms["locvlm"], cfg)
     total = time.perf_counter() - start
     write_report(reports_dir, "locvlm", metrics, locvlm_markdown(metrics),

@@ -17,13 +17,15 @@ from pipeline.lss.params import DownstreamConfig
 
 @dataclass
 class Split:
-    """One official split: frames (N, T, H, W, 3) uint8 and 0-based labels of its train and test videos."""
+    """One official split: frames (N, T, H, W, 3) uint8 and 0-based labels of its train and test videos, and a
+    stable id per test video (the world's video id; the file's path under the video root)."""
 
     name: str
     train_frames: np.ndarray
     train_labels: torch.Tensor
     test_frames: np.ndarray
     test_labels: torch.Tensor
+    test_ids: list[str]
 
 
 @dataclass
@@ -42,7 +44,8 @@ def world_downstream(train: WorldVideos, held: WorldVideos) -> Downstream:
     caller passes (the test videos)."""
     y = lambda videos: torch.tensor([MOTIONS.index(m) for m in videos.motions])  # noqa: E731
     return Downstream("world", world_action_labels(),
-                      [Split("test", train.frames, y(train), held.frames, y(held))], world_typical_labels())
+                      [Split("test", train.frames, y(train), held.frames, y(held), list(held.ids))],
+                      world_typical_labels())
 
 
 def _subset(items: list, limit: int) -> list:
@@ -60,10 +63,11 @@ def action_downstream(cfg: DownstreamConfig, frames: int, size: int) -> Downstre
     splits = []
     for number in cfg.splits:
         videos = read_dataset(cfg.dataset, Path(cfg.video_root), Path(cfg.splits_dir), number)
-        sides = {}
+        sides, ids = {}, []
         for side in ("train", "test"):
             chosen = _subset([v for v in videos if v.split == side], cfg.max_videos)
             sides[side] = (np.stack([sample_frames(v.path, frames, size) for v in chosen]),
                            torch.tensor([v.label_index for v in chosen]))
-        splits.append(Split(f"split {number}", *sides["train"], *sides["test"]))
+            ids = [Path(v.path).relative_to(cfg.video_root).as_posix() for v in chosen]  # the test side's, last
+        splits.append(Split(f"split {number}", *sides["train"], *sides["test"], ids))
     return Downstream(cfg.dataset, names, splits)

@@ -40,12 +40,17 @@ def video_features(encoder: nn.Module, frames: np.ndarray, cfg: EvalConfig, cent
     return torch.cat(out)
 
 
+def zero_shot_correct(features: torch.Tensor, class_embeddings: torch.Tensor, labels: torch.Tensor,
+                      logit_scale: float = 1.0) -> torch.Tensor:
+    """Per video, whether the text classifier of the class embeddings (CLIP-style zero-shot, §3.3) is right: argmax
+    of the scaled cosine scores, the same TextClassifier (and scale) that training's distributions come from."""
+    return TextClassifier(class_embeddings, logit_scale)(features).argmax(1) == labels
+
+
 def zero_shot_accuracy(features: torch.Tensor, class_embeddings: torch.Tensor, labels: torch.Tensor,
                        logit_scale: float = 1.0) -> float:
-    """Top-1 of the text classifier of the class embeddings (CLIP-style zero-shot, §3.3): argmax of the scaled
-    cosine scores, the same TextClassifier (and scale) that training's distributions come from."""
-    pred = TextClassifier(class_embeddings, logit_scale)(features).argmax(1)
-    return float((pred == labels).float().mean())
+    """Top-1 of zero_shot_correct: the share of videos it gets right."""
+    return float(zero_shot_correct(features, class_embeddings, labels, logit_scale).float().mean())
 
 
 def linear_probe(train_x: torch.Tensor, train_y: torch.Tensor, test_x: torch.Tensor, test_y: torch.Tensor,

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
+from pipeline.lss.downstream import Split
 from pipeline.lss.params import LSSConfig
-from pipeline.report import claims_markdown, make_claim, markdown_table
-from pipeline.report.claims import interval95
+from pipeline.report import markdown_table
+from pipeline.report.claims import claim_from_outcomes, claims_markdown, interval95
+from pipeline.report.outcomes import CONTROL, TREATMENT, concat_outcomes, outcome_rows
 
 
 def _pct(x: float | None) -> str:
@@ -37,54 +41,120 @@ def _zero_shot(m: dict[str, Any], key: str, row: str) -> float | None:
     return (m.get(key) or {}).get(row)
 
 
-def _paired(m: dict[str, Any], key: str, treatment: str, control: str) -> dict[str, Any]:
-    """make_claim's treatment / control / interval arguments: paired over the seed rows' seeds when both rows ran on
-    several (the control may be seed-free, as CLIP† is), else one seed's two-proportion interval."""
-    over = m.get("over_seeds", {}).get("rows", {})
-    n = m["trivial"]["items"]
-    t_k = over.get(treatment, {}).get(key) or []
-    c_k = over.get(control, {}).get(key) or ([_zero_shot(m, key, control)] * len(t_k) if control == "clip_dagger"
-                                             else [])
-    if len(t_k) > 1 and len(c_k) == len(t_k) and None not in c_k:
-        return {"treatment": float(np.mean(t_k)), "control": float(np.mean(c_k)), "diffs": list(np.subtract(t_k, c_k))}
-    return {"treatment": _zero_shot(m, key, treatment), "control": _zero_shot(m, key, control), "rate_counts": (n, n)}
+# a row's per-video zero-shot correctness: row -> training seed (-1: CLIP†, no training) -> label set -> values
+Correct = dict[str, dict[int, dict[str, np.ndarray]]]
 
 
-def lss_claims(m: dict[str, Any]) -> list[dict[str, Any]]:
-    """Tables 3.4 and 3.6's claims on this run's test videos (pipeline/report/claims.py), the best constant answer
-    on the same items (majority class) as the trivial predictor; paired over training seeds where the rows ran on
-    several (lss.seeds), else the two-proportion interval over one seed's test items. On the shapes world the
-    claims read the typical-actor labels (appearance carries part of the label, world.typical_actor), and Table
-    3.4's claim is repeated on the pure-motion labels: the thesis's own limitation case (§3.4)."""
-    col = m["collapse"]
-    typical = m.get("zero_shot_typical") is not None
-    key = "zero_shot_typical" if typical else "zero_shot"
-    labels = " (the typical-actor labels)" if typical else ""
-    common = {"n": m["trivial"]["items"], "trivial": ("majority class", m["trivial"]["majority_class"]),
-              "metric": "zero-shot top-1"}
-    figure = "LSS 49.5 % vs CLIP† 47.2 % (HMDB-51)"
-    not_run = "" if m["zero_shot"].get("lss") is not None else "not run: lss"
-    claims = [make_claim("lss_zero_shot_vs_clip_dagger", "Table 3.4", "LSS's zero-shot top-1 above CLIP† (frame mean) "
-                         f"on the same videos{labels}", thesis_figure=figure, note=not_run,
-                         **_paired(m, key, "lss", "clip_dagger"), **common)]
-    # Table 3.6 is the unseen setting; with several seeds the seen rows (the seed rows) give the paired interval
+@dataclass(frozen=True)
+class ScoredVideos:
+    """The scored test videos of every split in order: item ids (the video id, prefixed by its split where there
+    are several), clusters (the video id) and the majority class's per-video expected accuracy."""
+
+    items: list[str]
+    clusters: list[str]
+    majority: np.ndarray
+
+
+def scored_videos(splits: list[Split]) -> ScoredVideos:
+    """The test videos of the splits: the majority class is the most frequent training label of the video's split,
+    ties counted as expected accuracy (1/k when the video's label is among k tied labels)."""
+    items, clusters, majority = [], [], []
+    for split in splits:
+        train, test = split.train_labels.numpy(), split.test_labels.numpy()
+        counts = np.bincount(train, minlength=int(max(train.max(), test.max())) + 1)
+        top = np.flatnonzero(counts == counts.max())
+        majority += [1.0 / len(top) if y in top else 0.0 for y in test]
+        items += [v if len(splits) == 1 else f"{split.name}/{v}" for v in split.test_ids]
+        clusters += split.test_ids
+    return ScoredVideos(items, clusters, np.asarray(majority, float))
+
+
+@dataclass(frozen=True)
+class ClaimRows:
+    """One claim's arms: the label set (`zero_shot` or `zero_shot_typical`) and the treatment and control rows."""
+
+    id: str
+    key: str
+    treatment: str
+    control: str
+
+
+def _udp_rows(m: dict[str, Any], key: str) -> tuple[str, str, bool, bool]:
+    """Table 3.6's rows (treatment, control), whether the seen rows ran on several seeds, whether the unseen rows
+    are read: the unseen setting (as the thesis's) unless the seen rows ran on several seeds or the unseen did not."""
     seeded = len(m.get("over_seeds", {}).get("rows", {}).get("no_udp", {}).get(key) or []) > 1
     unseen = not seeded and _zero_shot(m, key, "unseen_lss") is not None and \
         _zero_shot(m, key, "unseen_no_udp") is not None
-    rows = ("unseen_lss", "unseen_no_udp") if unseen else ("lss", "no_udp")
-    ent = [col.get(f"{r}_entropy") for r in (("unseen_lss", "unseen_no_udp") if unseen else ("lss", "no_udp"))]
-    where = f"seen setting, paired over {m['over_seeds']['seeds']} seeds; " if seeded else \
+    return (*(("unseen_lss", "unseen_no_udp") if unseen else ("lss", "no_udp")), seeded, unseen)
+
+
+def claim_rows(m: dict[str, Any]) -> list[ClaimRows]:
+    """The arms of every claim of lss_claims: on the typical-actor labels when the report has them."""
+    key = "zero_shot_typical" if m.get("zero_shot_typical") is not None else "zero_shot"
+    rows = [ClaimRows("lss_zero_shot_vs_clip_dagger", key, "lss", "clip_dagger"),
+            ClaimRows("lss_udp_prevents_collapse", key, *_udp_rows(m, key)[:2])]
+    if key == "zero_shot_typical":
+        rows.append(ClaimRows("lss_zero_shot_vs_clip_dagger_motion", "zero_shot", "lss", "clip_dagger"))
+    return rows
+
+
+def _arm(claim: str, arm: str, by_seed: dict[int, dict[str, np.ndarray]], key: str, videos: ScoredVideos
+         ) -> list[pd.DataFrame]:
+    return [outcome_rows(claim, arm, videos.items, values[key], seed=seed, clusters=videos.clusters)
+            for seed, values in sorted(by_seed.items()) if values.get(key) is not None]
+
+
+def lss_outcomes(m: dict[str, Any], correct: Correct, videos: ScoredVideos) -> pd.DataFrame:
+    """Every claim's per-video outcomes: treatment and control rows at each of their training seeds (a row not run
+    has no arm), and the trivial family on the same videos: the majority class and CLIP†'s own zero-shot."""
+    frames = []
+    for c in claim_rows(m):
+        frames += _arm(c.id, TREATMENT, correct.get(c.treatment, {}), c.key, videos)
+        frames += _arm(c.id, CONTROL, correct.get(c.control, {}), c.key, videos)
+        frames.append(outcome_rows(c.id, "majority_class", videos.items, videos.majority, clusters=videos.clusters))
+        frames += _arm(c.id, "clip_dagger", correct.get("clip_dagger", {}), c.key, videos)
+    return concat_outcomes(frames)
+
+
+def lss_claims(m: dict[str, Any], outcomes: pd.DataFrame) -> list[dict[str, Any]]:
+    """Tables 3.4 and 3.6's claims from the per-video outcomes of lss_outcomes (pipeline/report/claims.py): the
+    interval over test videos with each arm's training seeds drawn independently (lss.seeds), against the best of
+    the majority class and CLIP†'s own zero-shot on the same videos. On the shapes world the claims read the
+    typical-actor labels (appearance carries part of the label, world.typical_actor), and Table 3.4's claim is
+    repeated on the pure-motion labels: the thesis's own limitation case (§3.4)."""
+    col = m["collapse"]
+    rows = {c.id: c for c in claim_rows(m)}
+    typical = "lss_zero_shot_vs_clip_dagger_motion" in rows
+    labels = " (the typical-actor labels)" if typical else ""
+    n = m["trivial"]["items"]
+    dataset = "the shapes world" if m["downstream"]["dataset"] == "world" else m["downstream"]["dataset"]
+
+    def claim(id: str, thesis: str, statement: str, figure: str, gap: float, note: str = "") -> dict[str, Any]:
+        label_set = "typical-actor labels" if rows[id].key == "zero_shot_typical" else \
+            "pure-motion labels" if typical else "the dataset's labels"
+        return claim_from_outcomes(outcomes, id, thesis, statement, "zero-shot top-1",
+                                   split=f"test: {n} test videos of {dataset}, {label_set}",
+                                   interval_over="videos", interval_seeds="independent", thesis_figure=figure,
+                                   thesis_gap=gap, note=note)
+
+    figure = "LSS 49.5 % vs CLIP† 47.2 % (HMDB-51)"
+    # Table 3.4: 49.5 vs 47.2 (HMDB-51 zero-shot)
+    claims = [claim("lss_zero_shot_vs_clip_dagger", "Table 3.4", "LSS's zero-shot top-1 above CLIP† (frame mean) "
+                    f"on the same videos{labels}", figure, 0.023)]
+    # Table 3.6 is the unseen setting; with several seeds the seen rows (the seed rows) are read
+    treatment, control, seeded, unseen = _udp_rows(m, rows["lss_udp_prevents_collapse"].key)
+    ent = [col.get(f"{r}_entropy") for r in (treatment, control)]
+    where = f"seen setting, over {m['over_seeds']['seeds']} seeds; " if seeded else \
         "" if unseen else "seen setting: the unseen rows were not run; "
-    claims.append(make_claim("lss_udp_prevents_collapse", "Table 3.6", "with the uniform prior (UDP) LSS's zero-shot "
-                             f"top-1 is above the same training without it{labels}",
-                             note=where + "teacher entropy/log n with UDP {}, without {}".format(*map(_ent, ent)),
-                             thesis_figure="48.4 % vs 33.4 % without UDP (HMDB-51, unseen)",
-                             **_paired(m, key, *rows), **common))
+    # Table 3.6: 48.4 vs 33.4 without UDP (HMDB-51, unseen)
+    claims.append(claim("lss_udp_prevents_collapse", "Table 3.6", "with the uniform prior (UDP) LSS's zero-shot "
+                        f"top-1 is above the same training without it{labels}",
+                        "48.4 % vs 33.4 % without UDP (HMDB-51, unseen)", 0.15,
+                        note=where + "teacher entropy/log n with UDP {}, without {}".format(*map(_ent, ent))))
     if typical:
-        claims.append(make_claim("lss_zero_shot_vs_clip_dagger_motion", "Table 3.4, §3.4 (limitation)", "the same "
-                                 "on the pure-motion labels, which no single frame shows: the thesis's limitation "
-                                 "case", thesis_figure=figure, note=not_run,
-                                 **_paired(m, "zero_shot", "lss", "clip_dagger"), **common))
+        claims.append(claim("lss_zero_shot_vs_clip_dagger_motion", "Table 3.4, §3.4 (limitation)", "the same on "
+                            "the pure-motion labels, which no single frame shows: the thesis's limitation case",
+                            figure, 0.023))
     return claims
 
 

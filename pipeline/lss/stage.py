@@ -22,7 +22,7 @@ from pipeline.io import atomic_dir, check_replaceable, load_safetensors
 from pipeline.itp.data import WorldVideos, with_article
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.lss.downstream import Downstream, action_downstream, world_downstream
-from pipeline.lss.evaluate import linear_probe, retrieval_recall, video_features, zero_shot_accuracy
+from pipeline.lss.evaluate import linear_probe, retrieval_recall, video_features, zero_shot_accuracy, zero_shot_correct
 from pipeline.lss.figures import write_collapse_plot
 from pipeline.lss.losses import (
     concept_alignment_loss,
@@ -33,9 +33,10 @@ from pipeline.lss.losses import (
 )
 from pipeline.lss.modeling_lss import LSSModel, SVTModel, VideoEncoder, tower_logit_scale
 from pipeline.lss.params import ALL_ROWS, LSSConfig
-from pipeline.lss.report import lss_claims, lss_markdown
+from pipeline.lss.report import lss_claims, lss_markdown, lss_outcomes, scored_videos
 from pipeline.lss.views import view_batch_fn
 from pipeline.report import write_report
+from pipeline.report.outcomes import NO_SEED, outcomes_path, write_outcomes
 from pipeline.text import load_encoder
 from pipeline.train import fit
 from pipeline.train.device import resolve_device, set_deterministic
@@ -211,12 +212,15 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
         """Zero-shot and linear probe on the downstream set (mean over its splits); retrieval and the static
         labels on the world's held-out videos."""
         zero_shot, probe, zero_shot_typical = [], [], []
+        correct: dict[str, list[torch.Tensor]] = {"zero_shot": [], "zero_shot_typical": []}  # per test video
         for split in down.splits:
             f_train = video_features(encoder, split.train_frames, ev, centre_frame)
             f_test = video_features(encoder, split.test_frames, ev, centre_frame)
-            zero_shot.append(zero_shot_accuracy(f_test, classes, split.test_labels, scale))
+            correct["zero_shot"].append(zero_shot_correct(f_test, classes, split.test_labels, scale))
+            zero_shot.append(float(correct["zero_shot"][-1].float().mean()))
             if typical is not None:
-                zero_shot_typical.append(zero_shot_accuracy(f_test, typical, split.test_labels, scale))
+                correct["zero_shot_typical"].append(zero_shot_correct(f_test, typical, split.test_labels, scale))
+                zero_shot_typical.append(float(correct["zero_shot_typical"][-1].float().mean()))
             probe.append(linear_probe(f_train, split.train_labels, f_test, split.test_labels, len(down.labels),
                                       ev, seed))
         f_held = f_test if world_eval else video_features(encoder, held.frames, ev, centre_frame)
@@ -224,7 +228,8 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
                 "zero_shot_typical": float(np.mean(zero_shot_typical)) if zero_shot_typical else None,
                 "per_split": {"zero_shot": zero_shot, "linear_probe": probe},
                 "zero_shot_objects": zero_shot_accuracy(f_held, object_classes, y_objects, scale),
-                "retrieval": retrieval_recall(captions, f_held)}
+                "retrieval": retrieval_recall(captions, f_held),
+                "correct": {k: torch.cat(v).float().numpy() if v else None for k, v in correct.items()}}
 
     def mean_distribution(model: LSSModel, encoder: VideoEncoder) -> torch.Tensor:
         """The mean over the training videos of the sharpened (λ1) distribution of the model's own (scaled) category
@@ -278,6 +283,7 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
         results["svt"]["zero_shot"] = results["svt"]["zero_shot_typical"] = None  # no language alignment (§3.3.3)
         results["svt"]["retrieval"] = results["svt"]["zero_shot_objects"] = None
         results["svt"]["per_split"]["zero_shot"] = None
+        results["svt"]["correct"] = {}
     if "transductive" in cfg.rows and lss_model is not None:
         # Table 3.3: further SSL on the unlabelled evaluation videos themselves, then zero-shot on them
         training["transductive"] = train_row("transductive", lss_model, lss_loss_fn(ROWS["lss"], cfg,
@@ -301,7 +307,13 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
     metrics["over_seeds"] = {"seeds": cfg.seeds, "rows": {k: {q: [s[q] for s in v] for q in keys}
                                                           for k, v in per_seed.items()}}
     seconds = time.perf_counter() - start
-    metrics["claims"] = lss_claims(metrics)
+    # per test video, each trained row's zero-shot correctness at each of its training seeds; CLIP† has none
+    correct = {name: {seed + k: s["correct"] for k, s in enumerate(per_seed.get(name, [results[name]]))}
+               for name in results if name in ROWS}
+    correct["clip_dagger"] = {NO_SEED: results["clip_dagger"]["correct"]}
+    outcomes = lss_outcomes(metrics, correct, scored_videos(down.splits))
+    metrics["claims"] = lss_claims(metrics, outcomes)
+    write_outcomes(outcomes_path(reports_dir, "lss"), outcomes)
     write_report(reports_dir, "lss", metrics, lss_markdown(metrics, cfg),
                  timings={"seconds": round(seconds, 2),
                           "train_seconds": {k: round(v["seconds"], 1) for k, v in training.items()}})

@@ -3,12 +3,17 @@
 
 from __future__ import annotations
 
+from collections import Counter
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from pipeline.report import markdown_table
-from pipeline.report.claims import claims_markdown, interval95, make_claim, verdict
+from pipeline.report.claims import claim_from_outcomes, claims_markdown, t_half_width
+from pipeline.report.outcomes import CONTROL, TREATMENT, concat_outcomes, outcome_rows
+from pipeline.report.trivial import qa_trivials
 
 THESIS = {  # the thesis's figures (ES-S accuracy %, Tables 5.1 / 5.5 / 5.6 / 5.12), for their own column
     "just_llm": "45.8", "sf_vlm": "55.8", "goi": "56.4", "osl": "58.6", "omt": "60.3", "ls_naive": "58.2",
@@ -33,7 +38,6 @@ def label(row: str) -> str:
     n = n.removesuffix("f")
     return {"omt": f"+OMT on {n} frames", "llovi": f"LLoVi-style descriptions of {n} frames",
             "multi_frame": f"multi-frame V-LLM, {n} frame(s) pooled, untuned"}[kind]
-EQUIVALENCE_MARGIN = 0.10  # ours: "near chance" = Just-LLM's accuracy within 10 points of 1/5
 
 
 def _pct(x: float | None) -> str:
@@ -44,6 +48,16 @@ def _ci(r: dict[str, Any]) -> str:
     return "—" if r.get("ci95") is None else f"[{_pct(r['ci95'][0])}, {_pct(r['ci95'][1])}]"
 
 
+def seed_mean_accuracy(per_seed: Sequence[Sequence[float]]) -> dict[str, Any]:
+    """A row's accuracy over seeds × questions and its descriptive 95 % interval over questions, each question's
+    answers averaged over the seeds (the seeds' answers to one question are not independent); n: answers scored."""
+    a = np.asarray(per_seed, float)
+    if a.size == 0:
+        return {"accuracy": None, "ci95": None, "n": 0}
+    mean, half = float(np.mean(a.ravel())), t_half_width(a.reshape(len(a), -1).mean(0))
+    return {"accuracy": mean, "ci95": None if half is None else [mean - half, mean + half], "n": int(a.size)}
+
+
 def ablation_accuracy(m: dict[str, Any], row: str) -> float | None:
     """A row's accuracy on the ablation questions (a main row's from its share of them), over the seeds."""
     if row in m["correct"]:
@@ -51,60 +65,124 @@ def ablation_accuracy(m: dict[str, Any], row: str) -> float | None:
     return m["rows"][row]["accuracy"]
 
 
-def _paired_questions(m: dict[str, Any], treatment: str, control: str, qtype: str | None = None) -> list[float]:
-    """Per-question differences treatment − control on the ablation questions (of `qtype` only when given), each
-    averaged over the fine-tune seeds."""
-    keep = [i for i, q in enumerate(m["ablation_question_qtypes"]) if qtype is None or q == qtype]
-    t = np.mean(np.asarray(m["correct"][treatment], float), 0)[keep]
-    c = np.mean(np.asarray(m["correct"][control], float), 0)[keep]
-    return list(t - c)
+# --- the claims' outcome table (reports/outcomes/mvu.parquet) ------------------------------------------------------
+
+OMT_MOTION, LS_GENERATION, METAWORLD = "mvu_omt_motion", "mvu_ls_vs_generation", "mvu_vs_just_llm_metaworld"
 
 
-def _near_chance(mw: dict[str, Any]) -> dict[str, Any]:
-    """Table 5.10's claim that Just-LLM is at chance on robotics QA, as an equivalence: diff = margin − |acc − 1/5|
-    (positive inside the margin), its interval from the accuracy's."""
-    r, chance = mw["rows"]["just_llm"], mw["chance"]
-    acc, ci = r["accuracy"], r["ci95"]
-    claim = make_claim("mvu_just_llm_metaworld_chance", "Table 5.10",
-                       f"Just-LLM is at chance on the MetaWorld instruction QA (ours: within ±{EQUIVALENCE_MARGIN:g} "
-                       "of 1/5)", "accuracy", acc, chance, n=r["n"], trivial=("random choice", chance),
-                       thesis_figure="Just-LLM 21.9 % vs random 22.1 %",
-                       note="an equivalence claim: diff = margin − |accuracy − chance|")
-    if acc is not None:
-        claim["diff"] = EQUIVALENCE_MARGIN - abs(acc - chance)
-        if ci is not None:
-            far = max(abs(ci[0] - chance), abs(ci[1] - chance))
-            near = 0.0 if ci[0] <= chance <= ci[1] else min(abs(ci[0] - chance), abs(ci[1] - chance))
-            claim["ci95"], claim["interval_over"] = [EQUIVALENCE_MARGIN - far, EQUIVALENCE_MARGIN - near], "items"
-        claim["verdict"] = verdict(claim["ci95"], None if ci is None else acc, None, "higher")
-    return claim
+def qa_frame(questions: Sequence[Any]) -> pd.DataFrame:
+    """Questions (stage.Question: video_id, question, candidates, answer_idx, qtype) as qa_trivials' frame."""
+    return pd.DataFrame({"video_id": [q.video_id for q in questions], "question": [q.question for q in questions],
+                         "candidates": [list(q.candidates) for q in questions],
+                         "answer_idx": [int(q.answer_idx) for q in questions],
+                         "qtype": [q.qtype for q in questions]})
 
 
-def mvu_claims(m: dict[str, Any]) -> list[dict[str, Any]]:
-    """+OMT against SF-VLM on motion questions (Tables 5.5 / 5.15), LS against generation-and-match (Table 5.6),
-    paired per question (averaged over seeds); Just-LLM at chance on MetaWorld (Table 5.10)."""
-    rows, triv = m["rows"], m["trivial_ablation"]
-    best = max(triv["majority_answer"] or 0.0, triv["best_position"])
-    common = {"n": m["questions"]["ablation"], "seeds": m["seeds"], "over": "questions", "split": m["split"],
-              "trivial": ("best of majority answer / constant position", best)}
-    omt_diffs = _paired_questions(m, "omt", "sf_vlm", "motion")
-    motion_n = len(omt_diffs)
+def question_ids(questions: Sequence[Any]) -> list[str]:
+    """Stable item ids "<video_id>/<question>"; a question string its video asks twice also gets its index among
+    that video's questions (as listed), "<video_id>/<question>/<k>"."""
+    ids = [f"{q.video_id}/{q.question}" for q in questions]
+    repeated = {i for i, n in Counter(ids).items() if n > 1}
+    index: Counter[str] = Counter()
+    out = []
+    for q, i in zip(questions, ids, strict=True):
+        out.append(f"{i}/{index[q.video_id]}" if i in repeated else i)
+        index[q.video_id] += 1
+    return out
+
+
+def claim_rows(claim: str, items: Sequence[str], clusters: Sequence[str], seeds: Sequence[int],
+               treatment: np.ndarray, control: np.ndarray, trivials: dict[str, np.ndarray],
+               strata: Sequence[str] | str = "") -> pd.DataFrame:
+    """One claim's outcome rows: treatment and control (seeds × items, the row k from the model of seeds[k]) and
+    every trivial predictor (seed -1) on the same items."""
+    if not len(items):
+        return concat_outcomes([])
+    frames = [outcome_rows(claim, arm, items, values[k], seed=s, clusters=clusters, strata=strata)
+              for arm, values in ((TREATMENT, treatment), (CONTROL, control)) for k, s in enumerate(seeds)]
+    frames += [outcome_rows(claim, name, items, v, clusters=clusters, strata=strata) for name, v in trivials.items()]
+    return concat_outcomes(frames)
+
+
+def _world_rows(m: dict[str, Any], claim: str, treatment: str, control: str, ablation: Sequence[Any],
+                train: pd.DataFrame, keep: np.ndarray) -> pd.DataFrame:
+    """A world-QA claim's rows on the ablation questions where `keep`: item = video/question, cluster = the video;
+    the trivial predictors (the question-text prior included) scored on exactly these items."""
+    ids = np.asarray(question_ids(ablation), dtype=object)[keep]
+    items = qa_frame(ablation)[keep].reset_index(drop=True)
+    t, c = (np.asarray(m["correct"][r], float)[:, keep] for r in (treatment, control))
+    return claim_rows(claim, list(ids), list(items["video_id"]), m["finetune_seeds"], t, c,
+                      qa_trivials(items, train) if len(items) else {})
+
+
+def metaworld_item_id(it: dict[str, Any]) -> tuple[str, str]:
+    """(item, cluster) of one MetaWorld demo: "<task>/<camera>/<seed>" in its start "<task>/<seed>"."""
+    return f"{it['task']}/{it['camera']}/{it['seed']}", f"{it['task']}/{it['seed']}"
+
+
+def _metaworld_rows(mw: dict[str, Any], items: Sequence[dict[str, Any]]) -> pd.DataFrame:
+    """MVU (OMT) against Just-LLM on the test demos' instruction QA (Table 5.10), a start's cameras in one cluster,
+    the task its stratum. The QA is evaluation only, so it has no training questions: the trivials learn from the
+    other demos' questions (every split but test, as the stage asks them; pre-training tasks included)."""
+    if len(items) != len(mw["correct"]["omt"]):
+        raise ValueError(f"{len(items)} MetaWorld items for {len(mw['correct']['omt'])} scored episodes")
+    test = np.array([it["split"] == "test" for it in items], bool)
+    if not test.any():
+        return concat_outcomes([])
+    frame = qa_frame([it["question"] for it in items])
+    scored = [it for it, k in zip(items, test, strict=True) if k]
+    ids, clusters = (list(x) for x in zip(*map(metaworld_item_id, scored), strict=True))
+    t, c = (np.asarray(mw["correct"][r], float)[None, test] for r in ("omt", "just_llm"))
+    trivials = qa_trivials(frame[test].reset_index(drop=True), frame[~test].reset_index(drop=True))
+    return claim_rows(METAWORLD, ids, clusters, [mw["model_seed"]], t, c, trivials,
+                      strata=[it["task"] for it in scored])
+
+
+def mvu_outcomes(m: dict[str, Any], ablation: Sequence[Any], train: Sequence[Any],
+                 metaworld_items: Sequence[dict[str, Any]] | None = None) -> pd.DataFrame:
+    """The claims' per-item outcome table from the metrics' per-question correctness (m["correct"], seeds ×
+    ablation questions in `ablation`'s order, the seeds m["finetune_seeds"]) and, for MetaWorld, the per-episode
+    answers of m["metaworld"] in `metaworld_items`' order (dicts with task, camera, seed, split, question)."""
+    qtypes = [q.qtype for q in ablation]
+    if qtypes != list(m["ablation_question_qtypes"]):
+        raise ValueError("the ablation questions given are not the ones the metrics scored (question types differ)")
+    train_frame = qa_frame(train)
+    frames = [_world_rows(m, OMT_MOTION, "omt", "sf_vlm", ablation, train_frame,
+                          np.array([q == "motion" for q in qtypes], bool)),
+              _world_rows(m, LS_GENERATION, "omt", "generation", ablation, train_frame, np.ones(len(qtypes), bool))]
+    if m.get("metaworld"):
+        frames.append(_metaworld_rows(m["metaworld"], metaworld_items or []))
+    return concat_outcomes(frames)
+
+
+def mvu_claims(m: dict[str, Any], outcomes: pd.DataFrame, note: str = "") -> list[dict[str, Any]]:
+    """+OMT against SF-VLM on the motion questions (Tables 5.5 / 5.15), likelihood selection against
+    generation-and-match (Table 5.6), MVU against Just-LLM on the MetaWorld test demos (Table 5.10): every row the
+    same fine-tuned model a seed, so the seeds are drawn jointly; `note` is added to every claim's."""
+    world = {"interval_over": "videos", "interval_seeds": "joint"}
     claims = [
-        make_claim("mvu_omt_motion", "Tables 5.5 / 5.15", "+OMT answers the world's motion questions better than "
-                   "SF-VLM (the same model, the centre frame alone)", "accuracy",
-                   rows["omt"]["per_qtype"].get("motion", {}).get("accuracy"),
-                   rows["sf_vlm"]["per_qtype"].get("motion", {}).get("accuracy"),
-                   diffs=omt_diffs, thesis_figure="+OMT 60.3 vs SF-VLM 55.8 (ES-S); 7.2 vs 3.6 (SSv2)",
-                   **{**common, "n": motion_n}),
-        make_claim("mvu_ls_vs_generation", "Table 5.6", "likelihood selection beats generation-and-match on the same "
-                   "inputs", "accuracy", ablation_accuracy(m, "omt"), ablation_accuracy(m, "generation"),
-                   diffs=_paired_questions(m, "omt", "generation"),
-                   thesis_figure="LS 60.3 vs generation 56.4 (ES-S); 2.42 s vs 12.7 s",
-                   note=f"forward passes a question: LS 1, generation {m['forward_passes']['generation']:.1f}",
-                   **common),
+        claim_from_outcomes(outcomes, OMT_MOTION, "Tables 5.5 / 5.15", "+OMT answers the world's motion questions "
+                            "better than SF-VLM (the same model, the centre frame alone)", "accuracy",
+                            split=f"world {m['split']} videos, motion questions",
+                            thesis_figure="+OMT 60.3 vs SF-VLM 55.8 (ES-S); 7.2 vs 3.6 (SSv2)",
+                            thesis_gap=0.045, note=note, **world),  # Table 5.5: 60.3 − 55.8
+        claim_from_outcomes(outcomes, LS_GENERATION, "Table 5.6", "likelihood selection beats generation-and-match "
+                            "on the same inputs", "accuracy",
+                            split=f"world {m['split']} videos, {', '.join(m['ablation_qtypes'])} questions",
+                            thesis_figure="LS 60.3 vs generation 56.4 (ES-S); 2.42 s vs 12.7 s", thesis_gap=0.039,
+                            note="; ".join(x for x in (f"forward passes a question: LS 1, generation "
+                                                       f"{m['forward_passes']['generation']:.1f}", note) if x),
+                            **world),  # Table 5.6: 60.3 − 56.4
     ]
     if m.get("metaworld"):
-        claims.append(_near_chance(m["metaworld"]))
+        claims.append(claim_from_outcomes(
+            outcomes, METAWORLD, "Table 5.10", "MVU (OMT of the segmentation tracks) answers the MetaWorld "
+            "instruction QA better than Just-LLM (the same model, no image)", "accuracy",
+            split="test demos (one question an episode, its instruction among 5)",
+            interval_over="starts (task, seed)", interval_seeds="joint",
+            thesis_figure="MVU 30.4 vs Just-LLM 21.9 % (OpenX)", thesis_gap=0.085,  # Table 5.10: 30.4 − 21.9
+            note="; ".join(x for x in ("evaluation only: one fine-tune seed's model, never trained on MetaWorld",
+                                       note) if x)))
     return claims
 
 
@@ -115,9 +193,7 @@ def _row_table(m: dict[str, Any], names: list[str], qtypes: list[str], ablation:
     for r in names:
         v = m["rows"][r]
         if ablation and r in m["correct"]:
-            flat = [float(c) for seed in m["correct"][r] for c in seed]
-            mean, ci = interval95(flat)
-            v = {**v, "accuracy": mean, "ci95": ci, "n": len(flat)}
+            v = {**v, **seed_mean_accuracy(m["correct"][r])}
         rows.append([label(r), THESIS.get(r, "—"), _pct(v["accuracy"]), _ci(v), v["n"],
                      *[_pct(m["rows"][r]["per_qtype"].get(q, {}).get("accuracy")) for q in qtypes]])
     return markdown_table(["row", "thesis ES-S %", "ours %", "95 % interval", "n", *qtypes], rows)
@@ -141,6 +217,14 @@ def _open_section(oe: dict[str, Any] | None) -> list[str]:
             markdown_table(["row", "thesis A-QA %", "ours % judged correct", "95 % interval", "mean score 0–5", "n"],
                            rows),
             "\nExamples (first seed):\n", markdown_table(["row", "question", "answer", "generated", "correct"], ex)]
+
+
+CLAIMS_HEADING = "\n## Claims\n"
+
+
+def claims_section(claims: list[dict[str, Any]]) -> str:
+    """The last section of reports/mvu.md: the claims table under its heading."""
+    return "\n".join([CLAIMS_HEADING, claims_markdown(claims)])
 
 
 def mvu_markdown(m: dict[str, Any]) -> str:
@@ -211,6 +295,5 @@ def mvu_markdown(m: dict[str, Any]) -> str:
         md += [f"\n## MetaWorld instruction QA (Tables 5.4 / 5.10; {mw['episodes']} demo episodes, 5 options, "
                f"chance {_pct(mw['chance'])} %, evaluation only)\n",
                markdown_table(["row", "thesis OpenX %", "ours %", "95 % interval", "n", *mw["per_camera"]], rows)]
-    md += ["\n## Claims\n", claims_markdown(m["claims"])]
-    return "\n".join(md)
+    return "\n".join([*md, claims_section(m["claims"])])
 

@@ -38,7 +38,7 @@ from pipeline.mvu.extract import (
 from pipeline.mvu.likelihood import likelihood_scores_vlm, likelihood_select
 from pipeline.mvu.open_ended import Judge, Judgement, judge_all, make_judge, open_prompt
 from pipeline.mvu.params import MVUConfig
-from pipeline.mvu.report import mvu_claims, mvu_markdown
+from pipeline.mvu.report import mvu_claims, mvu_markdown, mvu_outcomes, seed_mean_accuracy
 from pipeline.mvu.templates import (
     NWAY_QUESTION,
     PAPER_CAPTIONER_PROMPT,
@@ -53,6 +53,7 @@ from pipeline.mvu.tracker import Track, Tracker, idf1_many
 from pipeline.mvu.vlm import Captioner, Trainee, frames_to_pixels, load_vlm, widen
 from pipeline.report import write_report
 from pipeline.report.claims import interval95
+from pipeline.report.outcomes import NO_SEED, outcomes_path, write_outcomes
 from pipeline.train import fit
 from pipeline.train.device import resolve_device, set_deterministic
 
@@ -137,6 +138,15 @@ class Context:
     videos: dict[str, np.ndarray] = field(default_factory=dict)         # video_id -> (T, H, W, 3)
     captions: dict[str, dict[int, str]] = field(default_factory=dict)   # video_id -> frame -> captioner's text
     by_frames: dict[int, dict[str, Modalities]] = field(default_factory=dict)  # the tools on n frames
+
+
+def split_questions(questions: Sequence[Question], splits: dict[str, str], eval_split: str,
+                    ablation_qtypes: Sequence[str]) -> tuple[list[Question], list[Question], list[int]]:
+    """(the training videos' questions, the `eval_split` videos' questions, the indices among the latter of the
+    ablation questions), each in qa.parquet's order: the order of every row's per-question correctness."""
+    train = [q for q in questions if splits.get(q.video_id) == "train"]
+    items = [q for q in questions if splits.get(q.video_id) == eval_split]
+    return train, items, [i for i, q in enumerate(items) if q.qtype in ablation_qtypes]
 
 
 def row_input(row: Row, q: Question, ctx: Context) -> tuple[np.ndarray | None, str, list[str], int]:
@@ -319,14 +329,11 @@ def _truth_tracks(tracks: Sequence[Track], frames: Sequence[int]) -> dict[int, d
 def metaworld_items(demos_dir: Path, frames: int, seed: int) -> list[dict[str, Any]]:
     """One question per demo episode: its instruction among 4 others drawn from other tasks' instructions (the answer
     at a uniform position), the centre frame and segmentation tracks (task object and gripper) on `frames`."""
-    episodes = read_table(Path(demos_dir) / "episodes.parquet", "episodes").to_pylist()
-    instructions = sorted({e["instruction"] for e in episodes})
-    if len(instructions) < 5:
-        raise ArtifactError(f"{demos_dir}/episodes.parquet: {len(instructions)} distinct instructions; the MetaWorld "
-                            "QA needs 5 (add demos.tasks) or set mvu.metaworld: false")
-    rng = np.random.default_rng(seed)
+    episodes = sorted(read_table(Path(demos_dir) / "episodes.parquet", "episodes").to_pylist(),
+                      key=lambda e: e["episode_id"])
     out = []
-    for e in sorted(episodes, key=lambda e: e["episode_id"]):
+    for e, question in zip(episodes, metaworld_questions(episodes, seed, f"{demos_dir}/episodes.parquet"),
+                           strict=True):
         folder = Path(demos_dir) / "episodes" / e["episode_id"]
         rgb = load_npy(folder / "rgb.npy", np.uint8, 4, mmap=True)
         seg = load_npy(folder / "seg.npy", np.uint8, 3, mmap=True)
@@ -337,14 +344,28 @@ def metaworld_items(demos_dir: Path, frames: int, seed: int) -> list[dict[str, A
                 t = tracks.setdefault(d.category, Track(len(tracks), d.category, [], []))
                 t.frames.append(k)
                 t.boxes.append(d.box)
+        out.append({"episode_id": e["episode_id"], "task": e["task"], "camera": e["camera"], "seed": int(e["seed"]),
+                    "split": e["split"], "frame": np.asarray(rgb[len(rgb) // 2]), "tracks": list(tracks.values()),
+                    "object": next(iter(tracks), None), "question": question,
+                    "width": int(rgb.shape[2]), "height": int(rgb.shape[1])})
+    return out
+
+
+def metaworld_questions(episodes: Sequence[dict[str, Any]], seed: int, where: str = "episodes") -> list[Question]:
+    """The instruction QA of `episodes` (in this order, the stage's: by episode id): each one's instruction among 4
+    others drawn from the other tasks' instructions, the answer at a uniform position."""
+    instructions = sorted({e["instruction"] for e in episodes})
+    if len(instructions) < 5:
+        raise ArtifactError(f"{where}: {len(instructions)} distinct instructions; the MetaWorld QA needs 5 (add "
+                            "demos.tasks) or set mvu.metaworld: false")
+    rng = np.random.default_rng(seed)
+    out = []
+    for e in episodes:
         others = [i for i in instructions if i != e["instruction"]]
         wrong = [str(x) for x in rng.choice(others, 4, replace=False)]
         pos = int(rng.integers(5))
-        out.append({"episode_id": e["episode_id"], "camera": e["camera"], "frame": np.asarray(rgb[len(rgb) // 2]),
-                    "tracks": list(tracks.values()), "object": next(iter(tracks), None),
-                    "question": Question(e["episode_id"], METAWORLD_QUESTION,
-                                         tuple(wrong[:pos] + [e["instruction"]] + wrong[pos:]), pos, "metaworld"),
-                    "width": int(rgb.shape[2]), "height": int(rgb.shape[1])})
+        out.append(Question(e["episode_id"], METAWORLD_QUESTION, tuple(wrong[:pos] + [e["instruction"]] + wrong[pos:]),
+                            pos, "metaworld"))
     return out
 
 
@@ -362,8 +383,9 @@ def metaworld_context(items: Sequence[dict[str, Any]], anonymous: bool) -> Conte
                    {v: ids[(k + 1) % len(ids)] for k, v in enumerate(ids)})
 
 
-def score_metaworld(vlm: Any, items: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Just-LLM, SF-VLM and MVU (OMT) on the instruction QA, per camera and weighted by size (Tables 5.4 / 5.10)."""
+def score_metaworld(vlm: Any, items: Sequence[dict[str, Any]], model_seed: int = NO_SEED) -> dict[str, Any]:
+    """Just-LLM, SF-VLM and MVU (OMT) on the instruction QA, per camera and weighted by size (Tables 5.4 / 5.10);
+    `model_seed`: the fine-tune seed of `vlm` (every row is that model)."""
     questions = [it["question"] for it in items]
     named, anon = metaworld_context(items, False), metaworld_context(items, True)
     rows: dict[str, list[bool]] = {
@@ -376,7 +398,8 @@ def score_metaworld(vlm: Any, items: Sequence[dict[str, Any]]) -> dict[str, Any]
     per_camera = {c: {r: accuracy([ok for ok, it in zip(v, items, strict=True) if it["camera"] == c])
                       for r, v in rows.items()} for c in cameras}
     return {"rows": {r: accuracy(v) for r, v in rows.items()}, "per_camera": per_camera, "chance": 0.2,
-            "correct": {r: [int(c) for c in v] for r, v in rows.items()}, "episodes": len(items)}
+            "correct": {r: [int(c) for c in v] for r, v in rows.items()}, "episodes": len(items),
+            "model_seed": model_seed}
 
 
 # --- the stage -----------------------------------------------------------------------------------------------------
@@ -425,9 +448,7 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
     ctx.other = {v: vs[(k + 1) % len(vs)] for vs in by_split.values() for k, v in enumerate(vs)}  # same split
 
     rows = all_rows(cfg)
-    train = [q for q in questions if splits.get(q.video_id) == "train"]
-    items = [q for q in questions if splits.get(q.video_id) == cfg.eval_split]
-    abl_idx = [i for i, q in enumerate(items) if q.qtype in cfg.ablation_qtypes]
+    train, items, abl_idx = split_questions(questions, splits, cfg.eval_split, cfg.ablation_qtypes)
     ablation = [items[i] for i in abl_idx]
     if not train or not ablation:
         raise ArtifactError(f"{world_dir}/qa.parquet: {len(train)} training questions and {len(ablation)} "
@@ -474,9 +495,11 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
             per_seed.append({**scored, **untuned})
             if cfg.finetune:  # an untuned model is its own folder already
                 vlm.save_pretrained(models_tmp / f"seed{k}")
-        metaworld = None
-        if cfg.metaworld:
-            metaworld = score_metaworld(vlm, metaworld_items(Path(demos_dir), cfg.metaworld_frames, seed))
+        finetune_seeds = [seed + k for k in range(len(per_seed))] if cfg.finetune else [NO_SEED]
+        metaworld, mw_items = None, None
+        if cfg.metaworld:  # scored by the last fine-tune's model
+            mw_items = metaworld_items(Path(demos_dir), cfg.metaworld_frames, seed)
+            metaworld = score_metaworld(vlm, mw_items, finetune_seeds[-1])
         asked["generation"] = ablation
         rows_out = {r: _row_metrics(per_seed if r not in untuned else per_seed[:1], r, asked[r]) for r in asked}
         visual = int(base.visual_tokens(frames_to_pixels(ctx.frames[ids[0]][None])).shape[1])
@@ -491,7 +514,8 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
             "correct": {r: [[int(s[r][i]) for i in abl_idx] if r in MAIN_ROWS else [int(c) for c in s[r]]
                             for s in per_seed] for r in [*MAIN_ROWS, *paired]},
             "ablation_question_qtypes": [q.qtype for q in ablation],
-            "seeds": len(per_seed), "finetune": cfg.finetune, "tools": tool_metrics, "training": training,
+            "seeds": len(per_seed), "finetune_seeds": finetune_seeds, "finetune": cfg.finetune,
+            "tools": tool_metrics, "training": training,
             "tokens": {r: prompt_tokens(base, row, asked[r], ctx, visual) for r, row in rows.items()},
             "forward_passes": {"likelihood_selection": 1.0,
                                "generation": gen_tokens / max(len(per_seed) * len(ablation), 1)},
@@ -499,7 +523,8 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
             "open_ended": _open_metrics(opened, judge, judge_label, train, ablation),
             "frame_counts": {"omt": cfg.tools.detect_frames, "others": list(cfg.frame_counts)},
         }
-        metrics["claims"] = mvu_claims(metrics)
+        outcomes = mvu_outcomes(metrics, ablation, train, mw_items)
+        metrics["claims"] = mvu_claims(metrics, outcomes)
     with atomic_dir(out_dir, "mvu") as tmp:
         write_modalities(tmp / "modalities.parquet",
                          [(v, "tools", ctx.tools[v]) for v in ids] + [(v, "oracle", ctx.oracle[v]) for v in ids])
@@ -508,6 +533,7 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
                "calls": timer.calls,
                "questions_per_s": {k: timer.calls[k] / max(timer.seconds[k], 1e-9)
                                    for k in ("likelihood_selection", "generation") if k in timer.calls}}
+    write_outcomes(outcomes_path(reports_dir, "mvu"), outcomes)
     write_report(reports_dir, "mvu", metrics, mvu_markdown(metrics), timings=timings)
     print(f"mvu: {len(items)} {cfg.eval_split} questions; SF-VLM {rows_out['sf_vlm']['accuracy']:.3f}, MVU (OMT) "
           f"{rows_out['omt']['accuracy']:.3f}; {total:.1f} s")
@@ -525,7 +551,8 @@ def _open_metrics(opened: Sequence[dict[str, list[tuple[str, Judgement]]]], judg
 
     def summary(per_seed: Sequence[Sequence[Judgement]]) -> dict[str, Any]:
         flat = [j for seed in per_seed for j in seed]
-        return {**accuracy([j.correct for j in flat]), "score": float(np.mean([j.score for j in flat])),
+        return {**seed_mean_accuracy([[float(j.correct) for j in seed] for seed in per_seed]),
+                "score": float(np.mean([j.score for j in flat])),
                 "per_seed": [float(np.mean([j.correct for j in seed])) for seed in per_seed]}
 
     rows = {r: summary([[j for _, j in seed[r]] for seed in opened]) for r in opened[0]}
@@ -538,10 +565,9 @@ def _open_metrics(opened: Sequence[dict[str, list[tuple[str, Judgement]]]], judg
 
 
 def _row_metrics(per_seed: Sequence[dict[str, list[bool]]], row: str, qs: Sequence[Question]) -> dict[str, Any]:
-    """Accuracy over seeds and questions, and per question type."""
-    flat = [c for s in per_seed for c in s[row]]
-    out = accuracy(flat)
+    """Accuracy over seeds and questions, and per question type; intervals over questions, seeds averaged."""
+    out = seed_mean_accuracy([[float(c) for c in s[row]] for s in per_seed])
     out["per_seed"] = [float(np.mean(s[row])) for s in per_seed]
-    out["per_qtype"] = {qt: accuracy([c for s in per_seed for c, q in zip(s[row], qs, strict=True) if q.qtype == qt])
-                        for qt in sorted({q.qtype for q in qs})}
+    out["per_qtype"] = {qt: seed_mean_accuracy([[float(c) for c, q in zip(s[row], qs, strict=True) if q.qtype == qt]
+                                                for s in per_seed]) for qt in sorted({q.qtype for q in qs})}
     return out

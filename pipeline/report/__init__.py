@@ -1,10 +1,8 @@
-"""Stage reports: reports/<stage>.json (DVC metrics) and reports/<stage>.md (thesis-shaped tables), the claims every
-method's report makes (pipeline/report/claims.py) and the per-item outcomes they are computed from
-(pipeline/report/outcomes.py)."""
+"""Stage reports: reports/<stage>.json (DVC metrics) and reports/<stage>.md (thesis-shaped tables). The claims a
+method's report makes (pipeline/report/claims.py), the per-item outcomes they are computed from
+(pipeline/report/outcomes.py) and the QA trivial predictors (pipeline/report/trivial.py) are imported by their
+module paths, so a stage without claims does not depend on them."""
 
-from pipeline.report.claims import claim_from_outcomes, claims_markdown
-from pipeline.report.outcomes import concat_outcomes, outcome_rows, outcomes_path, write_outcomes
 from pipeline.report.tables import markdown_table, write_report
 
-__all__ = ["claim_from_outcomes", "claims_markdown", "concat_outcomes", "markdown_table", "outcome_rows",
-           "outcomes_path", "write_outcomes", "write_report"]
+__all__ = ["markdown_table", "write_report"]
