@@ -226,7 +226,8 @@ langtomo:
   text: minilm
 
 eval_metaworld:
-  policies: [expert, random, bc_scratch, ltm_s, ltm_h, ltm_h_zero_flow, ltm_h_oracle]  # the last two: LTM-H's controls
+  policies: [expert, random, bc_scratch, ltm_s, ltm_s_zero_flow, ltm_h, ltm_h_zero_flow, ltm_h_oracle]  # the _zero_flow
+              # rows: the controls of the claims ltm_s_vs_zero_flow and ltm_h_vs_zero_flow; ltm_h_oracle: LTM-H gated on its oracle
   tasks: []                   # empty: demos.tasks (the 11 of AVDC's protocol)
   cameras: [corner]
   seeds: 2                    # the first 2 of demos.eval_seeds per task and camera (22 episodes a row)
