@@ -12,7 +12,8 @@ Then, through the stage's own functions (pipeline.mvu.report.mvu_outcomes / mvu_
 
     results/quality/outcomes/mvu.parquet     the claims' per-item outcome table
     results/quality/mvu.json                 `claims` rewritten (plus finetune_seeds, metaworld.model_seed)
-    results/quality/mvu.md                   its Claims section rewritten
+    results/quality/mvu.json                 the rows' descriptive intervals over questions (intervals_over_questions)
+    results/quality/mvu.md                   re-rendered from the updated JSON
 
     python tools/rebuild_quality_mvu_outcomes.py
 """
@@ -31,7 +32,7 @@ import numpy as np
 
 from pipeline.config import merge, parse_params, read_yaml
 from pipeline.io import read_table, write_json, write_text
-from pipeline.mvu.report import CLAIMS_HEADING, claims_section, mvu_claims, mvu_outcomes
+from pipeline.mvu.report import mvu_claims, mvu_markdown, mvu_outcomes, seed_mean_accuracy
 from pipeline.mvu.stage import accuracy, metaworld_questions, read_questions, split_questions, trivial_accuracy
 from pipeline.params import Params
 from pipeline.report.outcomes import NO_SEED, outcomes_path, write_outcomes
@@ -95,6 +96,30 @@ def metaworld_episodes(p: Params, mw: dict[str, Any], demos_report: dict[str, An
     return episodes
 
 
+def intervals_over_questions(m: dict[str, Any]) -> list[str]:
+    """Each fine-tuned row's descriptive interval (overall and per question type) over questions with each question's
+    seeds averaged, as the stage now computes it (pipeline.mvu.report.seed_mean_accuracy), from the kept per-question
+    answers: possible where those answers cover every question (the ablation questions are all of them). Rows
+    answered once (untuned, n = the questions) are over questions already; the N-way and open-ended rows kept no
+    per-question answers and keep theirs. Returns the rows changed; the accuracies and counts are checked first."""
+    if m["questions"]["ablation"] != m["questions"]["all"]:
+        return []
+    qtypes, changed = m["ablation_question_qtypes"], []
+    for row, per_seed in m["correct"].items():
+        kept = m["rows"][row]
+        if kept["n"] == len(per_seed[0]):
+            continue
+        parts = {None: per_seed, **{q: [[c for c, t in zip(s, qtypes, strict=True) if t == q] for s in per_seed]
+                                    for q in kept["per_qtype"]}}
+        for q, answers in parts.items():
+            new, old = seed_mean_accuracy(answers), kept if q is None else kept["per_qtype"][q]
+            check(f"{row} {q or 'all'} accuracy and n", (round(new["accuracy"], 12), new["n"]),
+                  (round(old["accuracy"], 12), old["n"]))
+            old["ci95"] = new["ci95"]
+        changed.append(row)
+    return changed
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--folder", type=Path, default=Path("results/quality"))
@@ -117,10 +142,11 @@ def main() -> None:
     write_outcomes(outcomes_path(args.folder, "mvu"), outcomes)
     m["claims"] = mvu_claims(m, outcomes, note=f"rebuilt at {commit} from the kept per-question answers of "
                                                "mvu.json (tools/rebuild_quality_mvu_outcomes.py, no rerun)")
+    rows = intervals_over_questions(m)
     write_json(path, m)
-    md = args.folder / "mvu.md"
-    head = md.read_text().split(CLAIMS_HEADING)[0]  # everything before mvu_markdown's last section, as kept
-    write_text(md, head + claims_section(m["claims"]))
+    # the whole page re-rendered from the kept JSON (its tables in the JSON's key order)
+    write_text(args.folder / "mvu.md", mvu_markdown(m))
+    print(f"row intervals over questions (seeds averaged): {', '.join(rows) or 'none'}")
     for c in m["claims"]:
         t = c["trivial"]
         print(f"{c['id']}: diff {c['diff']:.4f} {np.round(c['ci95'], 4).tolist()}, trivial {t['name']} "
