@@ -27,6 +27,7 @@ stages:
       - pipeline/data/world.py
       - pipeline/data/world_params.py
       - pipeline/data/world_qa.py
+      - pipeline/data/world_spec.py
       - pipeline/io
       - pipeline/report/__init__.py
       - pipeline/report/tables.py
@@ -125,6 +126,7 @@ stages:
       - pipeline/data/world.py
       - pipeline/data/world_params.py
       - pipeline/data/world_qa.py
+      - pipeline/data/world_spec.py
       - pipeline/io
       - pipeline/locvlm/__init__.py
       - pipeline/locvlm/codecs.py
@@ -155,9 +157,8 @@ stages:
       - pipeline/errors.py
       - pipeline/boxes
       - pipeline/data/__init__.py
-      - pipeline/data/world.py
-      - pipeline/data/world_params.py
-      - pipeline/data/world_qa.py
+      - pipeline/data/videos.py
+      - pipeline/data/world_spec.py
       - pipeline/io
       - pipeline/report/__init__.py
       - pipeline/report/tables.py
@@ -182,11 +183,14 @@ stages:
       - pipeline/commands/concepts.py
       - pipeline/config.py
       - pipeline/errors.py
-      - pipeline/concepts
+      - pipeline/concepts/__init__.py
+      - pipeline/concepts/labels.py
+      - pipeline/concepts/params.py
+      - pipeline/concepts/spaces.py
+      - pipeline/concepts/stage.py
       - pipeline/data/__init__.py
-      - pipeline/data/world.py
-      - pipeline/data/world_params.py
       - pipeline/data/world_qa.py
+      - pipeline/data/world_spec.py
       - pipeline/io
       - pipeline/report/__init__.py
       - pipeline/report/tables.py
@@ -215,9 +219,9 @@ stages:
       - pipeline/config.py
       - pipeline/errors.py
       - pipeline/data/__init__.py
-      - pipeline/data/world.py
-      - pipeline/data/world_params.py
-      - pipeline/data/world_qa.py
+      - pipeline/data/augment.py
+      - pipeline/data/videos.py
+      - pipeline/data/world_spec.py
       - pipeline/io
       - pipeline/itp
       - pipeline/report/__init__.py
@@ -257,12 +261,12 @@ stages:
       - pipeline/concepts/labels.py
       - pipeline/data/__init__.py
       - pipeline/data/adapters
-      - pipeline/data/world.py
-      - pipeline/data/world_params.py
+      - pipeline/data/augment.py
+      - pipeline/data/videos.py
       - pipeline/data/world_qa.py
+      - pipeline/data/world_spec.py
       - pipeline/io
       - pipeline/itp/__init__.py
-      - pipeline/itp/data.py
       - pipeline/itp/modeling_itp.py
       - pipeline/lss
       - pipeline/report/__init__.py
@@ -302,14 +306,16 @@ stages:
       - pipeline/commands/locvlm.py
       - pipeline/config.py
       - pipeline/errors.py
-      - pipeline/boxes
+      - pipeline/boxes/__init__.py
+      - pipeline/boxes/detect.py
       - pipeline/data/__init__.py
-      - pipeline/data/world.py
+      - pipeline/data/boxes.py
+      - pipeline/data/videos.py
       - pipeline/data/world_params.py
       - pipeline/data/world_qa.py
+      - pipeline/data/world_spec.py
       - pipeline/io
       - pipeline/itp/__init__.py
-      - pipeline/itp/data.py
       - pipeline/itp/modeling_itp.py
       - pipeline/locvlm
       - pipeline/report
@@ -345,14 +351,16 @@ stages:
       - pipeline/commands/mvu.py
       - pipeline/config.py
       - pipeline/errors.py
-      - pipeline/boxes
+      - pipeline/boxes/__init__.py
+      - pipeline/boxes/detect.py
       - pipeline/data/__init__.py
+      - pipeline/data/videos.py
       - pipeline/data/world.py
       - pipeline/data/world_params.py
       - pipeline/data/world_qa.py
+      - pipeline/data/world_spec.py
       - pipeline/io
       - pipeline/itp/__init__.py
-      - pipeline/itp/data.py
       - pipeline/itp/modeling_itp.py
       - pipeline/locvlm/__init__.py
       - pipeline/locvlm/codecs.py

@@ -19,8 +19,8 @@ import numpy as np
 import torch
 from sklearn.linear_model import LogisticRegression
 
-from pipeline.boxes.stage import read_boxes
-from pipeline.itp.data import WorldVideos, to_float
+from pipeline.data.boxes import read_boxes
+from pipeline.data.videos import WorldVideos, to_float
 from pipeline.locvlm.instructions import frame_boxes
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.report import markdown_table

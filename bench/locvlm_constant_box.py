@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.boxes.detect import box_iou
-from pipeline.boxes.stage import read_boxes
+from pipeline.data.boxes import read_boxes
 from pipeline.locvlm.instructions import frame_boxes, localisation_samples
 from pipeline.locvlm.probe import best_constant_box
 from pipeline.report import markdown_table

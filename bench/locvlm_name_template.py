@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.boxes.detect import box_iou
-from pipeline.boxes.stage import read_boxes
-from pipeline.itp.data import WorldVideos
+from pipeline.data.boxes import read_boxes
+from pipeline.data.videos import WorldVideos
 from pipeline.locvlm.codecs import decode_box
 from pipeline.locvlm.data import Item
 from pipeline.locvlm.instructions import frame_boxes

@@ -25,8 +25,8 @@ import numpy as np
 import torch
 
 from pipeline.boxes.detect import box_iou
-from pipeline.boxes.stage import read_boxes
-from pipeline.itp.data import WorldVideos, to_float
+from pipeline.data.boxes import read_boxes
+from pipeline.data.videos import WorldVideos, to_float
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.locvlm.instructions import frame_boxes, localisation_samples
 from pipeline.locvlm.modeling_locvlm import TowerTokens

@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from pipeline.boxes.stage import read_boxes
+from pipeline.data.boxes import read_boxes
+from pipeline.data.videos import WorldVideos
 from pipeline.io import read_table
-from pipeline.itp.data import WorldVideos
 from pipeline.locvlm.codecs import decode_box
 from pipeline.locvlm.data import Item, pixels
 from pipeline.locvlm.instructions import frame_boxes, spatial_items

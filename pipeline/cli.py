@@ -71,8 +71,8 @@ def claims(
                                         "(<tier>/outcomes/<stage>.parquet); exit 1 naming each mismatch")] = False,
 ) -> None:
     """Render results/quality/claims.md and the README's claims section from the committed reports' claims."""
-    from pipeline.claims import audit as audit_claims
-    from pipeline.claims import sync
+    from pipeline.claims_pages import audit as audit_claims
+    from pipeline.claims_pages import sync
 
     if audit:
         checked, problems = audit_claims(Path("."))
@@ -175,7 +175,7 @@ def concept_vocab(
     sentences: Annotated[int, typer.Option(help="WordNet verb example sentences (Table 3.5: 10000)")] = 10000,
 ) -> None:
     """Write the paper-scale labels file of stage `concepts` from the datasets' label lists and WordNet."""
-    from pipeline.concept_vocab import build_vocab, write_vocab
+    from pipeline.concepts.vocab import build_vocab, write_vocab
 
     vocab = build_vocab(kinetics, ucf101_splits, hmdb51_splits, wordnet, words, sentences)
     write_vocab(vocab, out)

@@ -23,10 +23,12 @@ from pipeline.boxes.detect import (
     static_box,
 )
 from pipeline.boxes.params import BoxesConfig
-from pipeline.boxes.stage import WORLD_CATEGORIES, read_boxes, run_boxes, uniform_frames
-from pipeline.data.world import boxes_from_masks, render, run_world, sample_video, shape_inside
+from pipeline.boxes.stage import WORLD_CATEGORIES, run_boxes
+from pipeline.data.boxes import read_boxes
+from pipeline.data.videos import uniform_frames
+from pipeline.data.world import boxes_from_masks, render, run_world, sample_video
 from pipeline.data.world_params import WorldConfig
-from pipeline.data.world_qa import CATEGORIES
+from pipeline.data.world_spec import CATEGORIES, shape_inside
 from pipeline.errors import ArtifactError
 
 

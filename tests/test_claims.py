@@ -230,7 +230,7 @@ def test_every_stage_with_claims_commits_its_outcome_table() -> None:
 
 
 def test_claims_check_passes_on_the_committed_files() -> None:
-    from pipeline.claims import sync
+    from pipeline.claims_pages import sync
 
     assert sync(ROOT, check=True) == []  # regenerate with `langvideo claims` after a run changes a report
 
@@ -239,7 +239,7 @@ def test_claims_check_fails_after_a_hand_edit_and_the_command_repairs_it(tmp_pat
                                                                          monkeypatch: pytest.MonkeyPatch) -> None:
     from typer.testing import CliRunner
 
-    from pipeline.claims import BEGIN, END
+    from pipeline.claims_pages import BEGIN, END
     from pipeline.cli import app
 
     shutil.copy(ROOT / "README.md", tmp_path / "README.md")

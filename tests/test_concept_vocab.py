@@ -13,14 +13,14 @@ import pytest
 import torch
 from test_adapters import _colour_video
 
-from pipeline.concept_vocab import (
+from pipeline.concepts.stage import read_vocab
+from pipeline.concepts.vocab import (
     dataset_vocabulary,
     kinetics_labels,
     overlap_key,
     wordnet_sentences,
     wordnet_words,
 )
-from pipeline.concepts.stage import read_vocab
 from pipeline.data.adapters import VideoFolder
 from pipeline.errors import ArtifactError
 from pipeline.lss.params import LSSConfig

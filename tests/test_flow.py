@@ -24,7 +24,7 @@ from pipeline.flow.configuration_flow import RAFTConfig
 from pipeline.flow.demo_flow import episode_flow, exact_episode_flow, read_episodes, run_demo_flows
 from pipeline.flow.exact import EpisodeGeometry
 from pipeline.flow.loss import sequence_loss
-from pipeline.flow.metrics import FlowScore
+from pipeline.flow.metrics import POOLINGS, FlowScore, pair_epe, pair_mean
 from pipeline.flow.modeling_flow import RAFTFlow
 from pipeline.flow.params import FlowConfig, FlowDemosConfig, FlowModelConfig
 from pipeline.flow.stage import flow_loss_fn, run_flow
@@ -79,6 +79,32 @@ def test_flow_score_by_hand() -> None:
     s.add(pred, gt, valid)
     assert s.result() == pytest.approx({"epe": 7.5 / 5, "epe_moving": 5.0, "epe_static": 2.5 / 4,
                                         "outliers": 2 / 5, "moving_share": 1 / 5})
+
+
+def test_epe_poolings_by_hand_on_pairs_of_different_sizes_and_moving_counts() -> None:
+    """Pair 1 (1×2 px, both valid): EPE 5 on the moving pixel, 1 on the static one. Pair 2 (2×2, one invalid):
+    1 and 3 on two moving pixels, 0 on a static one. Pair 3 (1×1): 2 on a static pixel, nothing moving.
+    pixel_weighted: every valid pixel once, EPE (5+1+1+3+0+2)/6 = 2, moving (5+1+3)/3 = 3; pair_mean: each pair's
+    own means (3, 4/3, 2 and 5, 2, none), EPE (3 + 4/3 + 2)/3 = 19/9, moving (5 + 2)/2 = 3.5 (pair 3 left out)."""
+    s = FlowScore()
+    gt1 = np.array([[[10.0, 0.0], [0.0, 0.0]]])
+    s.add(np.array([[[7.0, 4.0], [0.0, 1.0]]]), gt1, np.ones((1, 2), bool))
+    gt2 = np.array([[[2.0, 0.0], [2.0, 0.0]], [[0.0, 0.0], [9.0, 9.0]]])
+    s.add(np.array([[[2.0, 1.0], [2.0, 3.0]], [[0.0, 0.0], [0.0, 0.0]]]), gt2, np.array([[1, 1], [1, 0]]))
+    s.add(np.array([[[0.0, 2.0]]]), np.zeros((1, 1, 2)), np.ones((1, 1), bool))
+    assert s.pairs["epe"] == pytest.approx([3.0, 4 / 3, 2.0])
+    assert s.pairs["epe_moving"][:2] == pytest.approx([5.0, 2.0]) and np.isnan(s.pairs["epe_moving"][2])
+    assert s.result("pixel_weighted") == pytest.approx({"epe": 2.0, "epe_moving": 3.0, "epe_static": 3 / 3,
+                                                        "outliers": 3 / 6, "moving_share": 3 / 6})
+    assert s.result("pair_mean") == pytest.approx({"epe": 19 / 9, "epe_moving": 3.5})
+    assert s.result() == s.result("pixel_weighted")  # the flow stage's
+    # pair_epe on a stack: one value per pair, the same as added one by one
+    stack = pair_epe(np.zeros((2, 1, 2, 2)), np.stack([gt1, gt1 * 0]), np.ones((2, 1, 2)))
+    assert stack["epe"] == pytest.approx([5.0, 0.0]) and stack["epe_moving"][0] == 10.0
+    assert np.isnan(stack["epe_moving"][1])
+    assert pair_mean([np.nan, np.nan]) is None and set(POOLINGS) == {"pair_mean", "pixel_weighted"}
+    with pytest.raises(ValueError, match="unknown EPE pooling 'median'"):
+        s.result("median")  # type: ignore[arg-type]
 
 
 # ------------------------------------------------------------------------------------------- augmentation
@@ -331,6 +357,7 @@ def test_stage_report_scores_every_method_on_every_benchmark_and_split(stage: di
     assert kept["test_epe"]["chairs"] == chairs["raft"]["epe"]
     md = (root / "reports" / "flow.md").read_text()
     assert "| raft |" in md and "| zero |" in md and "## Test: metaworld_k2" in md
+    assert "EPE in px over non-occluded pixels, pixel-weighted;" in md  # the pooling it prints, named
     assert len(list((root / "reports" / "plots" / "flow").glob("compare_chairs_*.png"))) == 2
     assert (root / "reports" / "train" / "flow").is_dir()
 

@@ -300,7 +300,10 @@ def test_langtomo_stage_trains_both_phases_and_reports_epe(tiny_stages):
     assert json.loads((tmp / "models" / "system2" / "system2.json").read_text())["prediction"] == "sample"
     assert m["epe"]["predicted"] == m["epe_by_target"]["sample"]["predicted"]
     assert m["training"]["system1_n1"]["demos"] == 2  # one per task
-    assert "End-point error on held-out seeds" in (tmp / "reports" / "langtomo.md").read_text()
+    md = (tmp / "reports" / "langtomo.md").read_text()
+    assert "End-point error on held-out seeds" in md
+    # both EPE tables name their pooling: the mean over pairs (calls), as the claim's items are pairs
+    assert "EPE in pixels of the frames, mean over pairs," in md and "(EPE px, mean over pairs: a call's" in md
     # against the exact flow: valid pixels, and moving ones (the claim's, paired over the pairs that have them)
     e = m["epe_by_target"]["sample"]
     assert set(e["valid"]) == set(e["moving"]) == {"predicted", "zero_flow", "last_flow"}

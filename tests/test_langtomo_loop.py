@@ -128,6 +128,24 @@ def test_closed_loop_epe_on_a_two_call_toy_with_a_known_forecast():
     assert [(c["episode"], c["call"]) for c in loop["per_call_moving"]] == [("e0", 0), ("e0", 1)]
 
 
+def test_closed_loop_epe_is_the_mean_over_calls_not_pixel_weighted():
+    """Call 0 moves all 16 px by (2, 0), call 1 only 4 px by (0, 1) (the rest still): the constant (1, 0) forecast
+    errs 1 px on call 0's moving pixels and √2 on call 1's. The mean over calls (LangToMo's pooling) is
+    (1 + √2) / 2, not the pixel-weighted (16 + 4√2) / 20; over valid pixels (1 + (4√2 + 12) / 16) / 2."""
+    v = videos(n=4, size=4, k=2, episodes=1)
+    call1 = np.zeros((4, 4, 2), np.float32)
+    call1[0] = (0.0, 1.0)
+
+    def truth(e, i, j):
+        flow = np.broadcast_to(np.float32((2.0, 0.0)), (4, 4, 2)).copy() if i == 0 else call1.copy()
+        return flow, np.ones((4, 4), bool)
+
+    loop = closed_loop_epe(ConstantForecast((1.0, 0.0)), v, 2, 0, truth)
+    assert loop["moving"]["predicted"] == pytest.approx((1 + np.sqrt(2)) / 2)
+    assert loop["moving"]["predicted"] != pytest.approx((16 + 4 * np.sqrt(2)) / 20)
+    assert loop["valid"]["predicted"] == pytest.approx((1 + (4 * np.sqrt(2) + 12) / 16) / 2)
+
+
 def test_calls_without_moving_pixels_are_left_out_of_the_moving_means():
     rows = [{"episode": "e0", "call": 0, "valid": {"predicted": 1.0, "zero_flow": 1.0, "last_flow": 1.0},
              "moving": {"predicted": np.nan, "zero_flow": np.nan, "last_flow": np.nan}},

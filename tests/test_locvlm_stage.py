@@ -8,10 +8,10 @@ import torch
 
 from pipeline.boxes.params import BoxesConfig
 from pipeline.boxes.stage import run_boxes
+from pipeline.data.videos import WorldVideos
 from pipeline.data.world import run_world
 from pipeline.data.world_params import WorldConfig
 from pipeline.errors import ArtifactError
-from pipeline.itp.data import WorldVideos
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.locvlm.data import Item
 from pipeline.locvlm.modeling_locvlm import LocVLM

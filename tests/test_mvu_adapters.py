@@ -206,3 +206,11 @@ def test_nextqa_errors(nextqa: Path, tmp_path: Path) -> None:
     _fails(ArtifactError, lambda: read_nextqa(nextqa, "val"), "map_vid_vidorID.json", "malformed JSON")
     (nextqa / "map_vid_vidorID.json").unlink()
     _fails(ArtifactError, lambda: read_nextqa(nextqa, "val"), "map_vid_vidorID.json", "not found")
+
+
+@pytest.mark.parametrize("blank", ["", "   "])
+def test_an_empty_question_is_one_line_naming_the_file_and_row(nextqa: Path, ego: Path, blank: str) -> None:
+    _nextqa_row(nextqa, ("5333075105", blank, 0, 1, "CW"))
+    _fails(ArtifactError, lambda: read_nextqa(nextqa, "val"), "val.csv:5", "'5333075105_1'", "question is empty")
+    _edit_json(ego / "questions.json", lambda d: d[1].update({"question": blank}))
+    _fails(ArtifactError, lambda: read_egoschema(ego), "questions.json: question 1", "a-uid", "question is empty")

@@ -8,7 +8,16 @@ import json
 import pytest
 
 from pipeline.errors import ArtifactError
-from pipeline.mvu.open_ended import Judgement, LLMJudge, judge_prompt, make_judge, parse_judgement, rule_judge, words
+from pipeline.mvu.open_ended import (
+    Judgement,
+    LLMJudge,
+    judge_all,
+    judge_prompt,
+    make_judge,
+    parse_judgement,
+    rule_judge,
+    words,
+)
 from pipeline.text import LLMError
 from pipeline.text.params import LLMConfig
 
@@ -41,6 +50,26 @@ def test_rule_judge_by_hand():
     assert rule_judge("q", "blue star", "it is a blue star now") == Judgement(True, 3)
     assert rule_judge("q", "yes", "") == Judgement(False, 0)
 
+
+MOTION_CANDIDATES = ["move left", "move right", "grow", "stay", "rotate"]
+
+
+def test_the_rule_judge_calls_an_answer_listing_the_candidates_wrong():
+    every = "move left, move right, grow, stay or rotate"
+    assert rule_judge("q", "grow", every) == Judgement(True, 1)  # no candidates given: the phrase alone decides
+    assert rule_judge("q", "grow", every, MOTION_CANDIDATES) == Judgement(False, 1)  # every candidate: a hedge
+    assert not rule_judge("q", "grow", "grow or stay", MOTION_CANDIDATES).correct  # two of them: still a hedge
+    # a normal correct answer is still right, the answer's phrase anywhere in it
+    assert rule_judge("q", "grow", "Response 2:grow", MOTION_CANDIDATES) == Judgement(True, 5)
+    assert rule_judge("q", "move right", "it moves right", MOTION_CANDIDATES).correct is False  # not the phrase
+    assert rule_judge("q", "move right", "the circle will move right", MOTION_CANDIDATES).correct
+    # another candidate's words inside the answer's own phrase are not a second candidate
+    assert rule_judge("q", "move left", "move left", ["left", "move left", "right"]).correct
+    assert not rule_judge("q", "left", "move left", ["left", "move left", "right"]).correct
+    # judge_all hands each item its candidates; without them, today's triples judge as before
+    items = [("q", "grow", every), ("q", "stay", "stay")]
+    assert [j.correct for j in judge_all(rule_judge, items, [MOTION_CANDIDATES] * 2)] == [False, True]
+    assert [j.correct for j in judge_all(rule_judge, items)] == [True, True]
 
 def test_llm_judge_asks_the_backend_and_caches_its_reply(tmp_path):
     prompt = judge_prompt("What is the red circle doing?", "moving right", "going right")

@@ -1,17 +1,22 @@
 """MVU tracker: identities through a same-category crossing (with distinct and identical features, and a switch
 when constant-velocity prediction is off), category gating, gaps against max_age, max_cost, the normalised
-(x, y, area) location, IDF1 against hand-computed identity counts, and empty input."""
+(x, y, area) location, IDF1 against hand-computed identity counts, empty input, and inverted boxes refused where
+they enter (the IoU is boxes.detect.box_ious)."""
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 import pytest
 
+from pipeline.boxes.detect import box_ious
+from pipeline.errors import ArtifactError
 from pipeline.mvu.tracker import (
     Track,
     Tracker,
     TrackInput,
-    _iou_matrix,
+    _Live,
     box_centre_area,
     idf1,
     idf1_many,
@@ -95,8 +100,29 @@ def test_max_cost_rejects_a_far_different_detection() -> None:
 
 def test_iou_of_zero_area_boxes_is_zero() -> None:
     a = np.array([[0.0, 0.0, 10.0, 10.0], [5.0, 5.0, 5.0, 5.0]])
-    iou = _iou_matrix(a, np.array([[5.0, 0.0, 15.0, 10.0], [5.0, 5.0, 5.0, 5.0]]))
+    iou = box_ious(a, np.array([[5.0, 0.0, 15.0, 10.0], [5.0, 5.0, 5.0, 5.0]]))
     assert iou == pytest.approx(np.array([[50 / 150, 0.0], [0.0, 0.0]]))
+
+
+@pytest.mark.parametrize("box", [(10.0, 0.0, 4.0, 10.0), (0.0, 10.0, 10.0, 4.0), (0.0, 0.0, float("nan"), 10.0)])
+def test_inverted_boxes_are_refused_where_they_enter(box: tuple) -> None:
+    with pytest.raises(ArtifactError, match=re.escape(f"tracker input 'red circle': box {box} is not (x1, y1, x2, "
+                                                      "y2) with x2 >= x1 and y2 >= y1")):
+        TrackInput("red circle", box, RED)
+    with pytest.raises(ArtifactError, match=re.escape(f"idf1 truth object 0 frame 2: box {box}")):
+        idf1(SWAP_TRACKS, {0: {1: A, 2: box}})
+    with pytest.raises(ArtifactError, match=re.escape(f"idf1 track 0 frame 1: box {box}")):
+        idf1([Track(0, "x", [1], [box])], SWAP_TRUTH)
+    TrackInput("red circle", (5.0, 5.0, 5.0, 5.0), RED)  # an empty box is a box
+
+
+def test_a_prediction_shrunk_past_empty_is_held_empty() -> None:
+    """10 px wide, then 2 px a frame later (x1 +4, x2 -4 a frame): constant velocity extrapolates an inverted box
+    (width -6 the next frame, -14 the one after), held empty at its x1."""
+    live = _Live(Track(0, "red circle", [0, 1], [(0.0, 0.0, 10.0, 10.0), (4.0, 0.0, 6.0, 10.0)]), RED, 2)
+    assert Tracker()._predicted_box(live, 2).tolist() == [8.0, 0.0, 8.0, 10.0]
+    assert Tracker()._predicted_box(live, 3).tolist() == [12.0, 0.0, 12.0, 10.0]
+    assert Tracker(predict=False)._predicted_box(live, 3).tolist() == [4.0, 0.0, 6.0, 10.0]
 
 
 def test_box_centre_area_and_mean_location_by_hand() -> None:

@@ -12,11 +12,8 @@ import pytest
 from pipeline.config import parse_params
 from pipeline.data.locvlm_world import run_locvlm_world
 from pipeline.data.world import (
-    COLORS,
     MOTIONS,
     SPLITS,
-    VideoSpec,
-    WorldObject,
     flow_and_occlusion,
     render,
     run_world,
@@ -25,6 +22,7 @@ from pipeline.data.world import (
     video_seed,
 )
 from pipeline.data.world_params import WorldConfig
+from pipeline.data.world_spec import COLORS, VideoSpec, WorldObject
 from pipeline.errors import ArtifactError, ConfigError
 from pipeline.io import load_npy, read_table
 from pipeline.locvlm.params import LocVLMWorldParams

@@ -14,8 +14,7 @@ import torch
 from scipy import ndimage
 from torchvision.ops import box_iou as _box_iou
 
-from pipeline.data.world import shape_inside
-from pipeline.data.world_qa import CATEGORIES, COLORS
+from pipeline.data.world_spec import CATEGORIES, COLORS, shape_inside
 from pipeline.errors import ArtifactError
 
 OWL_QUERY = "photo of a {}"

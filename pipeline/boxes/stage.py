@@ -23,18 +23,13 @@ from pipeline.boxes.detect import (
     static_box,
 )
 from pipeline.boxes.params import BoxesConfig
-from pipeline.data.world_qa import CATEGORIES, COLORS
-from pipeline.errors import ArtifactError
+from pipeline.data.videos import uniform_frames
+from pipeline.data.world_spec import CATEGORIES, COLORS
 from pipeline.io import atomic_dir, check_replaceable, load_npy, read_table, write_table
 from pipeline.report import markdown_table, write_report
 
 WORLD_CATEGORIES = tuple(f"{c} {s}" for c in COLORS for s in CATEGORIES)  # every object name the world can draw
 DEMO_CATEGORIES = (*sorted(set(DEMO_OBJECTS.values())), GRIPPER)
-
-
-def uniform_frames(num_frames: int, count: int) -> list[int]:
-    """`count` evenly spaced frame indices over [0, num_frames) (all of them when the video is shorter)."""
-    return sorted({int(round(v)) for v in np.linspace(0, num_frames - 1, min(count, num_frames))})
 
 
 def video_summary(video_id: str, source: str, split: str, width: int, height: int, frames: list[int],
@@ -54,27 +49,6 @@ def _rows(video_id: str, source: str, split: str, boxes: dict[int, list[Detectio
     return [{"video_id": video_id, "source": source, "split": split, "frame": f, "category": d.category,
              "x1": d.box[0], "y1": d.box[1], "x2": d.box[2], "y2": d.box[3], "score": d.score}
             for f in sorted(boxes) for d in boxes[f]]
-
-
-def read_boxes(boxes_dir: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """(box rows, video rows) of a boxes folder, checked beyond the schema: finite boxes with x1 ≤ x2, y1 ≤ y2
-    inside their video's frame, on one of its annotated frames."""
-    boxes_dir = Path(boxes_dir)
-    videos = read_table(boxes_dir / "videos.parquet", "box_videos").to_pylist()
-    rows = read_table(boxes_dir / "boxes.parquet", "boxes").to_pylist()
-    size = {v["video_id"]: (v["width"], v["height"], set(v["frames"])) for v in videos}
-    for i, r in enumerate(rows):
-        w, h, frames = size.get(r["video_id"], (None, None, set()))
-        where = f"{boxes_dir / 'boxes.parquet'} row {i} ({r['video_id']} frame {r['frame']})"
-        if w is None:
-            raise ArtifactError(f"{where}: video not in videos.parquet; rerun `dvc repro boxes`")
-        vals = [r["x1"], r["y1"], r["x2"], r["y2"]]
-        if not (all(np.isfinite(vals)) and 0 <= r["x1"] <= r["x2"] <= w and 0 <= r["y1"] <= r["y2"] <= h):
-            raise ArtifactError(f"{where}: box {vals} is not inside the {w}×{h} frame with x1 ≤ x2, y1 ≤ y2; "
-                                "rerun `dvc repro boxes`")
-        if r["frame"] not in frames:
-            raise ArtifactError(f"{where}: frame is not one of the video's annotated frames; rerun `dvc repro boxes`")
-    return rows, videos
 
 
 def run_boxes(cfg: BoxesConfig, world_dir: Path, demos_dir: Path | None, out_dir: Path,

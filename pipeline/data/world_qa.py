@@ -6,18 +6,12 @@ Every QA item has exactly 5 candidates, and the answer's position is uniform, dr
 from __future__ import annotations
 
 from itertools import combinations
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from pipeline.data.world import VideoSpec
+from pipeline.data.world_spec import CATEGORIES, COLORS, VideoSpec
 
-CATEGORIES = ("circle", "square", "triangle", "star", "cross", "heart")  # no diamond: a turned square is one
-COLORS = {
-    "red": (220, 50, 50), "green": (50, 175, 70), "blue": (50, 95, 225),
-    "yellow": (235, 210, 50), "purple": (150, 70, 205), "orange": (245, 135, 30),
-}
 MOTIONS = ("move left", "move right", "move up", "move down", "grow", "shrink", "rotate", "stay", "swap",
            "appear", "disappear")  # the motion programs = action labels
 # each motion's typical actor (world.typical_actor): motion i's colour i mod 6 and shape (i + i // 6) mod 6, eleven

@@ -21,7 +21,7 @@ from pipeline.flow.chairs import chairs_pairs
 from pipeline.flow.data import WorldPairs
 from pipeline.flow.estimators import Estimator, make_estimator, zero_flow
 from pipeline.flow.exact import EpisodeGeometry
-from pipeline.flow.metrics import FlowScore
+from pipeline.flow.metrics import POOLINGS, FlowScore, Pooling
 from pipeline.flow.pairs import FlowPairs
 from pipeline.flow.params import FlowConfig
 from pipeline.flow.sintel import read_sintel
@@ -68,14 +68,17 @@ def build_benchmarks(cfg: FlowConfig, world_dir: Path, demos_dir: Path, episodes
     return out
 
 
+POOLING: Pooling = "pixel_weighted"  # the flow stage's EPE: every valid pixel of a benchmark's pairs counts once
+
+
 def score(estimate: Estimator, pairs: FlowPairs) -> tuple[dict[str, float | None], np.ndarray, float]:
-    """Metrics, the predicted flows and the seconds the method took on these pairs."""
+    """Metrics (pooled POOLING), the predicted flows and the seconds the method took on these pairs."""
     start = time.perf_counter()
     flow = estimate(pairs.frames1, pairs.frames2)
     seconds = time.perf_counter() - start
     s = FlowScore()
     s.add(flow, pairs.flow, pairs.valid)
-    return s.result(), flow, seconds
+    return s.result(POOLING), flow, seconds
 
 
 def score_all(estimators: dict[str, Estimator], benchmarks: dict[str, FlowPairs], desc: str
@@ -123,7 +126,7 @@ def run_sintel(root: Path, pass_name: str = "clean", max_pairs: int = 0, model_d
         estimators["raft"] = make_estimator("raft", model_dir, device=device)
     results = score_all(estimators, {"sintel": pairs}, "sintel")[0]["sintel"]
     rows = [[n, r["epe"], r["epe_moving"], r["epe_static"], 100 * (r["outliers"] or 0)] for n, r in results.items()]
-    print(f"MPI-Sintel {pass_name}, {len(pairs)} pairs of {root}:\n"
+    print(f"MPI-Sintel {pass_name}, {len(pairs)} pairs of {root}, EPE {POOLINGS[POOLING]}:\n"
           + markdown_table(["method", "EPE (px)", "EPE moving", "EPE static", "outliers (%)"], rows))
     if out_dir is not None:
         write_json(Path(out_dir) / "sintel.json", {"root": str(root), "pass": pass_name, "pairs": len(pairs),

@@ -14,13 +14,14 @@ import torch
 
 from pipeline.errors import ConfigError
 from pipeline.flow.baselines import CLASSICAL
-from pipeline.flow.benchmarks import SPLITS, build_benchmarks, rank, relative_score, score_all
+from pipeline.flow.benchmarks import POOLING, SPLITS, build_benchmarks, rank, relative_score, score_all
 from pipeline.flow.configuration_flow import RAFTConfig
 from pipeline.flow.data import WorldPairs
 from pipeline.flow.demo_flow import read_episodes, run_demo_flows
 from pipeline.flow.estimators import RANKING_NAME, make_estimator, zero_flow
 from pipeline.flow.figures import write_comparisons
 from pipeline.flow.loss import mean_epe, sequence_loss
+from pipeline.flow.metrics import POOLINGS
 from pipeline.flow.modeling_flow import RAFTFlow
 from pipeline.flow.params import FlowConfig
 from pipeline.flow.sources import DemoPairs, TrainingMix
@@ -94,11 +95,11 @@ def _markdown(m: dict[str, Any], offset: int) -> str:
         "# Flow\n\nEvery method on the same held-out pairs in one run. Benchmarks: `shapes` (the shapes world's "
         "own split), `chairs` (FlyingChairs-style textured affine pairs of generator seeds no training sample "
         "uses), `metaworld_k1` and `metaworld_k{k}` (the simulator's exact flow of held-out demo episodes, "
-        "offsets 1 and the demos' k). EPE in px over non-occluded pixels; moving: |ground truth| > 0.5 px; "
-        "outliers: EPE > 1 px and > 5 % of |flow|; `zero` predicts no motion, the floor to clear. The val split "
-        "chooses the kept training run and ranks the methods; the test split below is scored once. The thesis "
+        "offsets 1 and the demos' k). EPE in px over non-occluded pixels, {pooling}; moving: |ground truth| > "
+        "0.5 px; outliers: EPE > 1 px and > 5 % of |flow|; `zero` predicts no motion, the floor to clear. The val "
+        "split chooses the kept training run and ranks the methods; the test split below is scored once. The thesis "
         "reports no flow-estimator figures (it uses RAFT as given), so its column is empty. Frames/s and "
-        "training times: timings/flow.json.\n".replace("{k}", str(offset))]
+        "training times: timings/flow.json.\n".replace("{k}", str(offset)).replace("{pooling}", POOLINGS[POOLING])]
     for bench, methods in test.items():
         rows = [[name, r["epe"], r["epe_moving"], r["epe_static"], _num(r["outliers"], 100), "—"]
                 for name, r in methods.items()]

@@ -12,10 +12,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from pipeline.data.world_qa import CATEGORIES, COLORS
+from pipeline.data.augment import augment_view
+from pipeline.data.videos import WorldVideos, scene_caption, to_float
+from pipeline.data.world_spec import CATEGORIES, COLORS
 from pipeline.errors import ConfigError
 from pipeline.io import atomic_dir, check_replaceable
-from pipeline.itp.data import WorldVideos, augment_view, scene_caption, to_float
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.itp.params import ITPConfig
 from pipeline.report import markdown_table, write_report

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from pipeline.flow.exact import EpisodeGeometry
-from pipeline.flow.metrics import endpoint_error, moving
+from pipeline.flow.metrics import moving, pair_epe, pair_mean
 from pipeline.langtomo.data import DemoVideos
 from pipeline.langtomo.modeling_policy import flow_tensor, frame_tensor
 from pipeline.langtomo.modeling_system2 import System2
@@ -97,9 +97,8 @@ def closed_loop_epe(model: System2, videos: DemoVideos, period: int, seed: int, 
             row: dict[str, Any] = {"episode": videos.episodes[e]["episode_id"], "call": c, "valid": {},
                                    "moving": {}}
             for key, guess in zip(GUESSES, (forecasts[(e, i)], np.zeros_like(exact), last), strict=True):
-                err = endpoint_error(guess, exact)
-                row["valid"][key] = float(err[valid].mean()) if valid.any() else np.nan
-                row["moving"][key] = float(err[mov].mean()) if mov.any() else np.nan
+                epe = pair_epe(guess, exact, valid)
+                row["valid"][key], row["moving"][key] = float(epe["epe"][0]), float(epe["epe_moving"][0])
             if mov.any():
                 row["magnitude"] = (float(np.linalg.norm(forecasts[(e, i)], axis=-1)[mov].mean()),
                                     float(np.linalg.norm(exact, axis=-1)[mov].mean()))
@@ -107,20 +106,15 @@ def closed_loop_epe(model: System2, videos: DemoVideos, period: int, seed: int, 
     return summarise(rows)
 
 
-def _mean(values: list[float]) -> float | None:
-    values = [v for v in values if not np.isnan(v)]
-    return float(np.mean(values)) if values else None
-
-
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """rows: one per (episode, call) with `episode` (its id), `call`, `valid` / `moving` EPE of each guess and,
-    where pixels moved, `magnitude` (mean |forecast|, mean |truth|) -> overall and per-call means, and
+    where pixels moved, `magnitude` (mean |forecast|, mean |truth|) -> overall and per-call means (pair_mean), and
     `per_call_moving`: [{episode, call, <guess>: moving-pixel EPE}] of the calls with moving pixels."""
     mags = [r["magnitude"] for r in rows if "magnitude" in r]
 
     def block(part: list[dict[str, Any]]) -> dict[str, Any]:
-        return {"valid": {k: _mean([r["valid"][k] for r in part]) for k in GUESSES},
-                "moving": {k: _mean([r["moving"][k] for r in part]) for k in GUESSES}, "calls": len(part)}
+        return {"valid": {k: pair_mean([r["valid"][k] for r in part]) for k in GUESSES},
+                "moving": {k: pair_mean([r["moving"][k] for r in part]) for k in GUESSES}, "calls": len(part)}
 
     calls = sorted({r["call"] for r in rows})
     return {**block(rows), "moving_calls": len(mags),

@@ -5,11 +5,13 @@ from __future__ import annotations
 
 from typing import Any
 
+from pipeline.flow.metrics import POOLINGS, Pooling
 from pipeline.langtomo.params import LangToMoConfig
 from pipeline.report import markdown_table
 from pipeline.report.claims import claims_markdown
 
 GUESSES = ("predicted", "zero_flow", "last_flow")
+POOLING: Pooling = "pair_mean"  # LangToMo's EPE: the mean of each pair's (each call's) own EPE, a pair an item
 CLAIM_HEADING = "## The claim on this run\n"
 
 
@@ -48,7 +50,8 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
         f"(§6.2.2): a call every {m['period']} frames, the first with "
         + ("noise" if s2.first_prev == "noise" else "zero motion") + " as the previous motion "
         "(`system2.first_prev`), each later one with its last forecast, reversed. Scored at every call against the "
-        "simulator's exact flow, beside zero motion and the last observed motion (zero at the first call). "
+        f"simulator's exact flow (EPE px, {POOLINGS[POOLING]}: a call's pair is one), beside zero motion and the "
+        "last observed motion (zero at the first call). "
         "Val chooses settings; test is the claim's. |forecast| / |true|: mean magnitudes on moving pixels.\n",
         markdown_table(["split", "valid: System 2", "zero flow", "last flow", "moving: System 2", "zero flow",
                         "last flow", "|forecast| / |true|", "calls", "calls with moving pixels"],
@@ -67,7 +70,8 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
                        [[c, *[b["moving"][g] for g in GUESSES], b["calls"]]
                         for c, b in enumerate(m["closed_loop"]["test"]["by_call"][:8])]),
         "## End-point error on held-out seeds, the true previous flow given\n",
-        "EPE in pixels of the frames on evenly spaced moving pairs of the test-split episodes, the previous flow "
+        f"EPE in pixels of the frames, {POOLINGS[POOLING]}, on evenly spaced moving pairs of the test-split "
+        "episodes, the previous flow "
         "given (the true one): against the simulator's exact flow on its valid (non-occluded) pixels and on its "
         "moving ones (|flow| > 0.5 px, as the flow stage scores), and over every pixel against the demos' flow "
         "(the training target). `epsilon` predicts the noise (the "

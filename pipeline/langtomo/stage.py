@@ -16,7 +16,7 @@ import torch
 
 from pipeline.data.demos_params import DemosConfig
 from pipeline.flow.exact import EpisodeGeometry
-from pipeline.flow.metrics import endpoint_error, moving
+from pipeline.flow.metrics import FlowScore
 from pipeline.io import atomic_dir, check_replaceable
 from pipeline.langtomo.closed_loop import closed_loop_epe, exact_truth, roll, with_forecasts
 from pipeline.langtomo.data import (
@@ -30,7 +30,7 @@ from pipeline.langtomo.data import (
 from pipeline.langtomo.modeling_policy import ActionRegressor, flow_tensor, frame_tensor
 from pipeline.langtomo.modeling_system2 import System2
 from pipeline.langtomo.params import LangToMoConfig, PolicyTrainConfig, System2Config
-from pipeline.langtomo.report import GUESSES, langtomo_markdown
+from pipeline.langtomo.report import GUESSES, POOLING, langtomo_markdown
 from pipeline.report import write_report
 from pipeline.report.claims import claim_from_outcomes
 from pipeline.report.outcomes import (
@@ -99,17 +99,17 @@ def train_system2(cfg: System2Config, prediction: str, pretrain: DemoVideos | No
 def flow_epe(model: System2, videos: DemoVideos, count: int, seed: int, demos_dir: Path) -> dict[str, Any]:
     """End-point error (px, at the frames' resolution) on `count` evenly spaced held-out moving pairs of System 2's
     forecast (previous flow given, as in a rolled-out episode), of zero motion and of the last motion (the
-    reversed x_i → x_{i−k} flow). Three readings, each the mean over pairs of the pair's mean: every pixel against
-    the demos' flow (`predicted`, `zero_flow`, `last_flow`), and against the simulator's exact flow its valid
-    (non-occluded) pixels and its moving ones (|flow| > 0.5 px, as pipeline/flow/metrics.py); `per_pair_moving`
+    reversed x_i → x_{i−k} flow). Three readings, each the mean over pairs of the pair's mean (POOLING): every
+    pixel against the demos' flow (`predicted`, `zero_flow`, `last_flow`), and against the simulator's exact flow
+    its valid (non-occluded) pixels and its moving ones (|flow| > 0.5 px: pipeline/flow/metrics.py's FlowScore);
+    `per_pair_moving`
     keeps each pair's moving-pixel EPE for the paired interval of the claim."""
     pairs = [(e, i) for e, flow in enumerate(videos.flow) for i in range(videos.k, len(flow))
              if np.abs(flow[i, 0].astype(np.float32)).max() > 0]
     pairs = [pairs[int(j)] for j in np.round(np.linspace(0, len(pairs) - 1, min(count, len(pairs))))]
     g = torch.Generator().manual_seed(seed)
     every: dict[str, list[float]] = {key: [] for key in GUESSES}
-    valid_epe: dict[str, list[float]] = {key: [] for key in GUESSES}
-    moving_epe: dict[str, list[float]] = {key: [] for key in GUESSES}
+    scores = {key: FlowScore() for key in GUESSES}
     geometry: dict[int, EpisodeGeometry] = {}
     for e, i in pairs:
         image = frame_tensor(videos.rgb[e][i])[None]
@@ -118,18 +118,15 @@ def flow_epe(model: System2, videos: DemoVideos, count: int, seed: int, demos_di
         if e not in geometry:
             geometry = {e: EpisodeGeometry.load(Path(demos_dir) / "episodes" / videos.episodes[e]["episode_id"])}
         exact, valid = geometry[e].flow(i, i + videos.k)
-        mov = moving(exact) & valid
         for key, guess in zip(GUESSES, (pred, torch.zeros_like(truth), -prev), strict=True):
+            # the demos' flow is the training target as stored, with no valid mask: every pixel, in torch
             every[key].append(float((guess - truth).norm(dim=1).mean()))
-            err = endpoint_error(guess[0].permute(1, 2, 0).numpy(), exact)
-            valid_epe[key].append(float(err[valid].mean()) if valid.any() else np.nan)
-            moving_epe[key].append(float(err[mov].mean()) if mov.any() else np.nan)
-
-    def mean(values: list[float]) -> float | None:
-        return float(np.nanmean(values)) if not np.isnan(values).all() else None
-
+            scores[key].add(guess[0].permute(1, 2, 0).numpy(), exact, valid)
+    pooled = {k: s.result(POOLING) for k, s in scores.items()}
+    moving_epe = {k: s.pairs["epe_moving"] for k, s in scores.items()}
     return {**{k: float(np.mean(v)) for k, v in every.items()}, "pairs": len(pairs),
-            "valid": {k: mean(v) for k, v in valid_epe.items()}, "moving": {k: mean(v) for k, v in moving_epe.items()},
+            "valid": {k: p["epe"] for k, p in pooled.items()},
+            "moving": {k: p["epe_moving"] for k, p in pooled.items()},
             "moving_pairs": int(np.sum(~np.isnan(moving_epe["predicted"]))),
             "per_pair_moving": {k: [round(x, 5) for x in v if not np.isnan(x)] for k, v in moving_epe.items()}}
 

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from pipeline.itp.data import WorldVideos, scene_caption, to_float
+from pipeline.data.videos import WorldVideos, scene_caption, to_float
 from pipeline.locvlm.instructions import FLIP_LR, FLIP_UD, POPE_QUESTION, Sample
 from pipeline.locvlm.modeling_locvlm import prompt_text
 

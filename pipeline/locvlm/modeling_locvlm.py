@@ -27,6 +27,20 @@ USER, ASSISTANT = "USER:", "ASSISTANT:"  # LLaVA v1's conversation roles
 IGNORE = -100
 
 
+def checkpoint_config(folder: Path, what: str, fix: str) -> dict[str, Any]:
+    """A transformers checkpoint folder's config.json as a dict; a missing or malformed one is one error line."""
+    path = Path(folder) / "config.json"
+    if not path.is_file():
+        raise ArtifactError(f"{folder}: no {what} (config.json); {fix}")
+    try:
+        config = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ArtifactError(f"{path}: malformed JSON ({one_line(exc)}); {fix}") from None
+    if not isinstance(config, dict):
+        raise ArtifactError(f"{path}: expected a JSON object, got {type(config).__name__}; {fix}")
+    return config
+
+
 def prompt_text(question: str) -> str:
     """The text before the answer: `USER: <question> ASSISTANT:` (the answer follows after one space)."""
     return f"{USER} {question} {ASSISTANT}"
@@ -245,11 +259,18 @@ class LocVLM(nn.Module):
         from transformers import AutoProcessor, LlavaForConditionalGeneration
 
         folder = Path(folder)
-        if not (folder / "config.json").is_file():
-            raise ArtifactError(f"{folder}: no LLaVA checkpoint (config.json); put a LLaVA-1.5 folder there "
-                                "(weights are never downloaded at run time)")
-        llava = LlavaForConditionalGeneration.from_pretrained(folder)
-        processor = AutoProcessor.from_pretrained(folder)
+        fix = ("put a LLaVA-1.5 folder in transformers' layout there, e.g. llava-hf/llava-1.5-13b-hf (weights are "
+               "never downloaded at run time)")
+        hf = checkpoint_config(folder, "LLaVA checkpoint", fix)  # checked before any weights load
+        kind, arch = hf.get("model_type"), hf.get("architectures") or []
+        if kind != "llava" or (arch and "LlavaForConditionalGeneration" not in arch):
+            raise ArtifactError(f"{folder}: not a LLaVA checkpoint (config.json: model_type {kind!r}, architectures "
+                                f"{arch}); {fix}")
+        try:
+            llava = LlavaForConditionalGeneration.from_pretrained(folder)
+            processor = AutoProcessor.from_pretrained(folder)
+        except Exception as exc:  # transformers raises OSError, SafetensorError … for a corrupt folder
+            raise ArtifactError(f"{folder}: not a readable LLaVA checkpoint ({one_line(exc)}); {fix}") from None
         config = {"kind": "llava", "adapter": "llava", "source": str(folder)}
         model = cls(config, LlavaTokens(llava, processor.image_processor), llava.model.multi_modal_projector, llava,
                     processor.tokenizer)

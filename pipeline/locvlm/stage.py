@@ -18,11 +18,11 @@ import pandas as pd
 import torch
 
 from pipeline.boxes.detect import box_iou
-from pipeline.boxes.stage import read_boxes
+from pipeline.data.boxes import read_boxes
+from pipeline.data.videos import WorldVideos, to_float
 from pipeline.data.world_qa import CAPTION_VERBS
 from pipeline.errors import ArtifactError
 from pipeline.io import atomic_dir, check_replaceable, read_table
-from pipeline.itp.data import WorldVideos, to_float
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.locvlm.codecs import decode_box, decode_point
 from pipeline.locvlm.data import (

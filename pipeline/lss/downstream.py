@@ -10,8 +10,8 @@ import numpy as np
 import torch
 
 from pipeline.concepts.labels import world_action_labels, world_typical_labels
+from pipeline.data.videos import WorldVideos
 from pipeline.data.world_qa import MOTIONS
-from pipeline.itp.data import WorldVideos
 from pipeline.lss.params import DownstreamConfig
 
 

@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from pipeline.itp.data import to_float
+from pipeline.data.videos import to_float
 from pipeline.lss.modeling_lss import TextClassifier
 from pipeline.lss.params import EvalConfig
 from pipeline.train.optim import warmup_cosine

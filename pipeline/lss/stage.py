@@ -16,10 +16,11 @@ from safetensors.torch import save_file
 
 from pipeline.concepts.labels import static_scene_caption
 from pipeline.data.adapters import VideoFolder
-from pipeline.data.world_qa import CATEGORIES, COLORS, TYPICAL_ACTORS
+from pipeline.data.videos import WorldVideos, with_article
+from pipeline.data.world_qa import TYPICAL_ACTORS
+from pipeline.data.world_spec import CATEGORIES, COLORS
 from pipeline.errors import ArtifactError, ConfigError
 from pipeline.io import atomic_dir, check_replaceable, load_safetensors
-from pipeline.itp.data import WorldVideos, with_article
 from pipeline.itp.modeling_itp import ImageTower
 from pipeline.lss.downstream import Downstream, action_downstream, world_downstream
 from pipeline.lss.evaluate import linear_probe, retrieval_recall, video_features, zero_shot_accuracy, zero_shot_correct

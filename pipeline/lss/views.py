@@ -8,7 +8,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import torch
 
-from pipeline.itp.data import augment_view, to_float
+from pipeline.data.augment import augment_view
+from pipeline.data.videos import to_float
 from pipeline.lss.params import ViewsConfig
 
 

@@ -64,6 +64,13 @@ def _options(row: dict[str, Any], keys: list[str], where: str, fix: str) -> list
     return [row[key].strip() for key in keys]
 
 
+def _question(raw: str | None, where: str, fix: str) -> str:
+    """The question text; an empty one is an error (nothing to ask the model)."""
+    if not (raw or "").strip():
+        raise ArtifactError(f"{where}: the question is empty; {fix}")
+    return (raw or "").strip()
+
+
 def _video(path: Path, fix: str) -> Path:
     """The video file, which must exist: nothing is skipped silently."""
     if not path.is_file():
@@ -92,6 +99,7 @@ def read_egoschema(root: Path, subset: bool = True) -> list[QAItem]:
         where = f"{q_path}: question {n} (q_uid {uid!r})"
         if not isinstance(uid, str) or not uid or not isinstance(q.get("question"), str):
             raise ArtifactError(f"{where}: needs string 'q_uid' and 'question' fields; {fix}")
+        _question(q["question"], where, fix)
         if uid in seen:
             raise ArtifactError(f"{where}: duplicate q_uid; {fix}")
         seen.add(uid)
@@ -150,10 +158,11 @@ def read_nextqa(root: Path, split: str) -> list[QAItem]:
             if qid in seen:
                 raise ArtifactError(f"{where}: duplicate question {qid!r}; {fix}")
             seen.add(qid)
+            question = _question(row["question"], f"{where} (question {qid!r})", fix)
             candidates = _options(row, [f"a{i}" for i in range(NUM_OPTIONS)], where, fix)
             answer = _answer(row["answer"], where, fix)
             video = _video(root / "NExTVideo" / f"{vid_map[video_id]}.mp4", "download NExTVideo into the root")
-            items.append(QAItem(qid, video, (row["question"] or "").strip(), candidates, answer, NEXTQA_TYPES[code]))
+            items.append(QAItem(qid, video, question, candidates, answer, NEXTQA_TYPES[code]))
     return items
 
 

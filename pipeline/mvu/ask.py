@@ -4,6 +4,7 @@ frames, the detector and tracker, likelihood selection by the V-LLM): `langvideo
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -11,8 +12,8 @@ from typing import Any
 import numpy as np
 
 from pipeline.boxes.detect import ColourShapeDetector, OwlViTDetector
-from pipeline.boxes.stage import uniform_frames
-from pipeline.errors import ConfigError
+from pipeline.data.videos import uniform_frames
+from pipeline.errors import ArtifactError, ConfigError
 from pipeline.locvlm.data import CAPTION_QUESTION
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.mvu.extract import Timer, caption_objects, tool_modalities
@@ -23,6 +24,7 @@ from pipeline.mvu.templates import PAPER_CAPTIONER_PROMPT
 from pipeline.mvu.tracker import Tracker
 from pipeline.mvu.vlm import Captioner, frames_to_pixels, load_vlm, widen
 
+FRAMES, SIZE = 16, 64  # the uniform frames a video is read as, and their side
 # the rows a bare video can feed: no ground truth, no other video, the given options, the answering model
 ASK_ROWS = tuple(k for k, r in ROWS.items() if r.source == "tools" and r.image != "other" and r.form != "nway"
                  and not r.base)
@@ -39,12 +41,24 @@ def check_question(question: str, options: Sequence[str], row: str) -> None:
         raise ConfigError(f"ask: row {row!r} cannot run on a bare video; use one of {', '.join(ASK_ROWS)}")
 
 
+def read_video(video: Path, frames: int = FRAMES, size: int = SIZE) -> np.ndarray:
+    """`frames` uniform frames of a video file (T, size, size, 3) uint8; a missing or undecodable file is one error
+    line, cheap enough to run before any model loads."""
+    from pipeline.data.adapters import sample_frames
+
+    # FFmpeg's own error lines ("moov atom not found") would precede ours; OpenCV reads this at its first capture
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "8")  # AV_LOG_FATAL
+    if not Path(video).is_file():
+        raise ArtifactError(f"{video}: no such video file; pass a video file OpenCV decodes")
+    return sample_frames(Path(video), frames, size)
+
+
 class VideoAnswerer:
     """The tools and the answering V-LLM, loaded once: context(video) runs the tools on one video, answer() scores
     a question's options under one row."""
 
     def __init__(self, cfg: MVUConfig, model: Path = Path("models/mvu/seed0"), captioner: Path | None = None,
-                 frames: int = 16, size: int = 64) -> None:
+                 frames: int = FRAMES, size: int = SIZE) -> None:
         self.cfg, self.frames, self.size = cfg, frames, size
         self.vlm = self._load(model).eval()
         cap = self._load(captioner or (Path("models/locvlm") / cfg.vlm))
@@ -61,9 +75,10 @@ class VideoAnswerer:
         return load_vlm(folder, self.cfg.max_positions)
 
     def context(self, video: Path) -> Context:
-        from pipeline.data.adapters import sample_frames
+        return self.clip_context(read_video(video, self.frames, self.size))
 
-        clip = sample_frames(Path(video), self.frames, self.size)  # one error line for a missing or unreadable file
+    def clip_context(self, clip: np.ndarray) -> Context:
+        """The tools on one clip of uniform frames (T, S, S, 3) uint8."""
         names = caption_objects(self.captioner, clip[uniform_frames(len(clip), self.cfg.tools.caption_frames)])
         mods = tool_modalities(clip, names, self.detector, self.tracker, self.cfg.tools.detect_frames, Timer())
         return Context({"video": clip[len(clip) // 2]}, {"video": mods}, {"video": mods}, {"video": "video"})
@@ -82,10 +97,11 @@ class VideoAnswerer:
 
 def ask(video: Path, question: str, options: Sequence[str], cfg: MVUConfig, *, row: str = "omt",
         model: Path = Path("models/mvu/seed0"), captioner: Path | None = None) -> dict[str, Any]:
-    """One question about one video (the checks on the question and options run before any model loads)."""
+    """One question about one video (the question, the options and the video are checked before any model loads)."""
     check_question(question, options, row)
+    clip = read_video(video)
     answerer = VideoAnswerer(cfg, model, captioner)
-    return answerer.answer(answerer.context(video), question, options, row)
+    return answerer.answer(answerer.clip_context(clip), question, options, row)
 
 
 def answer_benchmark(items: Sequence[Any], answerer: VideoAnswerer, row: str = "omt") -> dict[str, int]:

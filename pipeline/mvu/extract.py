@@ -15,10 +15,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline.boxes.detect import ColourShapeDetector, Detection
-from pipeline.boxes.stage import uniform_frames
+from pipeline.data.videos import uniform_frames
 from pipeline.io import atomic_path
 from pipeline.mvu.templates import Location, omt_item, osl_item, parse_object_list
-from pipeline.mvu.tracker import Track, Tracker, TrackInput, box_centre_area
+from pipeline.mvu.tracker import Track, Tracker, TrackInput, box_centre_area, mean_location
 
 MODALITIES = pa.schema([("video_id", pa.string()), ("goi", pa.list_(pa.string())), ("osl", pa.list_(pa.string())),
                         ("omt", pa.list_(pa.string())), ("source", pa.string())])
@@ -87,8 +87,7 @@ def track_modalities(tracks: Sequence[Track], width: int, height: int) -> tuple[
     osl, omt = [], []
     for t in sorted(tracks, key=lambda t: (t.frames[0], t.track_id)):
         points: list[Location] = [box_centre_area(b, width, height) for b in t.boxes]
-        mean = tuple(float(v) for v in np.mean(np.asarray(points), 0))
-        osl.append(osl_item(t.category, mean))  # type: ignore[arg-type]
+        osl.append(osl_item(t.category, mean_location(t, width, height)))
         omt.append(omt_item(t.category, points))
     return osl, omt
 

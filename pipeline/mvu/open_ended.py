@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import ast
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 from pipeline.errors import ArtifactError
 from pipeline.mvu.templates import RESPONSE_TEMPLATE
@@ -66,17 +67,39 @@ def words(text: str) -> list[str]:
     return [w for w in re.findall(r"[a-z0-9]+", text) if w not in _ARTICLES]
 
 
-def rule_judge(question: str, answer: str, prediction: str) -> Judgement:
-    """ours: "yes" when the answer's words appear in the prediction as one phrase (in order, adjacent); the score
-    is 5 × the word-level F1 of prediction against answer, rounded."""
+def _spans(phrase: Sequence[str], text: Sequence[str]) -> list[tuple[int, int]]:
+    """Where the word list `phrase` occurs in `text` as one run of adjacent words: [start, end) spans."""
+    n = len(phrase)
+    return [(i, i + n) for i in range(len(text) - n + 1) if n and list(text[i:i + n]) == list(phrase)]
+
+
+def names_another(answer: str, prediction: str, candidates: Sequence[str]) -> bool:
+    """Whether the prediction names a candidate other than the answer outside the answer's own words: a hedge
+    (every candidate listed, or several) that the rule judge must not count as an answer."""
     a, p = words(answer), words(prediction)
-    found = bool(a) and any(p[i:i + len(a)] == a for i in range(len(p) - len(a) + 1))
+    hits = _spans(a, p)
+    for other in {tuple(words(c)) for c in candidates} - {tuple(a)}:
+        if any(not any(s <= i and j <= e for s, e in hits) for i, j in _spans(other, p)):
+            return True
+    return False
+
+
+def rule_judge(question: str, answer: str, prediction: str, candidates: Sequence[str] = ()) -> Judgement:
+    """ours: "yes" when the answer's words appear in the prediction as one phrase (in order, adjacent) and no
+    other of the question's candidates is named (a list of candidates is no answer); the score is 5 × the
+    word-level F1 of prediction against answer, rounded."""
+    a, p = words(answer), words(prediction)
+    found = bool(_spans(a, p)) and not names_another(answer, prediction, candidates)
     common = sum(min(a.count(w), p.count(w)) for w in set(a))
     f1 = 0.0 if not common else 2 * common / (len(a) + len(p))
     return Judgement(found, round(5 * f1))
 
 
-Judge = Callable[[str, str, str], Judgement]
+class Judge(Protocol):
+    """A judge: (question, correct answer, prediction, the question's candidates) -> its judgement."""
+
+    def __call__(self, question: str, answer: str, prediction: str, candidates: Sequence[str] = ()) -> Judgement:
+        ...
 
 
 class LLMJudge:
@@ -87,7 +110,8 @@ class LLMJudge:
                              section=section)
         self.label = f"LLM judge ({self.llm.backend_name}: {self.llm.model})"
 
-    def __call__(self, question: str, answer: str, prediction: str) -> Judgement:
+    def __call__(self, question: str, answer: str, prediction: str, candidates: Sequence[str] = ()) -> Judgement:
+        """[160]'s judge sees the question, the answer and the prediction only (the candidates unused)."""
         return parse_judgement(self.llm.ask(judge_prompt(question, answer, prediction)), self.label)
 
 
@@ -99,6 +123,8 @@ def make_judge(kind: str, cfg: LLMConfig) -> tuple[Judge, str]:
     return judge, judge.label
 
 
-def judge_all(judge: Judge, items: Sequence[tuple[str, str, str]]) -> list[Judgement]:
-    """Judgements of (question, answer, prediction) triples, in order."""
-    return [judge(q, a, p) for q, a, p in items]
+def judge_all(judge: Judge, items: Sequence[tuple[str, str, str]],
+              candidates: Sequence[Sequence[str]] | None = None) -> list[Judgement]:
+    """Judgements of (question, answer, prediction) triples, in order; candidates[i]: item i's candidates."""
+    cands = [()] * len(items) if candidates is None else candidates
+    return [judge(q, a, p, c) for (q, a, p), c in zip(items, cands, strict=True)]

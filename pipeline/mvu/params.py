@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
@@ -11,6 +11,9 @@ from pipeline.text.params import LLMConfig
 from pipeline.train.params import TrainConfig
 
 GoiSource = Literal["captioner", "detector", "oracle"]
+# the question types pipeline/data/world_qa.py's make_qa writes (tests/test_bad_input.py keeps the two in step)
+WorldQType = Literal["motion", "static", "spatial", "presence"]
+Count = Annotated[int, Field(ge=1)]  # a frame count: one or more
 
 
 class ToolsConfig(Section):
@@ -61,15 +64,15 @@ class MVUConfig(Section):
                                      warmup_steps=16, checkpoint_every=80, log_every=10)
     seeds: int = Field(1, ge=1, description="fine-tune seeds (quality: 3, the claims' paired intervals)")
     eval_split: Literal["val", "test"] = Field("test", description="the world split the rows are scored on")
-    ablation_qtypes: list[str] = Field(["motion"], description="question types the control / ablation rows run "
-                                       "on (every qtype for the main rows)")
+    ablation_qtypes: list[WorldQType] = Field(["motion"], description="question types the control / ablation "
+                                              "rows run on (every qtype for the main rows)")
     max_new_tokens: int = Field(12, ge=1, description="generation-and-match: tokens generated per answer")
-    frame_counts: list[int] = Field([4, 16], description="OMT rows at these detector / tracker frame counts "
-                                    "besides tools.detect_frames (Table 5.16), on the ablation questions")
-    llovi_frames: list[int] = Field([8, 16], description="LLoVi-style rows: the captioner's descriptions of this "
-                                    "many uniform frames replace the modality list (Table 5.7)")
-    multi_frame: list[int] = Field([1, 8, 16], description="the untuned V-LLM on this many frames pooled (§4.5.4), "
-                                   "no modality list (Table 5.18)")
+    frame_counts: list[Count] = Field([4, 16], description="OMT rows at these detector / tracker frame counts "
+                                      "besides tools.detect_frames (Table 5.16), on the ablation questions")
+    llovi_frames: list[Count] = Field([8, 16], description="LLoVi-style rows: the captioner's descriptions of "
+                                      "this many uniform frames replace the modality list (Table 5.7)")
+    multi_frame: list[Count] = Field([1, 8, 16], description="the untuned V-LLM on this many frames pooled "
+                                     "(§4.5.4), no modality list (Table 5.18)")
     open_ended: OpenEndedConfig = OpenEndedConfig()
     metaworld: bool = Field(True, description="also the MetaWorld instruction QA (Tables 5.4 / 5.10) on data/demos")
     metaworld_frames: int = Field(8, ge=1, description="MetaWorld QA: frames per episode (§5.6.4: 8; MVU 16)")

@@ -18,12 +18,11 @@ import numpy as np
 import torch
 
 from pipeline.boxes.detect import ColourShapeDetector, OwlViTDetector, segmentation_boxes
-from pipeline.boxes.stage import uniform_frames
+from pipeline.data.videos import WorldVideos, uniform_frames
 from pipeline.data.world import SPLITS
 from pipeline.data.world_qa import MOTIONS
-from pipeline.errors import ArtifactError
+from pipeline.errors import ArtifactError, one_line
 from pipeline.io import atomic_dir, check_replaceable, load_npy, read_table
-from pipeline.itp.data import WorldVideos
 from pipeline.locvlm.data import CAPTION_QUESTION
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.mvu.extract import (
@@ -50,7 +49,7 @@ from pipeline.mvu.templates import (
     with_modality,
 )
 from pipeline.mvu.tracker import Track, Tracker, idf1_many
-from pipeline.mvu.vlm import Captioner, Trainee, frames_to_pixels, load_vlm, widen
+from pipeline.mvu.vlm import Captioner, Trainee, check_text_llm, frames_to_pixels, load_vlm, widen
 from pipeline.report import write_report
 from pipeline.report.claims import interval95
 from pipeline.report.outcomes import NO_SEED, outcomes_path, write_outcomes
@@ -219,7 +218,8 @@ def open_ended(vlm: Any, rows: Sequence[str], questions: Sequence[Question], ctx
     for r in rows:
         texts = generate_answers(vlm, OPEN_ROWS[r], questions, ctx, max_new_tokens)
         verdicts = judge_all(judge, [(q.question, q.candidates[q.answer_idx], t)
-                                     for q, t in zip(questions, texts, strict=True)])
+                                     for q, t in zip(questions, texts, strict=True)],
+                             [q.candidates for q in questions])  # a hedge naming other candidates is wrong
         out[r] = list(zip(texts, verdicts, strict=True))
     return out
 
@@ -249,12 +249,13 @@ def text_llm_row(folder: str | Path, questions: Sequence[Question]) -> list[bool
     and its fast tokenizer from a local folder."""
     from transformers import AutoModelForCausalLM, AutoTokenizer
 
-    folder = Path(folder)
-    if not (folder / "config.json").is_file():
-        raise ArtifactError(f"{folder}: no text LLM (config.json); put a transformers checkpoint there or unset "
-                            "mvu.text_llm (weights are never downloaded at run time)")
-    tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
-    model = AutoModelForCausalLM.from_pretrained(folder, local_files_only=True).eval()
+    folder = check_text_llm(folder)
+    try:
+        tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
+        model = AutoModelForCausalLM.from_pretrained(folder, local_files_only=True).eval()
+    except Exception as exc:  # transformers raises OSError, SafetensorError … for a corrupt folder
+        raise ArtifactError(f"{folder}: not a readable text LLM ({one_line(exc)}); restore the checkpoint or unset "
+                            "mvu.text_llm") from None
     return [likelihood_select(model, tokenizer, ls_prompt(q.question, q.candidates), listed(q.candidates))[0]
             == q.answer_idx for q in questions]
 
@@ -433,6 +434,8 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
     check_replaceable(model_dir, "mvu")
     dev = str(resolve_device(device))
     timer = Timer()
+    if cfg.text_llm:
+        check_text_llm(cfg.text_llm)  # a wrong folder is one error line now, not after the untuned rows
     base = widen(LocVLM.from_llava(cfg.pretrained), cfg.max_positions) if cfg.pretrained else \
         load_vlm(Path(locvlm_dir) / cfg.vlm, cfg.max_positions)
     questions = read_questions(Path(world_dir) / "qa.parquet")
@@ -547,7 +550,8 @@ def _open_metrics(opened: Sequence[dict[str, list[tuple[str, Judgement]]]], judg
     if not opened or not opened[0]:
         return None
     trivial = judge_all(judge, [(q.question, q.candidates[q.answer_idx], a)
-                                for q, a in zip(items, majority_answers(train, items), strict=True)])
+                                for q, a in zip(items, majority_answers(train, items), strict=True)],
+                        [q.candidates for q in items])
 
     def summary(per_seed: Sequence[Sequence[Judgement]]) -> dict[str, Any]:
         flat = [j for seed in per_seed for j in seed]

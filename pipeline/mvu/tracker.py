@@ -18,10 +18,21 @@ import motmetrics as mm
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from pipeline.boxes.detect import box_ious
+from pipeline.errors import ArtifactError
+
 Box = tuple[float, float, float, float]  # x1, y1, x2, y2 pixel edges
 _FORBIDDEN = 1e6  # finite stand-in for an infinite cost: keeps every assignment problem feasible
 _METRICS = ["idf1", "idp", "idr", "num_switches", "idtp", "idfp", "idfn"]
 _COUNTS = {"num_switches", "idtp", "idfp", "idfn"}
+
+
+def check_box(box: Sequence[float], what: str) -> None:
+    """Refuse a box that is not (x1, y1, x2, y2) with x2 >= x1 and y2 >= y1 (NaN included): box_ious takes an
+    inverted box's negative width at its word, so none may reach it."""
+    if len(box) != 4 or not (box[2] >= box[0] and box[3] >= box[1]):
+        raise ArtifactError(f"{what}: box {tuple(float(v) for v in box)} is not (x1, y1, x2, y2) with x2 >= x1 "
+                            "and y2 >= y1")
 
 
 @dataclass(frozen=True)
@@ -29,6 +40,9 @@ class TrackInput:
     category: str  # detector's name for it, e.g. "red circle"
     box: Box
     feature: np.ndarray  # appearance feature (1-D), e.g. mean colour or the detector's embedding
+
+    def __post_init__(self) -> None:
+        check_box(self.box, f"tracker input {self.category!r}")
 
 
 @dataclass
@@ -52,19 +66,6 @@ class _Live:
         # track feature = running mean of its matched detections' features (not an exponential mean: an instance's
         # appearance is meant to be fixed, a mean weighs every frame alike, and it needs no momentum parameter)
         self.feature = self.feature + (np.asarray(det.feature, float) - self.feature) / self.count
-
-
-def _area(x: np.ndarray) -> np.ndarray:
-    return np.clip(x[:, 2] - x[:, 0], 0, None) * np.clip(x[:, 3] - x[:, 1], 0, None)
-
-
-def _iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """IoU of every (x1, y1, x2, y2) row of `a` with every row of `b`; 0 where the union has no area."""
-    iw = np.clip(np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
-    ih = np.clip(np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
-    inter = iw * ih
-    union = _area(a)[:, None] + _area(b)[None, :] - inter
-    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
 
 
 def _cosine_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -108,7 +109,11 @@ class Tracker:
         frames, boxes = s.track.frames, np.asarray(s.track.boxes, float)
         if not self.predict or len(frames) < 2:
             return boxes[-1]
-        return boxes[-1] + (boxes[-1] - boxes[-2]) / (frames[-1] - frames[-2]) * (t - frames[-1])
+        box = boxes[-1] + (boxes[-1] - boxes[-2]) / (frames[-1] - frames[-2]) * (t - frames[-1])
+        # a box shrinking faster than the gap allows extrapolates inverted: held empty (x2 = x1, y2 = y1), whose
+        # IoU with any box is 0, as the inverted one's empty intersection gave
+        box[2:] = np.maximum(box[2:], box[:2])
+        return box
 
     def _assign(self, live: list[_Live], frame: Sequence[TrackInput], t: int) -> list[tuple[int, int]]:
         """(live track index, detection index) pairs matched in frame t."""
@@ -118,7 +123,7 @@ class Tracker:
         features = np.stack([np.asarray(d.feature, float) for d in frame])
         # cost = feature_weight (1 - cosine) + iou_weight (1 - IoU(predicted box, detection box))
         cost = (self.feature_weight * (1 - _cosine_matrix(np.stack([s.feature for s in live]), features))
-                + self.iou_weight * (1 - _iou_matrix(predicted, boxes)))
+                + self.iou_weight * (1 - box_ious(predicted, boxes)))
         # only the same category may pair, and no pair dearer than max_cost
         same = np.array([[s.track.category == d.category for d in frame] for s in live])
         cost = np.where(same & (cost <= self.max_cost), cost, _FORBIDDEN)
@@ -136,16 +141,21 @@ def box_centre_area(box: Sequence[float], width: int, height: int) -> tuple[floa
 
 
 def mean_location(track: Track, width: int, height: int) -> tuple[float, float, float]:
-    """The instance's spatial location q_k (§5.3.2, following [206]): box_centre_area averaged over its frames."""
+    """The instance's spatial location q_k (§5.3.2, following [206]), OSL's: box_centre_area averaged over its
+    frames."""
     x, y, a = np.mean([box_centre_area(b, width, height) for b in track.boxes], axis=0)
     return float(x), float(y), float(a)
 
 
 def _accumulator(tracks: Sequence[Track], truth: dict[int, dict[int, Box]], iou_threshold: float) -> mm.MOTAccumulator:
     """One motmetrics accumulator over the union of the frames of `truth` and `tracks`; distance 1 - IoU, NaN
-    (not matchable) where IoU < iou_threshold. Our own IoU: motmetrics 1.4's iou_matrix calls np.asfarray, which
-    NumPy 2 removed (same semantics: motmetrics forbids distance > max_iou = 1 - iou_threshold)."""
+    (not matchable) where IoU < iou_threshold. box_ious, not motmetrics 1.4's iou_matrix: that calls np.asfarray,
+    which NumPy 2 removed (same semantics: motmetrics forbids distance > max_iou = 1 - iou_threshold)."""
     hyp = {tr.track_id: dict(zip(tr.frames, tr.boxes, strict=True)) for tr in tracks}
+    for kind, boxes in (("truth object", truth), ("track", hyp)):
+        for key, by_frame in boxes.items():
+            for f, box in by_frame.items():
+                check_box(box, f"idf1 {kind} {key} frame {f}")
     frames = sorted({f for boxes in (*truth.values(), *hyp.values()) for f in boxes})
     acc = mm.MOTAccumulator(auto_id=False)
     for f in frames:
@@ -153,7 +163,7 @@ def _accumulator(tracks: Sequence[Track], truth: dict[int, dict[int, Box]], iou_
         dist = np.empty((len(oids), len(hids)))
         if oids and hids:
             objs, hyps = np.asarray([truth[o][f] for o in oids], float), np.asarray([hyp[h][f] for h in hids], float)
-            iou = _iou_matrix(objs, hyps)
+            iou = box_ious(objs, hyps)
             dist = np.where(iou >= iou_threshold, 1 - iou, np.nan)
         acc.update(oids, hids, dist, frameid=f)
     return acc

@@ -10,8 +10,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from pipeline.itp.data import to_float
-from pipeline.locvlm.modeling_locvlm import LocVLM
+from pipeline.data.videos import to_float
+from pipeline.errors import ArtifactError
+from pipeline.locvlm.modeling_locvlm import LocVLM, checkpoint_config
 
 
 def load_vlm(folder: str | Path, max_positions: int) -> LocVLM:
@@ -19,6 +20,21 @@ def load_vlm(folder: str | Path, max_positions: int) -> LocVLM:
     need it). A folder of MVU's own fine-tune (models/mvu/seed<k>) loads the same way."""
     vlm = LocVLM.from_pretrained(folder)
     return widen(vlm, max_positions)
+
+
+def check_text_llm(folder: str | Path) -> Path:
+    """The text LLM folder of Just-LLM's second row (§5.6.2): its config.json present, parsed and naming a causal
+    LM transformers knows, checked before any weights load."""
+    from transformers.models.auto.modeling_auto import MODEL_FOR_CAUSAL_LM_MAPPING_NAMES
+
+    folder = Path(folder)
+    fix = ("put a transformers causal-LM checkpoint there (§5.6.2: Mistral-7B-Instruct, Llama-2-7b-Chat or "
+           "Gemma-7b-IT) or unset mvu.text_llm (weights are never downloaded at run time)")
+    kind = checkpoint_config(folder, "text LLM", fix).get("model_type")
+    if kind not in MODEL_FOR_CAUSAL_LM_MAPPING_NAMES:
+        raise ArtifactError(f"{folder}: not a text LLM (config.json: model_type {kind!r} is no causal LM of "
+                            f"transformers); {fix}")
+    return folder
 
 
 def widen(vlm: LocVLM, max_positions: int) -> LocVLM:
