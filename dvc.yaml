@@ -371,14 +371,21 @@ stages:
       - pipeline/locvlm/tokenizer.py
       - pipeline/mvu/__init__.py
       - pipeline/mvu/extract.py
+      - pipeline/mvu/finetune.py
+      - pipeline/mvu/generation.py
       - pipeline/mvu/likelihood.py
+      - pipeline/mvu/metaworld_qa.py
       - pipeline/mvu/open_ended.py
       - pipeline/mvu/params.py
+      - pipeline/mvu/questions.py
       - pipeline/mvu/report.py
+      - pipeline/mvu/rows.py
+      - pipeline/mvu/scoring.py
       - pipeline/mvu/stage.py
       - pipeline/mvu/templates.py
       - pipeline/mvu/tracker.py
       - pipeline/mvu/vlm.py
+      - pipeline/mvu/world_tools.py
       - pipeline/report
       - pipeline/text
       - pipeline/train

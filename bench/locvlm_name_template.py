@@ -29,10 +29,10 @@ from pipeline.data.boxes import read_boxes
 from pipeline.data.videos import WorldVideos
 from pipeline.locvlm.codecs import decode_box
 from pipeline.locvlm.data import Item
+from pipeline.locvlm.evaluate import generate_all
 from pipeline.locvlm.instructions import frame_boxes
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.params import LocVLMConfig
-from pipeline.locvlm.stage import generate_all
 from pipeline.locvlm.templates import LOC_QUESTIONS, REPR
 from pipeline.report import markdown_table
 

@@ -22,9 +22,9 @@ from pipeline.data.videos import WorldVideos
 from pipeline.io import read_table
 from pipeline.locvlm.codecs import decode_box
 from pipeline.locvlm.data import Item, pixels
+from pipeline.locvlm.evaluate import likelihood_pick
 from pipeline.locvlm.instructions import frame_boxes, spatial_items
 from pipeline.locvlm.modeling_locvlm import LocVLM
-from pipeline.locvlm.stage import likelihood_pick
 from pipeline.locvlm.templates import LOC_QUESTIONS, REPR
 from pipeline.report import markdown_table
 

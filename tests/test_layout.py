@@ -78,6 +78,8 @@ def test_pipeline_has_no_import_circle() -> None:
 @pytest.mark.parametrize("module, allowed", [
     ("pipeline.boxes.stage", {"pipeline/commands/boxes.py"}),  # read_boxes and uniform_frames: pipeline/data/
     ("pipeline.itp.stage", {"pipeline/commands/itp.py"}),
+    ("pipeline.mvu.stage", {"pipeline/commands/mvu.py"}),
+    ("pipeline.locvlm.stage", {"pipeline/commands/locvlm.py"}),
 ])
 def test_a_stage_module_is_imported_by_its_command_alone(module: str, allowed: set[str]) -> None:
     assert importers(module) == allowed

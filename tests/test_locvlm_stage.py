@@ -13,19 +13,22 @@ from pipeline.data.world import run_world
 from pipeline.data.world_params import WorldConfig
 from pipeline.errors import ArtifactError
 from pipeline.itp.modeling_itp import ImageTower
-from pipeline.locvlm.data import Item
-from pipeline.locvlm.modeling_locvlm import LocVLM
-from pipeline.locvlm.params import LocVLMConfig
-from pipeline.locvlm.report import (
+from pipeline.locvlm.claims import (
     ClaimItems,
-    interval95,
     locpred_claim_items,
     locvlm_claims,
     locvlm_outcomes,
+    pope_object,
     qa_claim_items,
     qa_frame,
 )
-from pipeline.locvlm.stage import _probe_loss, pope_object, prior_accuracy, run_locvlm, stage2_batch_fn
+from pipeline.locvlm.data import Item
+from pipeline.locvlm.evaluate import prior_accuracy
+from pipeline.locvlm.modeling_locvlm import LocVLM
+from pipeline.locvlm.params import LocVLMConfig
+from pipeline.locvlm.report import interval95
+from pipeline.locvlm.stage import run_locvlm
+from pipeline.locvlm.training import _probe_loss, stage2_batch_fn
 from pipeline.report.claims import VERDICTS, recompute
 from pipeline.report.outcomes import COLUMNS, outcomes_path
 from pipeline.report.trivial import QA_TRIVIALS

@@ -19,8 +19,10 @@ from pipeline.errors import ArtifactError
 from pipeline.io import write_table
 from pipeline.mvu.extract import Modalities, track_modalities
 from pipeline.mvu.params import MVUConfig
+from pipeline.mvu.questions import Question, read_questions
 from pipeline.mvu.report import qa_frame, question_ids
-from pipeline.mvu.stage import OPEN_ROWS, ROWS, Context, Question, Row, read_questions, row_input, run_mvu
+from pipeline.mvu.rows import OPEN_ROWS, ROWS, Context, Row, row_input
+from pipeline.mvu.stage import run_mvu
 from pipeline.mvu.templates import (
     listed,
     ls_prompt,
@@ -270,7 +272,7 @@ def test_question_ids_are_unique_when_a_video_repeats_a_question():
 
 
 def test_metaworld_questions_hold_the_episodes_instruction_among_four_others(tiny):
-    from pipeline.mvu.stage import metaworld_items
+    from pipeline.mvu.metaworld_qa import metaworld_items
 
     root, _, _ = tiny
     items = metaworld_items(root / "demos", 3, 0)

@@ -5,9 +5,10 @@ questions in the stage's order; m["metaworld"]["correct"]: one answer a demo epi
 The items those answers belong to are regenerated: the quality shapes world (stage world's generator at
 params.yaml + configs/quality.yaml's `world`, as `make quality` applies it; numpy only, about a minute, into a
 temporary folder) gives the question ids, the training questions and the ablation order exactly as the stage
-ordered them (pipeline.mvu.stage.split_questions); the quality demos' episode list (pipeline.data.demos.episode_specs
-at the tier's `demos`, no rendering) gives the MetaWorld episodes, their splits and questions
-(pipeline.mvu.stage.metaworld_questions). Both are checked against what mvu.json records before anything is written.
+ordered them (pipeline.mvu.questions.split_questions); the quality demos' episode list
+(pipeline.data.demos.episode_specs at the tier's `demos`, no rendering) gives the MetaWorld episodes, their splits
+and questions (pipeline.mvu.metaworld_qa.metaworld_questions). Both are checked against what mvu.json records before
+anything is written.
 Then, through the stage's own functions (pipeline.mvu.report.mvu_outcomes / mvu_claims):
 
     results/quality/outcomes/mvu.parquet     the claims' per-item outcome table
@@ -32,8 +33,10 @@ import numpy as np
 
 from pipeline.config import merge, parse_params, read_yaml
 from pipeline.io import read_table, write_json, write_text
+from pipeline.mvu.metaworld_qa import metaworld_questions
+from pipeline.mvu.questions import read_questions, split_questions
 from pipeline.mvu.report import mvu_claims, mvu_markdown, mvu_outcomes, seed_mean_accuracy
-from pipeline.mvu.stage import accuracy, metaworld_questions, read_questions, split_questions, trivial_accuracy
+from pipeline.mvu.scoring import accuracy, trivial_accuracy
 from pipeline.params import Params
 from pipeline.report.outcomes import NO_SEED, outcomes_path, write_outcomes
 

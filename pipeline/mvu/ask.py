@@ -19,7 +19,8 @@ from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.mvu.extract import Timer, caption_objects, tool_modalities
 from pipeline.mvu.likelihood import likelihood_scores_vlm
 from pipeline.mvu.params import MVUConfig
-from pipeline.mvu.stage import ROWS, Context, Question, row_input
+from pipeline.mvu.questions import Question
+from pipeline.mvu.rows import ROWS, Context, row_input
 from pipeline.mvu.templates import PAPER_CAPTIONER_PROMPT
 from pipeline.mvu.tracker import Tracker
 from pipeline.mvu.vlm import Captioner, frames_to_pixels, load_vlm, widen

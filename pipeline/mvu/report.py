@@ -71,7 +71,7 @@ OMT_MOTION, LS_GENERATION, METAWORLD = "mvu_omt_motion", "mvu_ls_vs_generation",
 
 
 def qa_frame(questions: Sequence[Any]) -> pd.DataFrame:
-    """Questions (stage.Question: video_id, question, candidates, answer_idx, qtype) as qa_trivials' frame."""
+    """Questions (questions.Question: video_id, question, candidates, answer_idx, qtype) as qa_trivials' frame."""
     return pd.DataFrame({"video_id": [q.video_id for q in questions], "question": [q.question for q in questions],
                          "candidates": [list(q.candidates) for q in questions],
                          "answer_idx": [int(q.answer_idx) for q in questions],
