@@ -89,12 +89,18 @@ def test_bf16_auto_is_on_only_where_the_cpu_runs_bf16_natively(monkeypatch: pyte
     assert info["bf16"] == {"eval": {"set": "auto", "ran": native}, "demos": {"set": True, "ran": True}}
 
 
-@pytest.mark.parametrize("supported", [True, False])
-def test_bf16_auto_on_cuda_follows_the_gpu(monkeypatch: pytest.MonkeyPatch, supported: bool) -> None:
+@pytest.mark.parametrize(("capability", "supported"), [((9, 0), True), ((8, 0), True), ((7, 5), False),
+                                                       ((6, 1), False)])
+def test_bf16_auto_on_cuda_follows_the_gpu_s_compute_capability(monkeypatch: pytest.MonkeyPatch,
+                                                                capability: tuple[int, int], supported: bool) -> None:
     _cpu_kind(monkeypatch, False, False, "AVX2")  # the host CPU does not matter for a CUDA device
-    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda: supported)
-    gpu = torch.device("cuda", 0)
+    # torch's is_bf16_supported() says yes on a Turing or Pascal card too (emulated bf16): it must not decide
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda *a, **k: True)
+    asked = []
+    monkeypatch.setattr(torch.cuda, "get_device_capability", lambda d=None: asked.append(d) or capability)
+    gpu = torch.device("cuda", 1)
     assert native_bf16(gpu) is supported and resolve_bf16("auto", gpu) is supported
+    assert asked and all(d == gpu for d in asked)  # the device in use, not the current one
     assert resolve_bf16(False, gpu) is False and resolve_bf16(True, gpu) is True
 
 

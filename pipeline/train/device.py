@@ -42,11 +42,12 @@ Bf16 = bool | Literal["auto"]
 
 
 def native_bf16(device: torch.device) -> bool:
-    """Whether `device` runs bfloat16 natively: CUDA with bf16 support, or a CPU with AMX tiles or AVX-512-BF16
-    whose torch dispatch and oneDNN are not limited below them (ATEN_CPU_CAPABILITY, ONEDNN_MAX_CPU_ISA). On an
-    AVX2-only CPU bf16 autocast is emulated and runs 4-1000x slower than fp32 (docs/design.md §3)."""
-    if device.type == "cuda":
-        return torch.cuda.is_bf16_supported()
+    """Whether `device` runs bfloat16 natively: a CUDA device of compute capability 8.0 or above, or a CPU with AMX
+    tiles or AVX-512-BF16 whose torch dispatch and oneDNN are not limited below them (ATEN_CPU_CAPABILITY,
+    ONEDNN_MAX_CPU_ISA). On an AVX2-only CPU bf16 autocast is emulated and runs 4-1000x slower than fp32
+    (docs/design.md §3)."""
+    if device.type == "cuda":  # is_bf16_supported() counts emulation: bf16 tensor cores need Ampere (8.0) or newer
+        return torch.cuda.get_device_capability(device) >= (8, 0)
     if device.type != "cpu":
         return False
     hardware = torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported()
