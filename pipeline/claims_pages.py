@@ -31,6 +31,15 @@ def collect(folder: Path) -> list[tuple[str, dict[str, Any]]]:
     return found
 
 
+def replace_claims_table(markdown: str, claims: list[dict[str, Any]]) -> str:
+    """A report's markdown with its claims table (the block of lines from the `| claim |` header) re-rendered: how a
+    kept report's claims are re-judged without re-rendering the rest of its page."""
+    lines = markdown.split("\n")
+    start = next(i for i, line in enumerate(lines) if line.startswith("| claim |"))
+    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+    return "\n".join([*lines[:start], *claims_markdown(claims).rstrip("\n").split("\n"), *lines[end:]])
+
+
 def _same(a: Any, b: Any, tol: float = 1e-9) -> bool:
     """Equal up to float rounding (BLAS sums differ in the last bits between CPU kinds)."""
     if isinstance(a, dict) and isinstance(b, dict):

@@ -16,21 +16,11 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
+from pipeline.claims_pages import replace_claims_table
 from pipeline.io.atomic import write_json, write_text
-from pipeline.langtomo.metaworld_report import CLAIMS_HEADING, claims_section, metaworld_claims, metaworld_outcomes
-from pipeline.langtomo.report import CLAIM_HEADING, claim_section
+from pipeline.langtomo.metaworld_report import metaworld_claims, metaworld_outcomes
 from pipeline.report.claims import not_stored_claim
 from pipeline.report.outcomes import outcomes_path, write_outcomes
-
-NEXT_HEADING = "\n## "
-
-
-def replace_section(text: str, heading: str, section: str) -> str:
-    """`text` with the section that starts at `heading` (up to the next "## " heading or the end) replaced by
-    `section` (which starts with the heading)."""
-    start = text.index(heading)
-    end = text.find(NEXT_HEADING, start + len(heading))
-    return text[:start] + section + ("" if end < 0 else "\n" + text[end + 1:])
 
 
 def rebuild_eval_metaworld(folder: Path) -> list[dict[str, Any]]:
@@ -44,7 +34,7 @@ def rebuild_eval_metaworld(folder: Path) -> list[dict[str, Any]]:
     report = json.loads(path.read_text())
     write_json(path, {**report, "claims": claims})
     md = folder / "eval_metaworld.md"
-    write_text(md, replace_section(md.read_text(), CLAIMS_HEADING, claims_section(claims)))
+    write_text(md, replace_claims_table(md.read_text(), claims))
     return claims
 
 
@@ -57,7 +47,7 @@ def mark_langtomo_not_stored(folder: Path) -> list[dict[str, Any]]:
     claims = [not_stored_claim(c, why) for c in report["claims"]]
     write_json(path, {**report, "claims": claims})
     md = folder / "langtomo.md"
-    write_text(md, replace_section(md.read_text(), CLAIM_HEADING, claim_section(claims)))
+    write_text(md, replace_claims_table(md.read_text(), claims))
     return claims
 
 

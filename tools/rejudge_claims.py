@@ -14,16 +14,9 @@ import argparse
 import json
 from pathlib import Path
 
+from pipeline.claims_pages import replace_claims_table
 from pipeline.io.atomic import write_json
-from pipeline.report.claims import claims_markdown, not_stored_claim
-
-
-def replace_claims_table(markdown: str, claims: list[dict]) -> str:
-    """The report's markdown with its claims table (the block of lines from the `| claim |` header) re-rendered."""
-    lines = markdown.split("\n")
-    start = next(i for i, line in enumerate(lines) if line.startswith("| claim |"))
-    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
-    return "\n".join([*lines[:start], *claims_markdown(claims).rstrip("\n").split("\n"), *lines[end:]])
+from pipeline.report.claims import not_stored_claim
 
 
 def one_locpred_claim(claims: list[dict]) -> list[dict]:
