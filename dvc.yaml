@@ -317,6 +317,7 @@ stages:
       - pipeline/io
       - pipeline/itp/__init__.py
       - pipeline/itp/modeling_itp.py
+      - pipeline/likelihood.py
       - pipeline/locvlm
       - pipeline/report
       - pipeline/train
@@ -362,18 +363,14 @@ stages:
       - pipeline/io
       - pipeline/itp/__init__.py
       - pipeline/itp/modeling_itp.py
+      - pipeline/likelihood.py
       - pipeline/locvlm/__init__.py
-      - pipeline/locvlm/codecs.py
-      - pipeline/locvlm/data.py
-      - pipeline/locvlm/instructions.py
       - pipeline/locvlm/modeling_locvlm.py
-      - pipeline/locvlm/templates.py
       - pipeline/locvlm/tokenizer.py
       - pipeline/mvu/__init__.py
       - pipeline/mvu/extract.py
       - pipeline/mvu/finetune.py
       - pipeline/mvu/generation.py
-      - pipeline/mvu/likelihood.py
       - pipeline/mvu/metaworld_qa.py
       - pipeline/mvu/open_ended.py
       - pipeline/mvu/params.py

@@ -149,6 +149,7 @@ locvlm:
   eval_frames: 1
   eval_split: test            # val: a run that chooses a setting scores the world's val videos; test once, for the report
   max_new_tokens: 24
+  likelihood: mean            # §5.2's candidate score for VQA / POPE / spatial likelihoods: mean (eq 5.4) | sum
   temperature: 0.2            # §4.3.1: the spatial test samples at it
   spatial_samples: 3          # sampled answers per spatial question, each scored by §4.5.5's keyword rule
   pseudo_captions: 200        # §4.2.4: objects the stage-1 model describes for LocPred / RevLoc; 0: no pseudo-data
@@ -171,6 +172,7 @@ mvu:
   seeds: 1
   eval_split: test
   ablation_qtypes: [motion]
+  likelihood: mean            # eq 5.4's mean token cross-entropy | sum (lm-evaluation-harness's acc)
   open_ended: {rows: [sf_vlm, omt], judge: rule, max_new_tokens: 12}   # Table 5.13; rule: no LLM judge here
   metaworld: true
   metaworld_frames: 8

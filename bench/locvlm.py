@@ -16,6 +16,7 @@ import torch
 from timing import timed
 
 from pipeline.itp.modeling_itp import ImageTower
+from pipeline.likelihood import likelihood_select_vlm
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.templates import LOC_QUESTIONS, LOCPRED_TARGET, REPR
 from pipeline.locvlm.tokenizer import train_tokenizer
@@ -50,8 +51,8 @@ def main() -> None:
     for bf16 in (False, True):
         with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
             gen.append(timed(lambda: model.generate(images, questions, args.tokens), args.repeats))
-            lik.append(timed(lambda: model.candidate_nll(images[:1], "Is there a red circle in the image?",
-                                                         ["Yes.", "No."]), args.repeats))
+            lik.append(timed(lambda: likelihood_select_vlm(model, images[:1], "Is there a red circle in the image?",
+                                                           ["Yes.", "No."]), args.repeats))
     per_answer = [1000 * t / args.batch for t in gen]
     rows.append([f"ms per answer ({args.tokens} tokens, batch {args.batch})", *per_answer, gen[0] / gen[1]])
     rows.append(["generated tokens/s", *(args.batch * args.tokens / t for t in gen), gen[0] / gen[1]])

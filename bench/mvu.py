@@ -19,9 +19,9 @@ import torch
 from timing import timed
 
 from pipeline.itp.modeling_itp import ImageTower
+from pipeline.likelihood import likelihood_scores_vlm
 from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.locvlm.tokenizer import train_tokenizer
-from pipeline.mvu.likelihood import likelihood_scores_vlm
 from pipeline.mvu.templates import listed, ls_prompt, omt_item, with_modality
 from pipeline.params import load_all_params
 from pipeline.report import markdown_table

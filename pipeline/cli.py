@@ -100,6 +100,7 @@ def ask(
     captioner: Annotated[Path | None, typer.Option(help="the captioner (default models/locvlm/<mvu.vlm>)")] = None,
     params: Annotated[Path, typer.Option("--params", help="params file (its mvu section: the tools)")] = Path(
         "params.yaml"),
+    device: Annotated[str, typer.Option(help="auto (CUDA when present), cpu, cuda or cuda:N")] = "auto",
 ) -> None:
     """MVU's answer to a multiple-choice question about a video: the chosen option, every option's score and the
     modality text it used (thesis chapter 5, likelihood selection)."""
@@ -108,7 +109,7 @@ def ask(
     from pipeline.mvu.params import MVUParams
 
     cfg = load_params(params, MVUParams).mvu
-    out = run(video, question, option or [], cfg, row=row, model=model, captioner=captioner)
+    out = run(video, question, option or [], cfg, row=row, model=model, captioner=captioner, device=device)
     typer.echo(f"answer: {out['option']} (option {out['choice']})")
     typer.echo("scores (mean cross-entropy of each option, lower is likelier):")
     for k, (o, s) in enumerate(zip(option or [], out["scores"], strict=True)):

@@ -40,7 +40,8 @@ def tiny_model() -> LocVLM:
 
 
 def write_tiny_llava(folder: Path, tokenizer) -> Path:
-    """A random LLaVA-1.5-style checkpoint (CLIP vision 32², 2 layers; Llama LM) with its processor files."""
+    """A random LLaVA-1.5-style checkpoint (CLIP vision 32², 2 layers; Llama LM of 512 positions: LLaVA's system
+    prompt is long in a tiny vocabulary) with its processor files."""
     from transformers import (
         CLIPImageProcessor,
         CLIPVisionConfig,
@@ -53,7 +54,8 @@ def write_tiny_llava(folder: Path, tokenizer) -> Path:
     tokenizer.add_special_tokens({"additional_special_tokens": ["<image>"]})
     cfg = LlavaConfig(vision_config=CLIPVisionConfig(hidden_size=16, intermediate_size=32, num_hidden_layers=2,
                                                      num_attention_heads=2, image_size=32, patch_size=8),
-                      text_config=LlamaConfig(vocab_size=len(tokenizer), **LM), image_token_index=len(tokenizer) - 1)
+                      text_config=LlamaConfig(vocab_size=len(tokenizer), **{**LM, "max_position_embeddings": 512}),
+                      image_token_index=len(tokenizer) - 1)
     torch.manual_seed(0)
     LlavaForConditionalGeneration(cfg).save_pretrained(folder)
     images = CLIPImageProcessor(size={"shortest_edge": 32}, crop_size={"height": 32, "width": 32})

@@ -9,7 +9,8 @@ import torch
 
 from pipeline.errors import ArtifactError
 from pipeline.itp.modeling_itp import ImageTower
-from pipeline.locvlm.modeling_locvlm import IGNORE, USER, LocVLM
+from pipeline.likelihood import likelihood_select_vlm
+from pipeline.locvlm.modeling_locvlm import IGNORE, LLAVA_SYSTEM, USER, LocVLM
 from pipeline.locvlm.templates import LOC_QUESTIONS, LOCPRED_TARGET, REPR
 from pipeline.locvlm.tokenizer import train_tokenizer
 
@@ -54,15 +55,15 @@ def test_only_the_answer_and_eos_are_labelled(tokenizer):
 def test_likelihoods_video_pooling_seeded_generation_and_a_folder_round_trip(tokenizer, tmp_path):
     model = tiny_model(tokenizer, "mlp").eval()
     image = torch.rand(1, 3, 32, 32)
-    nll = model.candidate_nll(image, "What is it?", ["a red circle", "a blue star", "a green heart"])
-    assert nll.shape == (3,) and torch.isfinite(nll).all()
+    _, nll = likelihood_select_vlm(model, image, "What is it?", ["a red circle", "a blue star", "a green heart"])
+    assert len(nll) == 3 and all(torch.isfinite(torch.tensor(nll)))
     assert model.visual_tokens(torch.rand(2, 4, 3, 32, 32)).shape == (2, 16 + 4, 32)  # N spatial + n_f temporal
     a = model.generate(image, ["Where is the red circle?"], max_new_tokens=6, temperature=0.2, seed=3)
     assert a == model.generate(image, ["Where is the red circle?"], max_new_tokens=6, temperature=0.2, seed=3)
     model.save_pretrained(tmp_path / "m")
     again = LocVLM.from_pretrained(tmp_path / "m")
-    assert torch.allclose(again.candidate_nll(image, "What is it?", ["a red circle", "a blue star", "a green heart"]),
-                          nll, atol=1e-5)
+    assert likelihood_select_vlm(again, image, "What is it?", ["a red circle", "a blue star", "a green heart"])[1] \
+        == pytest.approx(nll, abs=1e-5)
     assert again.generate(image, ["Where is the red circle?"], max_new_tokens=6, temperature=0.2, seed=3) == a
     with pytest.raises(ArtifactError, match="no LocVLM model"):
         LocVLM.from_pretrained(tmp_path / "nothing")
@@ -145,3 +146,27 @@ def test_torchrun_two_processes_run_locvlm_steps_and_end_identical(tmp_path):
     start = tiny_model().state_dict()
     assert all(torch.allclose(w0[k], w1[k], atol=1e-6) for k in w0)
     assert not torch.allclose(w0["adapter.weight"], start["adapter.weight"])  # it trained
+
+
+def test_a_llava_folder_is_prompted_in_llavas_conversation_and_the_fixture_in_its_own(tokenizer, tmp_path):
+    from locvlm_tiny import write_tiny_llava
+
+    write_tiny_llava(tmp_path / "llava", train_tokenizer(CORPUS, 300))
+    model = LocVLM.from_llava(tmp_path / "llava")
+    question, answer = "Where is the red circle?", "[1, 2, 3, 4]"
+    ids, mask, cut = model.encode(question, answer)
+    tok = model.tokenizer
+    # LLaVA-1.5's `<system> USER: <image>\n<question> ASSISTANT:`, the visual tokens where <image> stands
+    assert tok.decode(ids[:cut]) == f"{LLAVA_SYSTEM} USER:"
+    assert tok.decode(ids[cut:]) == f"\n{question} ASSISTANT: {answer}"
+    assert tok.decode([t for t, m in zip(ids, mask, strict=True) if m]) == f" {answer}"
+    visual = model.visual_tokens(torch.rand(1, 3, 32, 32))
+    seq = model.sequences(visual, [question], [answer])
+    embed = model.lm.get_input_embeddings().weight
+    assert torch.allclose(seq["inputs_embeds"][0, 1:1 + cut], embed[ids[:cut]])
+    assert torch.allclose(seq["inputs_embeds"][0, 1 + cut:1 + cut + visual.shape[1]], visual[0])
+    assert model.caption_prompt is None  # a pretrained checkpoint is asked the thesis's object-listing prompt
+    fixture = tiny_model(tokenizer)
+    ids, _, cut = fixture.encode(question)
+    assert cut == 0 and tokenizer.decode(ids) == f"{USER} {question} ASSISTANT:"  # its image first, no system
+    assert fixture.caption_prompt == "Describe the image briefly."

@@ -18,6 +18,7 @@ from pipeline.data.world_params import WorldConfig
 from pipeline.errors import ArtifactError
 from pipeline.io import write_table
 from pipeline.mvu.extract import Modalities, track_modalities
+from pipeline.mvu.finetune import fine_tune
 from pipeline.mvu.params import MVUConfig
 from pipeline.mvu.questions import Question, read_questions
 from pipeline.mvu.report import qa_frame, question_ids
@@ -33,6 +34,7 @@ from pipeline.mvu.templates import (
     with_modality,
 )
 from pipeline.mvu.tracker import Track
+from pipeline.mvu.vlm import load_vlm
 from pipeline.report.claims import interval95
 from pipeline.report.trivial import QA_TRIVIALS, qa_trivials
 
@@ -162,9 +164,33 @@ def tiny(tmp_path_factory):
         "metaworld_frames": 3, "seeds": 2, "frame_counts": [2, 16], "llovi_frames": [2, 3], "multi_frame": [1, 3],
         "train": {"steps": 4, "batch_size": 2, "lr": 1e-3, "schedule": "constant", "checkpoint_every": 4,
                   "log_every": 2}})
-    m = run_mvu(cfg, 0, root / "world", _demos(root / "demos"), root / "locvlm", root / "data", root / "models",
-                root / "reports", root / "ckpt", device="cpu")
+    from pipeline.mvu import stage
+
+    placed = []  # the device every answering model of the stage is loaded onto or fine-tuned on
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(stage, "load_vlm", lambda *a, **k: placed.append(a[2] if len(a) > 2 else k.get("device"))
+                   or load_vlm(*a, **k))
+        mp.setattr(stage, "fine_tune", lambda *a, **k: placed.append(k.get("device")) or fine_tune(*a, **k))
+        m = run_mvu(cfg, 0, root / "world", _demos(root / "demos"), root / "locvlm", root / "data",
+                    root / "models", root / "reports", root / "ckpt", device="cpu")
+    m["_placed"] = placed
     return root, cfg, m
+
+
+def test_every_answering_model_is_placed_on_the_configured_device(tiny):
+    _, cfg, m = tiny
+    assert m["_placed"] == ["cpu"] * (1 + cfg.seeds)  # the V-LLM once, then each fine-tune
+
+
+def test_the_report_says_how_far_each_row_runs_past_the_trained_length(tiny):
+    root, _, m = tiny
+    past = m["past_trained"]
+    assert set(past) <= set(m["tokens"]) and {"omt", "just_llm", "zero_shot"} <= set(past)
+    for p in past.values():
+        assert p["trained"] == 128 and 0 <= p["over"] <= p["questions"]  # tests/locvlm_tiny.py's LM
+        assert (p["over"] > 0) == (p["longest"] > 128) and (p["max_over"] == max(p["longest"] - 128, 0))
+    assert past["omt"]["longest"] > past["just_llm"]["longest"]  # the modality list and the image add tokens
+    assert "past trained" in (root / "reports" / "mvu.md").read_text()
 
 
 def test_the_stage_scores_every_row_with_one_model_and_writes_its_outputs(tiny):

@@ -1,6 +1,8 @@
-"""Likelihood Selection (§5.2.2, eqs 5.4-5.5) on a tiny random Llama and the tiny LocVLM: equal to a brute-force
-per-candidate loss, independent of candidate order, batch composition and padding side, offset-based candidate
-tokens (boundary-straddling tokens included), and one-line errors instead of truncation."""
+"""Likelihood Selection (§5.2.2, eqs 5.4-5.5), pipeline/likelihood.py, on a tiny random Llama and the tiny LocVLM:
+equal to a brute-force per-candidate loss (the text after the prompt, no EOS), mean or sum, independent of candidate
+order, batch composition and padding side, offset-based candidate tokens (boundary-straddling tokens included), a
+separator never doubled, every layout of the V-LLM (image before or after the question, LLaVA's conversation) and
+one-line errors instead of truncation."""
 
 from __future__ import annotations
 
@@ -9,14 +11,15 @@ import torch
 import torch.nn.functional as F
 
 from pipeline.errors import ArtifactError, ConfigError
-from pipeline.locvlm.modeling_locvlm import prompt_text
-from pipeline.locvlm.tokenizer import train_tokenizer
-from pipeline.mvu.likelihood import (
+from pipeline.likelihood import (
     candidate_token_mask,
+    join,
     likelihood_scores_vlm,
     likelihood_select,
     likelihood_select_vlm,
 )
+from pipeline.locvlm.modeling_locvlm import prompt_parts
+from pipeline.locvlm.tokenizer import train_tokenizer
 
 CORPUS = ["Where is the dog? Select the correct response from: Response 1: mat, Response 2: table, Response 3: "
           "bench. The correct response is Response 2: table",
@@ -51,29 +54,37 @@ def positions(offsets, start: int, end: int) -> list[int]:
     return [j for j, (s, e) in enumerate(offsets) if s != e and s < end and e > start]
 
 
-def brute_llm(model, tok, prompt: str, candidate: str) -> float:
-    """One unpadded sequence, no attention mask or position ids, the CE of each candidate token by hand."""
-    text = prompt + candidate if prompt.endswith(" ") else prompt + " " + candidate
+def brute_llm(model, tok, prompt: str, candidate: str, mean: bool = True) -> float:
+    """One unpadded sequence, no attention mask or position ids, no EOS, the CE of each token of the text after the
+    prompt by hand."""
+    sep = "" if prompt.endswith(" ") or candidate.startswith(" ") else " "
+    text = prompt + sep + candidate
     enc = tok(text, return_offsets_mapping=True)
     ids = torch.tensor(enc["input_ids"])
     with torch.no_grad():
         logits = model(input_ids=ids[None]).logits[0].float()
-    js = positions(enc["offset_mapping"], len(text) - len(candidate), len(text))
-    return sum(F.cross_entropy(logits[j - 1], ids[j]).item() for j in js) / len(js)
+    js = positions(enc["offset_mapping"], len(prompt), len(text))
+    return sum(F.cross_entropy(logits[j - 1], ids[j]).item() for j in js) / (len(js) if mean else 1)
 
 
 def brute_vlm(vlm, pixels, question: str, candidate: str) -> float:
+    """The V-LLM's layout by hand: [BOS, text before the image, visual tokens, the rest], the image cut at the first
+    token starting at or after the head's end."""
     tok, embed = vlm.tokenizer, vlm.lm.get_input_embeddings()
-    text = prompt_text(question) + " " + candidate
+    head, tail = prompt_parts(vlm.config, question)
+    text = head + tail + " " + candidate
     enc = tok(text, add_special_tokens=False, return_offsets_mapping=True)
     ids = torch.tensor(enc["input_ids"])
+    cut = next(k for k, (s, _) in enumerate(enc["offset_mapping"]) if s >= len(head))
     with torch.no_grad():
         visual = vlm.visual_tokens(pixels) if pixels is not None else torch.zeros(1, 0, embed.weight.shape[1])
-        embeds = torch.cat([embed(torch.tensor([[tok.bos_token_id]])), visual, embed(ids[None])], 1)
+        text_embeds = embed(ids[None])
+        embeds = torch.cat([embed(torch.tensor([[tok.bos_token_id]])), text_embeds[:, :cut], visual,
+                            text_embeds[:, cut:]], 1)
         logits = vlm.lm(inputs_embeds=embeds).logits[0].float()
-    head = 1 + visual.shape[1]
-    js = positions(enc["offset_mapping"], len(text) - len(candidate), len(text))
-    return sum(F.cross_entropy(logits[head + j - 1], ids[j]).item() for j in js) / len(js)
+    at = [1 + j if j < cut else 1 + visual.shape[1] + j for j in range(len(ids))]  # each token's place
+    js = positions(enc["offset_mapping"], len(head + tail), len(text))
+    return sum(F.cross_entropy(logits[at[j] - 1], ids[j]).item() for j in js) / len(js)
 
 
 def test_candidate_token_mask_by_hand():
@@ -140,12 +151,37 @@ def test_errors_are_one_line_and_never_truncate(llm, vlm):
         likelihood_select_vlm(vlm, torch.rand(1, 3, 32, 32), "where?", ["table " * 200])
     with pytest.raises(ConfigError, match="question 0"):
         likelihood_scores_vlm(vlm, None, ["where?"], [[]])
-    vlm.config["image_position"] = "after"  # a V-LLM whose image follows the question: not this layout
-    try:
-        with pytest.raises(ConfigError, match="image_position: before"):
-            likelihood_select_vlm(vlm, torch.rand(1, 3, 32, 32), "where?", ["a) mat"])
-    finally:
-        vlm.config["image_position"] = "before"
+    with pytest.raises(ConfigError, match="reduction 'max'; use one of mean, sum"):
+        likelihood_select(model, tok, PROMPT, CANDIDATES, reduction="max")
+    with pytest.raises(ConfigError, match="candidate 0 is empty"):
+        likelihood_select(model, tok, PROMPT, ["  "])
+
+
+def test_join_never_doubles_a_space():
+    assert join("Answer:", "open the door") == "Answer: open the door"
+    assert join("Answer:", " open the door") == "Answer: open the door"  # lm-evaluation-harness's continuation
+    assert join("Answer: ", "open the door") == "Answer: open the door"
+    assert join("Answer:\n", "open") == "Answer:\nopen" and join("", "open") == "open"
+
+
+def test_a_leading_space_candidate_scores_as_the_exact_concatenation(llm):
+    model, tok = llm
+    prompt = "The correct response is"
+    spaced = likelihood_select(model, tok, prompt, [" Response 1: mat", " Response 2: table"])[1]
+    plain = likelihood_select(model, tok, prompt, ["Response 1: mat", "Response 2: table"])[1]
+    exact = [brute_llm(model, tok, prompt, c) for c in (" Response 1: mat", " Response 2: table")]
+    assert spaced == pytest.approx(exact, abs=1e-5) and plain == pytest.approx(exact, abs=1e-5)
+
+
+def test_sum_is_the_mean_times_the_candidates_tokens_and_no_eos_is_scored(llm):
+    model, tok = llm
+    mean = likelihood_select(model, tok, PROMPT, CANDIDATES)[1]
+    total = likelihood_select(model, tok, PROMPT, CANDIDATES, reduction="sum")[1]
+    assert total == pytest.approx([brute_llm(model, tok, PROMPT, c, mean=False) for c in CANDIDATES], abs=1e-4)
+    for c, m, t in zip(CANDIDATES, mean, total, strict=True):
+        text = PROMPT + " " + c
+        n = len(positions(tok(text, return_offsets_mapping=True)["offset_mapping"], len(PROMPT), len(text)))
+        assert t == pytest.approx(m * n, rel=1e-5)  # n_i tokens of the candidate's text: EOS is not among them
 
 
 def test_vlm_scores_equal_brute_force_with_image_video_and_just_llm(vlm):
@@ -158,6 +194,21 @@ def test_vlm_scores_equal_brute_force_with_image_video_and_just_llm(vlm):
         brute = [brute_vlm(vlm, pixels, QUESTIONS[0], c) for c in candidates]
         assert scores == pytest.approx(brute, abs=1e-5)
         assert chosen == min(range(len(brute)), key=brute.__getitem__)
+
+
+def test_vlm_with_its_image_after_the_question_scores_its_own_layout(vlm):
+    from locvlm_tiny import ANSWERS, QUESTIONS
+
+    pixels = torch.rand(1, 3, 32, 32, generator=torch.Generator().manual_seed(3))
+    before = likelihood_select_vlm(vlm, pixels, QUESTIONS[0], ANSWERS)[1]
+    vlm.config["image_position"] = "after"
+    try:
+        assert vlm.encode(QUESTIONS[0])[2] > 0  # the image goes after `USER: <question>`
+        after = likelihood_select_vlm(vlm, pixels, QUESTIONS[0], ANSWERS)[1]
+        assert after == pytest.approx([brute_vlm(vlm, pixels, QUESTIONS[0], c) for c in ANSWERS], abs=1e-5)
+    finally:
+        vlm.config["image_position"] = "before"
+    assert after != before  # the same model, another layout: other scores
 
 
 def test_vlm_batched_questions_equal_one_by_one(vlm):
@@ -204,3 +255,18 @@ def test_positions_count_real_tokens_only_on_either_padding_side(llm):
         for row_mask, row_pos in zip(mask, pos, strict=True):
             assert row_pos[row_mask.bool()].tolist() == list(range(int(row_mask.sum())))
     assert seen[0]["attention_mask"][:, 0].tolist() != seen[1]["attention_mask"][:, 0].tolist()  # left vs right
+
+
+def test_a_llava_checkpoint_scores_in_its_own_conversation_layout(tmp_path):
+    from locvlm_tiny import ANSWERS, QUESTIONS, write_tiny_llava
+
+    from pipeline.locvlm.modeling_locvlm import LocVLM
+    from pipeline.mvu.vlm import widen
+
+    write_tiny_llava(tmp_path / "llava", train_tokenizer(CORPUS, 300))
+    vlm = widen(LocVLM.from_llava(tmp_path / "llava"), 1024)
+    assert vlm.trained_positions == 512 and vlm.lm.config.get_text_config().max_position_embeddings == 1024
+    assert vlm.encode(QUESTIONS[0])[2] > 0  # the system prompt and `USER:` come before the image
+    pixels = torch.rand(1, 3, 32, 32, generator=torch.Generator().manual_seed(4))
+    _, scores = likelihood_select_vlm(vlm, pixels, QUESTIONS[0], ANSWERS)
+    assert scores == pytest.approx([brute_vlm(vlm, pixels, QUESTIONS[0], c) for c in ANSWERS], abs=1e-5)

@@ -13,9 +13,7 @@ import torch
 
 from pipeline.data.videos import WorldVideos, scene_caption, to_float
 from pipeline.locvlm.instructions import FLIP_LR, FLIP_UD, POPE_QUESTION, Sample
-from pipeline.locvlm.modeling_locvlm import prompt_text
-
-CAPTION_QUESTION = "Describe the image briefly."  # stage 1's prompt, as LLaVA's caption pre-training
+from pipeline.locvlm.modeling_locvlm import CAPTION_QUESTION, prompt_text
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ import torch
 
 from pipeline.boxes.detect import box_iou
 from pipeline.data.videos import WorldVideos, to_float
+from pipeline.likelihood import Reduction, likelihood_select_vlm
 from pipeline.locvlm.codecs import decode_box, decode_point
 from pipeline.locvlm.data import Item, pixels, sample_items, video_pixels
 from pipeline.locvlm.instructions import Sample, keyword_correct, pope_metrics, yes_or_no
@@ -45,7 +46,8 @@ def yes_no_scores(model: LocVLM, world: WorldVideos, items: list[Item], truth: l
     lik = []
     for it in items:
         seen = video_pixels(world, [it], frames) if frames else pixels(world, [it])
-        lik.append(["Yes.", "No."][int(model.candidate_nll(seen, it.question, ["Yes.", "No."]).argmin())])
+        lik.append(["Yes.", "No."][likelihood_select_vlm(model, seen, it.question, ["Yes.", "No."],
+                                                         reduction=cfg.likelihood)[0]])
     # the trivial predictors on the same items: a model that always says yes, or always no
     return ({"items": len(items), "generation": pope_metrics(gen, truth), "likelihood": pope_metrics(lik, truth),
              "always_yes": pope_metrics(["yes"] * len(truth), truth),
@@ -69,7 +71,8 @@ def spatial_scores(model: LocVLM, world: WorldVideos, items: list[tuple[Item, An
     sampled = [generate_all(model, world, questions, cfg, temperature=cfg.temperature, seed=j)
                for j in range(cfg.spatial_samples)]
     greedy = generate_all(model, world, questions, cfg)
-    picks = [likelihood_pick(model, world, it, ["left.", "right."]).rstrip(".") for it in questions]
+    picks = [likelihood_pick(model, world, it, ["left.", "right."], reduction=cfg.likelihood).rstrip(".")
+             for it in questions]
 
     def keyword(answers: list[str]) -> float:
         return float(np.mean([keyword_correct(a, t) for a, t in zip(answers, targets, strict=True)]))
@@ -85,10 +88,11 @@ def spatial_scores(model: LocVLM, world: WorldVideos, items: list[tuple[Item, An
             "likelihood_accuracy": float(np.mean([p == t for p, t in zip(picks, targets, strict=True)]))}, per_item
 
 
-def likelihood_pick(model: LocVLM, world: WorldVideos, item: Item, candidates: list[str]) -> str:
-    """The candidate answer of lowest mean token cross-entropy (§5.2's scoring, used for every closed question)."""
-    nll = model.candidate_nll(pixels(world, [item]), item.question, candidates)
-    return candidates[int(nll.argmin())]
+def likelihood_pick(model: LocVLM, world: WorldVideos, item: Item, candidates: list[str], *,
+                    reduction: Reduction = "mean") -> str:
+    """The candidate answer of lowest token cross-entropy (§5.2's scoring, used for every closed question)."""
+    return candidates[likelihood_select_vlm(model, pixels(world, [item]), item.question, candidates,
+                                            reduction=reduction)[0]]
 
 
 def locpred_scores(model: LocVLM, world: WorldVideos, items: list[Item], boxes: list[Any], mean_box: list[float],
@@ -197,7 +201,8 @@ def evaluate(model: LocVLM, world: WorldVideos, test: dict[str, Any], cfg: LocVL
     for setting, items in test["pope"].items():
         pope[setting], outcomes[f"pope_{setting}"] = yes_no_scores(model, world, [it for it, _ in items],
                                                                    [t for _, t in items], cfg)
-    vqa_correct = qa_correct(model, [pixels(world, [it]) for it, _ in test["vqa"]], [q for _, q in test["vqa"]])
+    vqa_correct = qa_correct(model, [pixels(world, [it]) for it, _ in test["vqa"]], [q for _, q in test["vqa"]],
+                             reduction=cfg.likelihood)
     outcomes["vqa"] = [float(c) for c in vqa_correct]
     return {"locpred": locpred,
             "negpred": {"items": len(neg), "rejects": float(np.mean([a.startswith("There is no such object")
@@ -220,17 +225,18 @@ def prior_accuracy(qa: list[dict[str, Any]], prior: Counter) -> float | None:
     return float(np.mean([p == q["answer_idx"] for p, q in zip(picks, qa, strict=True)])) if qa else None
 
 
-def qa_correct(model: LocVLM, seen: list[torch.Tensor], qa: list[dict[str, Any]]) -> list[bool]:
+def qa_correct(model: LocVLM, seen: list[torch.Tensor], qa: list[dict[str, Any]], *,
+               reduction: Reduction = "mean") -> list[bool]:
     """Each 5-way world question answered by likelihood over its candidates: right or not; `seen[i]` is what item
     i is asked about (a frame, or a pooled video)."""
-    return [int(model.candidate_nll(pix, q["question"], [c + "." for c in q["candidates"]]).argmin())
-            == q["answer_idx"] for pix, q in zip(seen, qa, strict=True)]
+    return [likelihood_select_vlm(model, pix, q["question"], [c + "." for c in q["candidates"]],
+                                  reduction=reduction)[0] == q["answer_idx"] for pix, q in zip(seen, qa, strict=True)]
 
 
-def qa_scores(model: LocVLM, seen: list[torch.Tensor], qa: list[dict[str, Any]], prior: Counter | None = None
-              ) -> dict[str, Any]:
+def qa_scores(model: LocVLM, seen: list[torch.Tensor], qa: list[dict[str, Any]], prior: Counter | None = None, *,
+              reduction: Reduction = "mean") -> dict[str, Any]:
     """5-way world QA by likelihood over the candidates (qa_correct), summarised by qa_summary."""
-    return qa_summary(qa, qa_correct(model, seen, qa), prior)
+    return qa_summary(qa, qa_correct(model, seen, qa, reduction=reduction), prior)
 
 
 def qa_summary(qa: list[dict[str, Any]], correct: list[bool], prior: Counter | None = None) -> dict[str, Any]:

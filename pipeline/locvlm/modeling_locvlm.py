@@ -21,9 +21,13 @@ from torch import nn
 
 from pipeline.errors import ArtifactError, one_line
 from pipeline.io import load_safetensors
+from pipeline.likelihood import candidate_token_mask, join
 
 CONFIG = "locvlm.json"
 USER, ASSISTANT = "USER:", "ASSISTANT:"  # LLaVA v1's conversation roles
+LLAVA_SYSTEM = ("A chat between a curious human and an artificial intelligence assistant. The assistant gives "
+                "helpful, detailed, and polite answers to the human's questions.")  # LLaVA-1.5's conv_vicuna_v1
+CAPTION_QUESTION = "Describe the image briefly."  # the fixture's stage-1 prompt, as LLaVA's caption pre-training
 IGNORE = -100
 
 
@@ -42,8 +46,20 @@ def checkpoint_config(folder: Path, what: str, fix: str) -> dict[str, Any]:
 
 
 def prompt_text(question: str) -> str:
-    """The text before the answer: `USER: <question> ASSISTANT:` (the answer follows after one space)."""
+    """The fixture's text before the answer: `USER: <question> ASSISTANT:` (the answer follows after one space)."""
     return f"{USER} {question} {ASSISTANT}"
+
+
+def prompt_parts(config: dict[str, Any], question: str) -> tuple[str, str]:
+    """A question's prompt as the text before and the text after the visual tokens, by model kind: a LLaVA
+    checkpoint gets LLaVA-1.5's conversation, `<system> USER: <image>\n<question> ASSISTANT:` (the placeholder's
+    place, its space dropped); the fixture `USER: <question> ASSISTANT:` with the image before it, or with
+    image_position "after" just before ` ASSISTANT:`."""
+    if config.get("kind") == "llava":
+        return f"{LLAVA_SYSTEM} {USER}", f"\n{question} {ASSISTANT}"
+    if config.get("image_position", "before") == "after":
+        return f"{USER} {question}", f" {ASSISTANT}"
+    return "", prompt_text(question)
 
 
 class GridPositions(nn.Module):
@@ -138,10 +154,22 @@ class LocVLM(nn.Module):
         self.config = dict(config)
         self.vision, self.adapter, self.lm, self.tokenizer = vision, adapter, lm, tokenizer
 
+    @property
+    def device(self) -> torch.device:
+        return next(self.lm.parameters()).device
+
+    @property
+    def caption_prompt(self) -> str | None:
+        """The prompt this model was trained to describe a frame with (the fixture's stage 1); None for a
+        pretrained checkpoint, which is asked in words."""
+        return None if self.config.get("kind") == "llava" else CAPTION_QUESTION
+
     # --- visual tokens --------------------------------------------------------------------------------------------
 
     def visual_tokens(self, pixels: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) -> (B, N, d_lm); (B, T, 3, H, W) -> (B, N + T, d_lm), pooled before the adapter (§4.5.4)."""
+        """(B, 3, H, W) -> (B, N, d_lm); (B, T, 3, H, W) -> (B, N + T, d_lm), pooled before the adapter (§4.5.4);
+        on the model's device, wherever the pixels were."""
+        pixels = pixels.to(self.device)
         if pixels.dim() == 4:
             return self.adapter(self.vision(pixels))
         b, t = pixels.shape[:2]
@@ -150,28 +178,34 @@ class LocVLM(nn.Module):
 
     # --- sequences ------------------------------------------------------------------------------------------------
 
+    def encode(self, question: str, answer: str | None = None) -> tuple[list[int], list[bool], int]:
+        """One question (and answer) as the LM reads it, the layout of training, generation and likelihood scoring
+        alike (`prompt_parts`): the text's token ids (no special tokens), which of them are the answer's (every token
+        overlapping the text after the prompt, the separator `join` adds and a boundary-straddling token included)
+        and the index of the first token after the visual tokens. Tokens are found by character offsets in the
+        tokenised whole text, so a word that tokenises differently after the prompt is taken as it is tokenised."""
+        head, tail = prompt_parts(self.config, question)
+        prompt = head + tail
+        text = prompt if answer is None else join(prompt, answer)
+        enc = self.tokenizer(text, add_special_tokens=False, return_offsets_mapping=True)
+        offsets = enc["offset_mapping"]
+        cut = next((k for k, (start, _) in enumerate(offsets) if start >= len(head)), len(offsets))
+        return list(enc["input_ids"]), candidate_token_mask(offsets, len(prompt), len(text)), cut
+
     def sequences(self, visual: torch.Tensor, questions: Sequence[str], answers: Sequence[str] | None = None
                   ) -> dict[str, torch.Tensor]:
-        """inputs_embeds [BOS, visual, prompt (, answer, EOS)], or with the config's image_position "after"
-        [BOS, `USER: <question>`, visual, ` ASSISTANT:` (, answer, EOS)]; attention mask and labels (the answer's
-        tokens and EOS only), right-padded. The answer's tokens are found by character offsets in the tokenised whole
-        text, so a word that tokenises differently after the prompt is labelled as it is actually tokenised."""
+        """inputs_embeds [BOS, text before the image, visual, the rest (, answer, EOS)] as `encode` lays them out;
+        attention mask and labels (the answer's tokens and EOS only), right-padded."""
         tok, embed = self.tokenizer, self.lm.get_input_embeddings()
-        after = self.config.get("image_position", "before") == "after"
         rows, labels, cuts = [], [], []
         for i, q in enumerate(questions):
-            head = prompt_text(q)
-            text = head if answers is None else f"{head} {answers[i]}"
-            enc = tok(text, add_special_tokens=False, return_offsets_mapping=True)
-            ids = enc["input_ids"] + ([] if answers is None else [tok.eos_token_id])
-            lab = [IGNORE if answers is None or start < len(head) else t
-                   for t, (start, _) in zip(enc["input_ids"], enc["offset_mapping"], strict=True)]
-            # the visual tokens go before the first token of ` ASSISTANT:` (after) or of the text (before)
-            question_end = len(f"{USER} {q}")
-            cuts.append(next((k for k, (start, _) in enumerate(enc["offset_mapping"]) if start >= question_end),
-                             len(enc["input_ids"])) if after else 0)
+            ids, mask, cut = self.encode(q, None if answers is None else answers[i])
+            lab = [t if m else IGNORE for t, m in zip(ids, mask, strict=True)]
+            if answers is not None:  # training teaches the answer to end: EOS is labelled (scoring never adds it)
+                ids, lab = ids + [tok.eos_token_id], lab + [tok.eos_token_id]
             rows.append(ids)
-            labels.append(lab + ([] if answers is None else [tok.eos_token_id]))
+            labels.append(lab)
+            cuts.append(cut)
         n_vis, width = visual.shape[1], max(map(len, rows))
         device = visual.device
         ids = torch.full((len(rows), width), tok.pad_token_id, dtype=torch.long, device=device)
@@ -184,7 +218,7 @@ class LocVLM(nn.Module):
             mask[i, :1 + n_vis + len(r)] = 1
         bos = embed(torch.full((len(rows), 1), tok.bos_token_id, dtype=torch.long, device=device))
         text, visual = embed(ids), visual.to(bos.dtype)
-        if not after:
+        if not any(cuts):  # every image first (the fixture's default layout): one concatenation
             inputs = torch.cat([bos, visual, text], 1)
         else:
             inputs = torch.stack([torch.cat([bos[i], text[i, :c], visual[i], text[i, c:]]) for i, c in enumerate(cuts)])
@@ -197,19 +231,6 @@ class LocVLM(nn.Module):
 
     def forward(self, pixels: torch.Tensor, questions: Sequence[str], answers: Sequence[str]) -> torch.Tensor:
         return self.loss(pixels, questions, answers)  # what the shared loop calls (DDP wraps forward)
-
-    @torch.no_grad()
-    def candidate_nll(self, pixels: torch.Tensor, question: str, candidates: Sequence[str]) -> torch.Tensor:
-        """Mean cross-entropy of each candidate answer's tokens after the prompt (M,) — lower is likelier (the
-        likelihood scoring of §5.2 / MVU, one batched pass)."""
-        visual = self.visual_tokens(pixels[:1]).expand(len(candidates), -1, -1)
-        seq = self.sequences(visual, [question] * len(candidates), list(candidates))
-        logits = self.lm(inputs_embeds=seq["inputs_embeds"], attention_mask=seq["attention_mask"]).logits
-        targets = seq["labels"][:, 1:]
-        nll = F.cross_entropy(logits[:, :-1].transpose(1, 2).float(), targets, ignore_index=IGNORE,
-                              reduction="none")
-        keep = (targets != IGNORE).float()
-        return (nll * keep).sum(1) / keep.sum(1)
 
     @torch.no_grad()
     def generate(self, pixels: torch.Tensor, questions: Sequence[str], max_new_tokens: int = 32,

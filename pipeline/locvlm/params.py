@@ -103,6 +103,9 @@ class LocVLMConfig(Section):
     # val selects, test reports: a run that chooses a setting (layer, bins, steps, warm-up, lr) scores val
     eval_split: Literal["test", "val"] = Field("test", description="the world split every score of the stage "
                                                "reads: val for choosing settings, test (once) for the report")
+    likelihood: Literal["mean", "sum"] = Field("mean", description="likelihood selection's score of a candidate "
+                                               "(§5.2): mean, eq 5.4's mean token cross-entropy; sum, its total "
+                                               "(lm-evaluation-harness's acc)")
     max_new_tokens: int = Field(24, ge=1, description="generation length")
     temperature: float = Field(0.2, ge=0, description="sampling temperature (§4.3.1): the spatial test's sampled "
                                "answers and the reproducibility check")

@@ -12,6 +12,7 @@ from typing import Any
 
 from pipeline.data.videos import WorldVideos
 from pipeline.data.world_qa import CAPTION_VERBS
+from pipeline.likelihood import Reduction
 from pipeline.locvlm.data import Item, video_batch_fn, video_location_items, video_pixels, video_qa_items
 from pipeline.locvlm.evaluate import qa_scores, yes_no_scores
 from pipeline.locvlm.instructions import action_items
@@ -21,12 +22,12 @@ from pipeline.locvlm.training import fit_phase, set_trainable
 
 
 def video_qa_accuracy(model: LocVLM, world: WorldVideos, qa: list[dict[str, Any]], frames: int,
-                      prior: Counter | None = None) -> dict[str, Any]:
+                      prior: Counter | None = None, *, reduction: Reduction = "mean") -> dict[str, Any]:
     """Held-out video QA (the world's 5-way items, motion included), each video pooled over `frames` frames."""
     model.eval()
     index = {vid: i for i, vid in enumerate(world.ids)}
     return qa_scores(model, [video_pixels(world, [Item(index[q["video_id"]], -1, "", "", "")], frames) for q in qa],
-                     qa, prior)
+                     qa, prior, reduction=reduction)
 
 
 ACTION_VERBS = {m: CAPTION_VERBS[m] for m in ("move left", "move right", "move up", "move down", "grow", "shrink",
@@ -55,7 +56,7 @@ def video_stage(models: dict[str, LocVLM], train_w: WorldVideos, test_w: WorldVi
     vloc = video_location_items(train_w, [v for v in world_videos if v["split"] == "train"], cfg.codec,
                                 cfg.form, cfg.bins, random.Random(seed + 3), cfg.negatives)
     held_qa = [q for q in qa if q["video_id"] in test_ids]
-    video["image_model"] = video_qa_accuracy(models["locvlm"], test_w, held_qa, n_f, prior)
+    video["image_model"] = video_qa_accuracy(models["locvlm"], test_w, held_qa, n_f, prior, reduction=cfg.likelihood)
     for name, items, lm in (("vid_b", vqa, False), ("vid_b_plus", vqa + vloc, True)):
         m = copy.deepcopy(models["locvlm"])
         set_trainable(m, adapter=True, lm=lm)
@@ -63,7 +64,7 @@ def video_stage(models: dict[str, LocVLM], train_w: WorldVideos, test_w: WorldVi
                                    cfg.video.train, seed, name, ckpt_dir, live,
                                    {"video": name, "items": len(items), "frames": n_f}, dev)
         m.cpu()
-        video[name] = video_qa_accuracy(m, test_w, held_qa, n_f, prior)
+        video[name] = video_qa_accuracy(m, test_w, held_qa, n_f, prior, reduction=cfg.likelihood)
         models[name] = m
     actions = action_items(test_w.motions, ACTION_VERBS, random.Random(seed + 6))
     video["absent_actions"] = {name: absent_action_scores(models[key], test_w, actions, n_f, cfg)

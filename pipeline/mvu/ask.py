@@ -14,16 +14,15 @@ import numpy as np
 from pipeline.boxes.detect import ColourShapeDetector, OwlViTDetector
 from pipeline.data.videos import uniform_frames
 from pipeline.errors import ArtifactError, ConfigError
-from pipeline.locvlm.data import CAPTION_QUESTION
-from pipeline.locvlm.modeling_locvlm import LocVLM
+from pipeline.likelihood import likelihood_scores_vlm
 from pipeline.mvu.extract import Timer, caption_objects, tool_modalities
-from pipeline.mvu.likelihood import likelihood_scores_vlm
 from pipeline.mvu.params import MVUConfig
 from pipeline.mvu.questions import Question
 from pipeline.mvu.rows import ROWS, Context, row_input
-from pipeline.mvu.templates import PAPER_CAPTIONER_PROMPT
 from pipeline.mvu.tracker import Tracker
-from pipeline.mvu.vlm import Captioner, frames_to_pixels, load_vlm, widen
+from pipeline.mvu.vlm import captioner as captioner_of
+from pipeline.mvu.vlm import frames_to_pixels, load_vlm
+from pipeline.train.device import resolve_device
 
 FRAMES, SIZE = 16, 64  # the uniform frames a video is read as, and their side
 # the rows a bare video can feed: no ground truth, no other video, the given options, the answering model
@@ -59,21 +58,16 @@ class VideoAnswerer:
     a question's options under one row."""
 
     def __init__(self, cfg: MVUConfig, model: Path = Path("models/mvu/seed0"), captioner: Path | None = None,
-                 frames: int = FRAMES, size: int = SIZE) -> None:
+                 frames: int = FRAMES, size: int = SIZE, device: str = "auto") -> None:
         self.cfg, self.frames, self.size = cfg, frames, size
-        self.vlm = self._load(model).eval()
-        cap = self._load(captioner or (Path("models/locvlm") / cfg.vlm))
-        prompt = PAPER_CAPTIONER_PROMPT if cap.config.get("kind") == "llava" else CAPTION_QUESTION
-        self.captioner = Captioner(cap.eval(), prompt)
+        dev = resolve_device(device)
+        # a LocVLM folder, or a LLaVA checkpoint folder as the paper preset gives
+        self.vlm = load_vlm(model, cfg.max_positions, dev).eval()
+        self.captioner = captioner_of(load_vlm(captioner or Path("models/locvlm") / cfg.vlm, cfg.max_positions,
+                                               dev).eval())
         t = cfg.tools
-        self.detector = OwlViTDetector(t.owlvit_dir) if t.detector == "owlvit" else ColourShapeDetector()
+        self.detector = OwlViTDetector(t.owlvit_dir, str(dev)) if t.detector == "owlvit" else ColourShapeDetector()
         self.tracker = Tracker(t.feature_weight, t.iou_weight, t.max_cost, t.max_age)
-
-    def _load(self, folder: Path) -> LocVLM:
-        """A LocVLM folder, or a LLaVA checkpoint folder (config.json) as the paper preset gives."""
-        if (Path(folder) / "config.json").is_file() and not (Path(folder) / "locvlm.json").is_file():
-            return widen(LocVLM.from_llava(folder), self.cfg.max_positions)
-        return load_vlm(folder, self.cfg.max_positions)
 
     def context(self, video: Path) -> Context:
         return self.clip_context(read_video(video, self.frames, self.size))
@@ -89,7 +83,7 @@ class VideoAnswerer:
         check_question(question, options, row)
         frame, text, scored, _ = row_input(ROWS[row], Question("video", question, tuple(options), 0, "ask"), ctx)
         pixels = None if frame is None else frames_to_pixels(frame[None])
-        scores = likelihood_scores_vlm(self.vlm, pixels, [text], [scored])[0]
+        scores = likelihood_scores_vlm(self.vlm, pixels, [text], [scored], reduction=self.cfg.likelihood)[0]
         choice = int(np.argmin(scores))
         mods = ctx.tools["video"]
         return {"choice": choice, "option": options[choice], "scores": scores, "row": row, "prompt": text,
@@ -97,11 +91,12 @@ class VideoAnswerer:
 
 
 def ask(video: Path, question: str, options: Sequence[str], cfg: MVUConfig, *, row: str = "omt",
-        model: Path = Path("models/mvu/seed0"), captioner: Path | None = None) -> dict[str, Any]:
+        model: Path = Path("models/mvu/seed0"), captioner: Path | None = None, device: str = "auto"
+        ) -> dict[str, Any]:
     """One question about one video (the question, the options and the video are checked before any model loads)."""
     check_question(question, options, row)
     clip = read_video(video)
-    answerer = VideoAnswerer(cfg, model, captioner)
+    answerer = VideoAnswerer(cfg, model, captioner, device=device)
     return answerer.answer(answerer.clip_context(clip), question, options, row)
 
 

@@ -41,7 +41,8 @@ def _loss(model: torch.nn.Module, b: dict[str, Any]) -> dict[str, torch.Tensor]:
 
 def fine_tune(vlm: Any, cfg: MVUConfig, train: Sequence[Question], ctx: Context, rows: dict[str, Row], *, seed: int,
               ckpt_dir: Path, live_dir: Path, desc: str, device: str, timer: Timer) -> tuple[Any, dict[str, float]]:
-    """(the fine-tuned `vlm`, on the CPU in eval mode; its first and last losses, each a mean of 5 steps)."""
+    """(the fine-tuned `vlm`, in eval mode on `device`, where its rows are scored; its first and last losses, each
+    a mean of 5 steps)."""
     for p in vlm.vision.parameters():
         p.requires_grad_(False)  # the vision tower stays frozen; the adapter and the LM are tuned
     s = time.perf_counter()
@@ -49,5 +50,5 @@ def fine_tune(vlm: Any, cfg: MVUConfig, train: Sequence[Question], ctx: Context,
                  ckpt_dir=ckpt_dir, live_dir=live_dir, desc=desc,
                  fingerprint={"mvu": cfg.model_dump(), "train": len(train)}, device=device)
     timer.add("fine_tune", s)
-    return result.model.vlm.cpu().eval(), {"first_loss": float(np.mean(result.losses[:5])),
-                                           "last_loss": float(np.mean(result.losses[-5:]))}
+    return result.model.vlm.eval(), {"first_loss": float(np.mean(result.losses[:5])),
+                                     "last_loss": float(np.mean(result.losses[-5:]))}

@@ -13,6 +13,7 @@ from pipeline.boxes.detect import segmentation_boxes
 from pipeline.data.videos import uniform_frames
 from pipeline.errors import ArtifactError
 from pipeline.io import load_npy, read_table
+from pipeline.likelihood import Reduction
 from pipeline.mvu.extract import Modalities, track_modalities
 from pipeline.mvu.questions import Question
 from pipeline.mvu.rows import ROWS, Context
@@ -82,16 +83,17 @@ def metaworld_context(items: Sequence[dict[str, Any]], anonymous: bool) -> Conte
                    {v: ids[(k + 1) % len(ids)] for k, v in enumerate(ids)})
 
 
-def score_metaworld(vlm: Any, items: Sequence[dict[str, Any]], model_seed: int = NO_SEED) -> dict[str, Any]:
+def score_metaworld(vlm: Any, items: Sequence[dict[str, Any]], model_seed: int = NO_SEED, *,
+                    reduction: Reduction = "mean") -> dict[str, Any]:
     """Just-LLM, SF-VLM and MVU (OMT) on the instruction QA, per camera and weighted by size (Tables 5.4 / 5.10);
     `model_seed`: the fine-tune seed of `vlm` (every row is that model)."""
     questions = [it["question"] for it in items]
     named, anon = metaworld_context(items, False), metaworld_context(items, True)
     rows: dict[str, list[bool]] = {
-        "just_llm": score_row(vlm, ROWS["just_llm"], questions, named),
-        "sf_vlm": score_row(vlm, ROWS["sf_vlm"], questions, named),
-        "omt": score_row(vlm, ROWS["omt"], questions, named),
-        "omt_anonymous": score_row(vlm, ROWS["omt"], questions, anon),
+        "just_llm": score_row(vlm, ROWS["just_llm"], questions, named, reduction=reduction),
+        "sf_vlm": score_row(vlm, ROWS["sf_vlm"], questions, named, reduction=reduction),
+        "omt": score_row(vlm, ROWS["omt"], questions, named, reduction=reduction),
+        "omt_anonymous": score_row(vlm, ROWS["omt"], questions, anon, reduction=reduction),
     }
     cameras = sorted({it["camera"] for it in items})
     per_camera = {c: {r: accuracy([ok for ok, it in zip(v, items, strict=True) if it["camera"] == c])

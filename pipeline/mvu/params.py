@@ -66,6 +66,9 @@ class MVUConfig(Section):
     eval_split: Literal["val", "test"] = Field("test", description="the world split the rows are scored on")
     ablation_qtypes: list[WorldQType] = Field(["motion"], description="question types the control / ablation "
                                               "rows run on (every qtype for the main rows)")
+    likelihood: Literal["mean", "sum"] = Field("mean", description="likelihood selection's score of a candidate "
+                                               "(§5.2): mean, eq 5.4's mean token cross-entropy; sum, its total "
+                                               "(lm-evaluation-harness's acc)")
     max_new_tokens: int = Field(12, ge=1, description="generation-and-match: tokens generated per answer")
     frame_counts: list[Count] = Field([4, 16], description="OMT rows at these detector / tracker frame counts "
                                       "besides tools.detect_frames (Table 5.16), on the ablation questions")

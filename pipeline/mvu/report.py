@@ -270,8 +270,16 @@ def mvu_markdown(m: dict[str, Any]) -> str:
            "\n## The multi-frame V-LLM, untuned (Table 5.18; thesis LLaVA 55.8 / 53.4 / 46.2 % at 1 / 8 / 16 frames)\n",
            _row_table(m, multi, m["ablation_qtypes"])]
     tok = m["tokens"]
+    past = m.get("past_trained", {})
+    trained = next((p["trained"] for p in past.values() if p["trained"]), None)
     md += ["\n## Context length (Table 5.17; thesis: LLoVi 1940, MVU 1124 tokens on ES-F)\n",
-           markdown_table(["row", "mean tokens (text + visual)"], [[label(r), f"{tok[r]:.0f}"] for r in tok])]
+           f"Past the trained length: questions whose longest candidate sequence (BOS and visual tokens included) "
+           f"runs past the {trained} positions the answering LM was built for; `mvu.max_positions` widens its RoPE "
+           "context untrained (the fine-tune then trains on its rows' own lengths).\n\n" if trained else "",
+           markdown_table(["row", "mean tokens (text + visual)", "longest", "past trained", "most over"],
+                          [[label(r), f"{tok[r]:.0f}", past[r]["longest"] if r in past else "—",
+                            f"{past[r]['over']} / {past[r]['questions']}" if r in past else "—",
+                            past[r]["max_over"] if r in past else "—"] for r in tok])]
     tools = m["tools"]
     goi = tools["goi"]
     tr = tools["tracker"]

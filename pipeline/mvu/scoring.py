@@ -10,24 +10,28 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from pipeline.errors import ArtifactError, one_line
-from pipeline.mvu.likelihood import likelihood_scores_vlm, likelihood_select
+from pipeline.likelihood import Reduction, likelihood_scores_vlm, likelihood_select
 from pipeline.mvu.questions import Question
 from pipeline.mvu.report import seed_mean_accuracy
 from pipeline.mvu.rows import Context, Row, row_input
 from pipeline.mvu.templates import listed, ls_prompt
 from pipeline.mvu.vlm import check_text_llm, frames_to_pixels
 from pipeline.report.claims import interval95
+from pipeline.train.device import native_bf16
 
 
-def score_row(vlm: Any, row: Row, questions: Sequence[Question], ctx: Context, batch: int = 8) -> list[bool]:
+def score_row(vlm: Any, row: Row, questions: Sequence[Question], ctx: Context, batch: int = 8, *,
+              reduction: Reduction = "mean") -> list[bool]:
     """Likelihood selection (eqs 5.4–5.5) of every question under `row`: correct or not, in order."""
     correct = []
     for i in range(0, len(questions), batch):
         chunk = [row_input(row, q, ctx) for q in questions[i:i + batch]]
         pixels = None if row.image is None else frames_to_pixels(np.stack([c[0] for c in chunk]))
-        scores = likelihood_scores_vlm(vlm, pixels, [c[1] for c in chunk], [c[2] for c in chunk])
+        scores = likelihood_scores_vlm(vlm, pixels, [c[1] for c in chunk], [c[2] for c in chunk],
+                                       reduction=reduction)
         correct += [int(np.argmin(s)) == c[3] for s, c in zip(scores, chunk, strict=True)]
     return correct
 
@@ -38,20 +42,44 @@ def prompt_tokens(vlm: Any, row: Row, questions: Sequence[Question], ctx: Contex
     return float(np.mean(n)) + (0 if row.image is None else visual + (row.frames if row.image == "video" else 0))
 
 
-def text_llm_row(folder: str | Path, questions: Sequence[Question]) -> list[bool]:
-    """Just-LLM with a text LLM (§5.6.2): Table 5.11's prompt, likelihood selection by any `transformers` causal LM
-    and its fast tokenizer from a local folder."""
+def past_trained(vlm: Any, row: Row, questions: Sequence[Question], ctx: Context, visual: int) -> dict[str, Any]:
+    """How many of a row's questions make a sequence longer than the answering LM was trained for (its position
+    limit before `widen`; RoPE extrapolates past it untrained) and by how much: a question's length is its longest
+    candidate sequence, BOS and visual tokens included."""
+    trained = getattr(vlm, "trained_positions", None)
+    n_vis = 0 if row.image is None else visual + (row.frames if row.image == "video" else 0)
+    lengths = []
+    for q in questions:
+        _, prompt, candidates, _ = row_input(row, q, ctx)
+        lengths.append(1 + n_vis + max(len(vlm.encode(prompt, c)[0]) for c in candidates))
+    over = [n - trained for n in lengths if trained and n > trained]
+    return {"trained": trained, "longest": max(lengths, default=0), "questions": len(lengths), "over": len(over),
+            "max_over": max(over, default=0), "mean_over": float(np.mean(over)) if over else 0.0}
+
+
+def load_text_llm(folder: str | Path, device: str | torch.device = "cpu") -> tuple[Any, Any]:
+    """(causal LM, fast tokenizer) of a local `transformers` folder, on `device`: in bfloat16 where the device runs
+    it natively, else float32 (scores are computed in float32 either way)."""
     from transformers import AutoModelForCausalLM, AutoTokenizer
 
-    folder = check_text_llm(folder)
+    folder, device = check_text_llm(folder), torch.device(device)
+    dtype = torch.bfloat16 if device.type != "meta" and native_bf16(device) else torch.float32
     try:
         tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
-        model = AutoModelForCausalLM.from_pretrained(folder, local_files_only=True).eval()
+        model = AutoModelForCausalLM.from_pretrained(folder, local_files_only=True, torch_dtype=dtype).eval()
     except Exception as exc:  # transformers raises OSError, SafetensorError … for a corrupt folder
         raise ArtifactError(f"{folder}: not a readable text LLM ({one_line(exc)}); restore the checkpoint or unset "
                             "mvu.text_llm") from None
-    return [likelihood_select(model, tokenizer, ls_prompt(q.question, q.candidates), listed(q.candidates))[0]
-            == q.answer_idx for q in questions]
+    return model.to(device), tokenizer
+
+
+def text_llm_row(folder: str | Path, questions: Sequence[Question], device: str | torch.device = "cpu",
+                 reduction: Reduction = "mean") -> list[bool]:
+    """Just-LLM with a text LLM (§5.6.2): Table 5.11's prompt, likelihood selection by any `transformers` causal LM
+    and its fast tokenizer from a local folder, on `device`."""
+    model, tokenizer = load_text_llm(folder, device)
+    return [likelihood_select(model, tokenizer, ls_prompt(q.question, q.candidates), listed(q.candidates),
+                              reduction=reduction)[0] == q.answer_idx for q in questions]
 
 
 def accuracy(correct: Sequence[bool]) -> dict[str, Any]:

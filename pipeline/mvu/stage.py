@@ -21,8 +21,6 @@ from pipeline.data.videos import WorldVideos
 from pipeline.data.world import SPLITS
 from pipeline.errors import ArtifactError
 from pipeline.io import atomic_dir, check_replaceable, read_table
-from pipeline.locvlm.data import CAPTION_QUESTION
-from pipeline.locvlm.modeling_locvlm import LocVLM
 from pipeline.mvu.extract import Timer, write_modalities
 from pipeline.mvu.finetune import fine_tune
 from pipeline.mvu.generation import generate_and_match, open_ended, open_metrics
@@ -32,10 +30,9 @@ from pipeline.mvu.params import MVUConfig
 from pipeline.mvu.questions import read_questions, split_questions
 from pipeline.mvu.report import mvu_claims, mvu_markdown, mvu_outcomes
 from pipeline.mvu.rows import MAIN_ROWS, all_rows, row_questions
-from pipeline.mvu.scoring import prompt_tokens, row_metrics, score_row, text_llm_row, trivial_accuracy
-from pipeline.mvu.templates import PAPER_CAPTIONER_PROMPT
+from pipeline.mvu.scoring import past_trained, prompt_tokens, row_metrics, score_row, text_llm_row, trivial_accuracy
 from pipeline.mvu.tracker import Tracker
-from pipeline.mvu.vlm import Captioner, check_text_llm, frames_to_pixels, load_vlm, widen
+from pipeline.mvu.vlm import captioner, check_text_llm, frames_to_pixels, load_vlm
 from pipeline.mvu.world_tools import world_modalities
 from pipeline.report import write_report
 from pipeline.report.outcomes import NO_SEED, outcomes_path, write_outcomes
@@ -54,17 +51,16 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
     timer = Timer()
     if cfg.text_llm:
         check_text_llm(cfg.text_llm)  # a wrong folder is one error line now, not after the untuned rows
-    base = widen(LocVLM.from_llava(cfg.pretrained), cfg.max_positions) if cfg.pretrained else \
-        load_vlm(Path(locvlm_dir) / cfg.vlm, cfg.max_positions)
+    # every row is scored on `device`: the answering V-LLM goes there once, and its fine-tunes stay there
+    base = load_vlm(cfg.pretrained or Path(locvlm_dir) / cfg.vlm, cfg.max_positions, dev, llava=bool(cfg.pretrained))
     questions = read_questions(Path(world_dir) / "qa.parquet")
     world = WorldVideos.load(world_dir, SPLITS)
     splits = {v["video_id"]: v["split"] for v in read_table(Path(world_dir) / "videos.parquet", "videos").to_pylist()}
 
     # §5.3: the vision tools give every video its GOI / OSL / OMT lists, the rows' context
-    prompt = PAPER_CAPTIONER_PROMPT if base.config.get("kind") == "llava" else CAPTION_QUESTION
     detector = OwlViTDetector(cfg.tools.owlvit_dir, dev) if cfg.tools.detector == "owlvit" else ColourShapeDetector()
     tracker = Tracker(cfg.tools.feature_weight, cfg.tools.iou_weight, cfg.tools.max_cost, cfg.tools.max_age)
-    ctx, tool_metrics = world_modalities(world, cfg, Captioner(base, prompt), detector, tracker, timer)
+    ctx, tool_metrics = world_modalities(world, cfg, captioner(base), detector, tracker, timer)
     ids = list(world.ids)
     by_split = {s: [v for v in ids if splits[v] == s] for s in SPLITS}
     ctx.other = {v: vs[(k + 1) % len(vs)] for vs in by_split.values() for k, v in enumerate(vs)}  # same split
@@ -88,9 +84,9 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
     gen_tokens = 0
     base.eval()
     # §5.6.2: the rows scored with the untuned V-LLM (the thesis's protocol), and Just-LLM by a text LLM
-    untuned = {r: score_row(base, row, asked[r], ctx) for r, row in rows.items() if row.base}
+    untuned = {r: score_row(base, row, asked[r], ctx, reduction=cfg.likelihood) for r, row in rows.items() if row.base}
     if cfg.text_llm:
-        untuned["just_llm_text"], asked["just_llm_text"] = text_llm_row(cfg.text_llm, items), items
+        untuned["just_llm_text"], asked["just_llm_text"] = text_llm_row(cfg.text_llm, items, dev, cfg.likelihood), items
     with atomic_dir(model_dir, "mvu") as models_tmp:
         for k in range(cfg.seeds if cfg.finetune else 1):
             vlm = copy.deepcopy(base) if cfg.finetune else base
@@ -100,7 +96,8 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
                                                       desc=f"mvu seed {k}", device=dev, timer=timer)
             # §5.2: the other rows by likelihood selection (eqs 5.4–5.5), then generation (Tables 5.6, 5.13)
             s = time.perf_counter()
-            scored = {r: score_row(vlm, row, asked[r], ctx) for r, row in rows.items() if not row.base}
+            scored = {r: score_row(vlm, row, asked[r], ctx, reduction=cfg.likelihood) for r, row in rows.items()
+                      if not row.base}
             timer.add("likelihood_selection", s, sum(len(asked[r]) for r in scored))
             s = time.perf_counter()
             scored["generation"], tokens = generate_and_match(vlm, encoder, ablation, ctx, cfg.max_new_tokens)
@@ -117,7 +114,7 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
         metaworld, mw_items = None, None
         if cfg.metaworld:  # scored by the last fine-tune's model
             mw_items = metaworld_items(Path(demos_dir), cfg.metaworld_frames, seed)
-            metaworld = score_metaworld(vlm, mw_items, finetune_seeds[-1])
+            metaworld = score_metaworld(vlm, mw_items, finetune_seeds[-1], reduction=cfg.likelihood)
         # the report: every row's accuracy, the trivial predictors, the tools, context lengths and the claims
         asked["generation"] = ablation
         rows_out = {r: row_metrics(per_seed if r not in untuned else per_seed[:1], r, asked[r]) for r in asked}
@@ -136,6 +133,7 @@ def run_mvu(cfg: MVUConfig, seed: int, world_dir: Path, demos_dir: Path, locvlm_
             "seeds": len(per_seed), "finetune_seeds": finetune_seeds, "finetune": cfg.finetune,
             "tools": tool_metrics, "training": training,
             "tokens": {r: prompt_tokens(base, row, asked[r], ctx, visual) for r, row in rows.items()},
+            "past_trained": {r: past_trained(base, row, asked[r], ctx, visual) for r, row in rows.items()},
             "forward_passes": {"likelihood_selection": 1.0,
                                "generation": gen_tokens / max(len(per_seed) * len(ablation), 1)},
             "metaworld": metaworld, "ablation_qtypes": list(cfg.ablation_qtypes),

@@ -13,13 +13,26 @@ from torch import nn
 from pipeline.data.videos import to_float
 from pipeline.errors import ArtifactError
 from pipeline.locvlm.modeling_locvlm import LocVLM, checkpoint_config
+from pipeline.mvu.templates import PAPER_CAPTIONER_PROMPT
 
 
-def load_vlm(folder: str | Path, max_positions: int) -> LocVLM:
-    """LocVLM.from_pretrained with the LM's context widened to max_positions (RoPE: no new weights; long OMT lists
-    need it). A folder of MVU's own fine-tune (models/mvu/seed<k>) loads the same way."""
-    vlm = LocVLM.from_pretrained(folder)
-    return widen(vlm, max_positions)
+def load_vlm(folder: str | Path, max_positions: int, device: str | torch.device = "cpu", *, llava: bool = False
+             ) -> LocVLM:
+    """The answering V-LLM on `device`, its LM's context widened to max_positions (RoPE: no new weights; long OMT
+    lists need it): a LocVLM folder (models/locvlm/<arm>, or MVU's own fine-tune models/mvu/seed<k>), or a LLaVA
+    checkpoint folder (`llava`, or config.json and no locvlm.json), the paper preset."""
+    folder = Path(folder)
+    if llava or ((folder / "config.json").is_file() and not (folder / "locvlm.json").is_file()):
+        vlm = LocVLM.from_llava(folder)
+    else:
+        vlm = LocVLM.from_pretrained(folder)
+    return widen(vlm, max_positions).to(device)
+
+
+def captioner(vlm: LocVLM, max_new_tokens: int = 32) -> Captioner:
+    """The V-LLM as §5.3.1's object-listing captioner: asked the prompt it was trained to describe frames with (the
+    fixture's), else the thesis's object-listing prompt (a pretrained checkpoint)."""
+    return Captioner(vlm, vlm.caption_prompt or PAPER_CAPTIONER_PROMPT, max_new_tokens)
 
 
 def check_text_llm(folder: str | Path) -> Path:
@@ -38,9 +51,13 @@ def check_text_llm(folder: str | Path) -> Path:
 
 
 def widen(vlm: LocVLM, max_positions: int) -> LocVLM:
-    """The LM's context at least max_positions (its text config's, for a LLaVA checkpoint)."""
+    """The LM's context at least max_positions (its text config's, for a LLaVA checkpoint); the limit it had before,
+    the longest sequence it was built for, stays as `vlm.trained_positions` (what the report compares rows with)."""
     cfg = vlm.lm.config.get_text_config() if hasattr(vlm.lm.config, "get_text_config") else vlm.lm.config
-    cfg.max_position_embeddings = max(int(getattr(cfg, "max_position_embeddings", 0) or 0), max_positions)
+    before = int(getattr(cfg, "max_position_embeddings", 0) or 0)
+    if not hasattr(vlm, "trained_positions"):  # widening twice keeps the first limit
+        vlm.trained_positions = before or None
+    cfg.max_position_embeddings = max(before, max_positions)
     return vlm
 
 
