@@ -275,7 +275,7 @@ def mvu_markdown(m: dict[str, Any]) -> str:
     md += ["\n## Context length (Table 5.17; thesis: LLoVi 1940, MVU 1124 tokens on ES-F)\n",
            f"Past the trained length: questions whose longest candidate sequence (BOS and visual tokens included) "
            f"runs past the {trained} positions the answering LM was built for; `mvu.max_positions` widens its RoPE "
-           "context untrained (the fine-tune then trains on its rows' own lengths).\n\n" if trained else "",
+           "context untrained (the fine-tune then trains on its rows' own lengths).\n" if trained else "",
            markdown_table(["row", "mean tokens (text + visual)", "longest", "past trained", "most over"],
                           [[label(r), f"{tok[r]:.0f}", past[r]["longest"] if r in past else "—",
                             f"{past[r]['over']} / {past[r]['questions']}" if r in past else "—",
