@@ -26,8 +26,8 @@ NUMBER_WORDS = {2: "two", 3: "three", 4: "four", 5: "five", 6: "six", 7: "seven"
 SYSTEM_PROMPT = ("Considering given frames of a long video, select the most suitable response to the following "
                  "question from the {n} options provided.")  # Table 5.11 ("five" for its five options)
 RESPONSE_TEMPLATE = "The correct response best answering the question about the given video is"
-# ours: the N-way form's generic question (§5.2.1, Table 5.15) and the captioner's prompt at the fixture tier, the
-# one object-listing prompt the fixture V-LLM was trained on (its stage-1 caption prompt, pipeline/locvlm/data.py)
+# ours: the N-way form's generic question (§5.2.1, Table 5.15); the fixture V-LLM's captioner prompt is its own
+# (LocVLM.caption_prompt, its stage-1 caption prompt), a pretrained checkpoint's PAPER_CAPTIONER_PROMPT below
 NWAY_QUESTION = "What happens in the video?"
 # ours: LLoVi-style frame descriptions (Table 5.7) in Table 5.8's form, one "Frame {k}: {caption}" item a frame
 FRAMES_TEMPLATE = "Consider following descriptions of video frames to answer the question:"
