@@ -318,7 +318,23 @@ stages:
       - pipeline/itp/__init__.py
       - pipeline/itp/modeling_itp.py
       - pipeline/likelihood.py
-      - pipeline/locvlm
+      - pipeline/locvlm/__init__.py
+      - pipeline/locvlm/claims.py
+      - pipeline/locvlm/codecs.py
+      - pipeline/locvlm/data.py
+      - pipeline/locvlm/evaluate.py
+      - pipeline/locvlm/inputs.py
+      - pipeline/locvlm/instructions.py
+      - pipeline/locvlm/meteor.py
+      - pipeline/locvlm/modeling_locvlm.py
+      - pipeline/locvlm/params.py
+      - pipeline/locvlm/probe.py
+      - pipeline/locvlm/report.py
+      - pipeline/locvlm/stage.py
+      - pipeline/locvlm/templates.py
+      - pipeline/locvlm/tokenizer.py
+      - pipeline/locvlm/training.py
+      - pipeline/locvlm/video.py
       - pipeline/report
       - pipeline/train
       - data/locvlm_world

@@ -15,6 +15,7 @@ from typing import Annotated
 import typer
 
 import pipeline.commands
+import pipeline.use
 from pipeline.commands import ReportsOpt, clean_errors
 from pipeline.config import SECTION_NAMES
 
@@ -28,6 +29,10 @@ def _stage_order(name: str) -> int:
 
 for _name in sorted((m.name for m in pkgutil.iter_modules(pipeline.commands.__path__)), key=_stage_order):
     app.command(_name)(importlib.import_module(f"pipeline.commands.{_name}").command)
+
+# the inference commands (pipeline/use): a user's own input through a trained model
+for _name in sorted(m.name for m in pkgutil.iter_modules(pipeline.use.__path__) if m.name != "files"):
+    app.command(_name)(importlib.import_module(f"pipeline.use.{_name}").command)
 
 
 @app.command("tier-args")

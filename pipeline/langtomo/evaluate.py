@@ -10,6 +10,7 @@ import multiprocessing as mp
 import os
 import time
 import zlib
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -161,26 +162,27 @@ def start_state(menv: mw.MetaWorldEnv, obs: np.ndarray) -> str:
     return h.hexdigest()[:16]
 
 
-def run_batch(jobs: list[Job]) -> list[dict[str, Any]]:
-    """Episodes of one policy in lockstep, each from the start fixed by its (task, camera, seed): one batched
-    model call per step for all that are still running (the per-episode generators keep every episode
-    independent of its batch)."""
-    setup = _worker["setup"]
-    policy = make_policy(jobs[0].policy, setup)
-    eps, starts = [], []
-    for job in jobs:
-        menv = mw.make_env(job.task, job.camera, job.seed, setup.resolution)
-        s = start_seed(job.task, job.camera, job.seed)
-        obs = menv.reset()
-        starts.append(start_state(menv, obs))
-        eps.append(Episode(menv, obs, torch.tensor([setup.instructions[job.task]]),
-                           np.random.default_rng(s), torch.Generator().manual_seed(s), k=setup.k, seed=s))
+def start_episode(job: Job, setup: Setup) -> tuple[Episode, str]:
+    """The episode of job's (task, camera, seed) from the start those fix, the same for every policy, and that
+    start's digest (start_state)."""
+    menv = mw.make_env(job.task, job.camera, job.seed, setup.resolution)
+    s = start_seed(job.task, job.camera, job.seed)
+    obs = menv.reset()
+    start = start_state(menv, obs)
+    return Episode(menv, obs, torch.tensor([setup.instructions[job.task]]), np.random.default_rng(s),
+                   torch.Generator().manual_seed(s), k=setup.k, seed=s), start
+
+
+def play(policy: Any, eps: list[Episode], jobs: list[Job], max_steps: int, record: list[int],
+         on_step: Callable[[], None] | None = None) -> tuple[list[int], list[bool], dict[int, list], dict[int, list]]:
+    """Episodes in lockstep until each succeeds (info["success"]) or max_steps pass: (steps, success) of each, and
+    for the episodes in `record` the frame of every step (before its action) and the motion System 1 followed then
+    (None for a policy without one). on_step: called after each control step."""
     policy.reset(eps)
     running, steps, success = list(range(len(jobs))), [0] * len(jobs), [False] * len(jobs)
-    frames: dict[int, list] = {i: [] for i, job in enumerate(jobs) if job.video}
+    frames: dict[int, list] = {i: [] for i in record}
     flows: dict[int, list] = {i: [] for i in frames}
-    t0 = time.perf_counter()
-    for t in range(setup.cfg.max_steps):
+    for t in range(max_steps):
         live = [eps[i] for i in running]
         for ep in live:
             ep.t, ep.frame = t, None
@@ -198,8 +200,24 @@ def run_batch(jobs: list[Job]) -> list[dict[str, Any]]:
             if done:
                 success[i] = True
                 running.remove(i)
+        if on_step is not None:
+            on_step()
         if not running:
             break
+    return steps, success, frames, flows
+
+
+def run_batch(jobs: list[Job]) -> list[dict[str, Any]]:
+    """Episodes of one policy in lockstep, each from the start fixed by its (task, camera, seed): one batched
+    model call per step for all that are still running (the per-episode generators keep every episode
+    independent of its batch)."""
+    setup = _worker["setup"]
+    policy = make_policy(jobs[0].policy, setup)
+    started = [start_episode(job, setup) for job in jobs]
+    eps, starts = [ep for ep, _ in started], [start for _, start in started]
+    t0 = time.perf_counter()
+    steps, success, frames, flows = play(policy, eps, jobs, setup.cfg.max_steps,
+                                         [i for i, job in enumerate(jobs) if job.video])
     for i in frames:
         job = jobs[i]
         write_rollout_video(Path(setup.video_dir) / f"{job.policy}__{job.task}__{job.camera}__{job.seed}.mp4",
@@ -207,6 +225,17 @@ def run_batch(jobs: list[Job]) -> list[dict[str, Any]]:
     seconds = (time.perf_counter() - t0) / len(jobs)
     return [{"policy": j.policy, "task": j.task, "camera": j.camera, "seed": j.seed, "start": starts[i],
              "success": success[i], "steps": steps[i], "seconds": seconds} for i, j in enumerate(jobs)]
+
+
+def local_policy(name: str, setup: Setup, device: str | torch.device = "cpu") -> Any:
+    """make_policy for episodes in this process (`langvideo rollout`), which is set up as a worker (_init: one
+    thread, so the CPU numerics are the stage's); its System 2 on `device`, where the DDIM calls run (System 1,
+    BC-Scratch and the simulator stay on the CPU, as in the stage)."""
+    _init(setup)
+    for folder in model_folders(parse_policy(name)):
+        if folder.startswith("system2"):
+            _model(folder).to(device)
+    return make_policy(name, setup)
 
 
 def jobs_for(cfg: EvalMetaWorldConfig, tasks: list[str], seeds: list[int]) -> list[list[Job]]:

@@ -94,6 +94,20 @@ def to_tensor(frame: np.ndarray) -> torch.Tensor:
 
 # --- motion sources: what System 1 is fed at a System 2 call, for a batch of episodes in lockstep ---------------
 
+def system2_call(model: System2, frames: list[np.ndarray], lasts: list[np.ndarray] | None, text: torch.Tensor,
+                 generators: list[torch.Generator], bf16: bool = False, steps: int | None = None
+                 ) -> list[np.ndarray]:
+    """One System 2 call (§6.2.2) on RGB frames (H, W, 3) uint8 of one square size: `lasts` None for a first call
+    (the previous motion then per system2.first_prev), else each frame's last forecast (H, W, 2) px, reversed into
+    the previous motion as expressed from the current frame (§6.5.2); text (B, D), one generator a frame; steps
+    None: the model's ddim_steps -> the forecasts (H, W, 2) float32 px."""
+    prev = None if lasts is None else -torch.stack([flow_tensor(x) for x in lasts])
+    images = torch.cat([to_tensor(f) for f in frames])
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        flow = model.predict(images, prev, text, generators, steps)
+    return list(flow.float().cpu().permute(0, 2, 3, 1).numpy())
+
+
 class System2Flow:
     """§6.2.2 inference: DDIM from noise; the first call with noise as the previous flow, later calls with the
     last forecast — reversed, since the previous motion is expressed from the current frame (§6.5.2). One
@@ -106,11 +120,8 @@ class System2Flow:
         lasts = [ep.history.get("system2") for ep in eps]
         if any(last is None for last in lasts) and not all(last is None for last in lasts):
             return [f for ep in eps for f in self([ep])]  # first and later calls cannot share one batch
-        prev = None if lasts[0] is None else -torch.stack([flow_tensor(x) for x in lasts])
-        images = torch.cat([to_tensor(ep.rgb()) for ep in eps])
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-            flow = self.model.predict(images, prev, torch.cat([ep.text for ep in eps]), [ep.generator for ep in eps])
-        out = list(flow.float().permute(0, 2, 3, 1).numpy())
+        out = system2_call(self.model, [ep.rgb() for ep in eps], None if lasts[0] is None else lasts,
+                           torch.cat([ep.text for ep in eps]), [ep.generator for ep in eps], self.bf16)
         for ep, f in zip(eps, out, strict=True):
             ep.history["system2"] = f
         return out

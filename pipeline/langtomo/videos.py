@@ -31,12 +31,13 @@ def draw_flow(frame: np.ndarray, flow: np.ndarray | None) -> np.ndarray:
     return img
 
 
-def write_rollout_video(path: Path, frames: list[np.ndarray], flows: list[np.ndarray | None], success: bool) -> None:
-    """An mp4 of every STRIDE-th step of the episode at 10 frames/s; the last frame says whether it succeeded."""
+def write_rollout_video(path: Path, frames: list[np.ndarray], flows: list[np.ndarray | None], success: bool,
+                        stride: int = STRIDE) -> None:
+    """An mp4 of every stride-th step of the episode at 10 frames/s; the last frame says whether it succeeded."""
     path.parent.mkdir(parents=True, exist_ok=True)
     h, w = frames[0].shape[0] * SCALE, frames[0].shape[1] * SCALE
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 10, (w, h))
-    keep = [*range(0, len(frames) - 1, STRIDE), len(frames) - 1]
+    keep = [*range(0, len(frames) - 1, stride), len(frames) - 1]
     for i in keep:
         img = draw_flow(frames[i], flows[i])
         if i == len(frames) - 1:

@@ -22,6 +22,7 @@ from pipeline.data.world_spec import CATEGORIES, COLORS
 from pipeline.errors import ArtifactError, ConfigError
 from pipeline.io import atomic_dir, check_replaceable, load_safetensors
 from pipeline.itp.modeling_itp import ImageTower
+from pipeline.lss.classify import classifier_scale, label_classes
 from pipeline.lss.downstream import Downstream, action_downstream, world_downstream
 from pipeline.lss.evaluate import linear_probe, retrieval_recall, video_features, zero_shot_accuracy, zero_shot_correct
 from pipeline.lss.figures import write_collapse_plot
@@ -32,7 +33,7 @@ from pipeline.lss.losses import (
     mean_sharpened_distribution,
     normalized_entropy,
 )
-from pipeline.lss.modeling_lss import LSSModel, SVTModel, VideoEncoder, tower_logit_scale
+from pipeline.lss.modeling_lss import LSSModel, SVTModel, VideoEncoder
 from pipeline.lss.params import ALL_ROWS, LSSConfig
 from pipeline.lss.report import lss_claims, lss_markdown, lss_outcomes, scored_videos
 from pipeline.lss.views import view_batch_fn
@@ -196,13 +197,12 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
     world_eval = ev.downstream.dataset == "world"
     down = world_downstream(train, held) if world_eval else \
         action_downstream(ev.downstream, ev.frames, round(cfg.views.size / ev.crop_fraction))
-    classes = torch.from_numpy(text.encode([prompt.format(label=lab) for lab in down.labels]))
-    typical = None if down.typical_labels is None else \
-        torch.from_numpy(text.encode([prompt.format(label=lab) for lab in down.typical_labels]))
+    classes = label_classes(text, prompt, down.labels)
+    typical = None if down.typical_labels is None else label_classes(text, prompt, down.typical_labels)
     captions = torch.from_numpy(text.encode(held.captions))
     # a static label beside the action labels: the actor's colour and shape, which one frame shows
     objects = [with_article(f"{c} {k}") for c in COLORS for k in CATEGORIES]
-    object_classes = torch.from_numpy(text.encode([prompt.format(label=o) for o in objects]))
+    object_classes = label_classes(text, prompt, objects)
     y_objects = torch.tensor([objects.index(static_scene_caption(c)) for c in held.captions])
     # the share of test videos whose actor is its motion's typical one (world.typical_actor at work)
     typical_share = float(np.mean([static_scene_caption(c) == with_article(" ".join(TYPICAL_ACTORS[mo]))
@@ -259,7 +259,7 @@ def run_lss(cfg: LSSConfig, prompt: str, seed: int, world_dir: Path, concepts_di
 
     results: dict[str, dict[str, Any]] = {}
     # §3.2.3: the text classifier's scale (Text4Vis's, [274]): the tower's own, or a number (1: raw cosines)
-    scale = tower_logit_scale(tower) if cfg.objective.logit_scale == "tower" else float(cfg.objective.logit_scale)
+    scale = classifier_scale(cfg.objective, tower)
     base_encoder = _fresh_encoder(tower_dir, cfg.views.frames, dev)
     # CLIP: the centre frame alone; at step 0 the video encoder of one frame is exactly the image tower
     results["clip"] = score(base_encoder, centre_frame=True)
