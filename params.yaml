@@ -214,8 +214,10 @@ langtomo:
             checkpoint_every: 100, log_every: 10}
     demos_per_task: 0         # 0: every training demo
     cameras: [corner]
-    flow_source: forecast     # eq 6.3: fitted on System 2's forecasts ŷ for the demos | exact: the demos' flow
-    also_fit_other: false     # true: also fit on the other source (row ltm_s_fit_exact / ltm_s_fit_forecast)
+    # exact: the demos' own flow x_i -> x_{i+k} (the public code fits it on the true frames' flow; System 2's
+    # forecasts carry a quarter of the true motion, so a System 1 fitted on them learns to ignore the channel)
+    flow_source: exact        # exact | forecast: System 2's forecasts ŷ for the demos (row ltm_s_fit_forecast)
+    also_fit_other: false     # true: also fit on the other source (row ltm_s_fit_forecast / ltm_s_fit_exact)
   sys1_steps: null            # System 1 control steps per System 2 call; null: the flow offset k (eq 6.3)
   bc:                         # BC-Scratch: the current frame and the instruction
     vit: {patch_size: 8, width: 96, layers: 4, heads: 3}
@@ -239,7 +241,10 @@ eval_metaworld:
                               # of the quality run's 254 successes, 11 came after step 300
   workers: 2
   batch_episodes: 0           # episodes run in lockstep by one worker; 0: a policy's episodes split over the workers
-  handcrafted: {track: object}
+  # §6.5.5: LTM-H moves the controller by the motion of its own mask (row ltm_h_object: the task object's, AVDC's)
+  handcrafted: {track: controller}
+  split: test                 # test: demos.eval_seeds, scored once | val: val_seeds, for every choice made on results
+  val_seeds: {start: 3000, stop: 3100}
   videos: 1
   bf16: auto                  # System 2 and the policies' calls: 1.3× faster under bf16 on an AMX CPU, 3.8×
                               # slower on an AVX2-only one; auto: bf16 only where native (training under bf16

@@ -102,7 +102,9 @@ langtomo:
     pretrain: {steps: 1000, warmup_steps: 10, checkpoint_every: 250}
     finetune: {steps: 1000, warmup_steps: 10, checkpoint_every: 250}
     eval_pairs: 300
-  # fitted on System 2's forecasts (eq 6.3's ŷ, params.yaml), and again on the demos' own flow: row ltm_s_fit_exact
+  # fitted on the demos' own flow (params.yaml, as the public code), and again on System 2's forecasts (eq 6.3's ŷ):
+  # row ltm_s_fit_forecast (the committed test rows were made at 8277c3d with the forecast fit the default and
+  # the exact fit the row ltm_s_fit_exact)
   system1: {train: {steps: 1000, checkpoint_every: 250}, cameras: [corner, corner2, corner3], demos_per_task: 7,
             also_fit_other: true}
   bc: {train: {steps: 1000, checkpoint_every: 250}, cameras: [corner, corner2, corner3], demos_per_task: 7}
@@ -114,12 +116,12 @@ eval_metaworld:
   max_steps: 500              # the protocol's episode length (the fixture caps at 300)
   # (the n10 model's oracle / zero / last-flow rows of the earlier run gave way to the default model's, on 99)
   policies: [expert, random, bc_scratch_n1, ltm_s_n1, bc_scratch_n3, ltm_s_n3, bc_scratch_n10, ltm_s_n10,
-             bc_scratch, ltm_s, ltm_s_zero_flow, ltm_s_oracle, ltm_s_fit_exact, ltm_s_last_flow, ltm_s_zero_shot,
+             bc_scratch, ltm_s, ltm_s_zero_flow, ltm_s_oracle, ltm_s_fit_forecast, ltm_s_last_flow, ltm_s_zero_shot,
              ltm_h, ltm_h_zero_flow, ltm_h_oracle]
   cameras: [corner, corner2, corner3]
   seeds: 1
   seeds_by_policy: {expert: 3, random: 3, bc_scratch: 3, ltm_s: 3, ltm_s_zero_flow: 3, ltm_s_oracle: 3,
-                    ltm_s_fit_exact: 3, ltm_h: 3, ltm_h_zero_flow: 3}
+                    ltm_s_fit_forecast: 3, ltm_h: 3, ltm_h_zero_flow: 3}
   bf16: false                 # the results below were made in fp32 (the fixture runs its calls under bf16)
 
 # LocVLM group (`make quality STAGES="world itp boxes locvlm"`): the 480-video world above, the tower at its quality

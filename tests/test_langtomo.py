@@ -280,7 +280,7 @@ def tiny_stages(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     cfg = LangToMoConfig.model_validate({
         "system2": {"unet": TINY_UNET, "ddim_steps": 2, "pretrain": train, "finetune": train, "eval_pairs": 4,
                     "prediction": "sample", "extra_targets": ["epsilon", "regress"], "other_residual": True},
-        "system1": {"vit": {"width": 24, "layers": 1, "heads": 2}, "train": train},
+        "system1": {"vit": {"width": 24, "layers": 1, "heads": 2}, "train": train, "also_fit_other": True},
         "bc": {"vit": {"width": 24, "layers": 1, "heads": 2}, "train": train}, "sys1_steps": 5, "demo_counts": [1],
         "same_freq": True})
     metrics = run_langtomo(cfg, demos, 0, tmp / "demos", tmp / "flow", tmp / "models", tmp / "reports",
@@ -315,7 +315,13 @@ def test_langtomo_stage_trains_both_phases_and_reports_epe(tiny_stages):
     assert claim["verdict"] in VERDICTS and claim["seeds"] == 1
     # the claim is the closed loop's: System 2 rolled on its own forecasts over the test demos, val beside it
     loop = m["closed_loop"]
-    assert set(loop) == {"val", "test"} and m["period"] == 5 and m["system1_flow_source"] == "forecast"
+    assert set(loop) == {"val", "test"} and m["period"] == 5 and m["system1_flow_source"] == "exact"
+    assert (tmp / "models" / "system1_fit_forecast").is_dir()  # the forecast fit, row ltm_s_fit_forecast
+    # System 1 read on the val demos fed their flow and none; BC-Scratch beside it
+    err = m["val_action_mse"]
+    assert set(err) == {"system1", "system1_fit_forecast", "bc_scratch"}
+    assert all(v > 0 for e in err.values() for v in e.values()) and set(err["bc_scratch"]) == {"frame"}
+    assert "fed zero flow" in (tmp / "reports" / "langtomo.md").read_text()
     assert claim["n"] == loop["test"]["moving_calls"] > 0
     assert claim["trivial"]["candidates"]["zero_flow"] == pytest.approx(loop["test"]["moving"]["zero_flow"])
     assert claim["treatment"] == pytest.approx(loop["test"]["moving"]["predicted"])
@@ -382,8 +388,9 @@ def test_system2_claim_without_moving_calls_is_not_measured():
 def test_every_policy_row_runs_closed_loop_on_identical_starts(tiny_stages):
     tmp = tiny_stages["tmp"]
     cfg = EvalMetaWorldConfig(policies=["bc_scratch", "ltm_s", "ltm_h", "ltm_s_oracle", "ltm_h_zero_flow",
-                                        "ltm_s_last_flow", "bc_scratch_n1", "ltm_s_n1", "ltm_h_controller",
-                                        "ltm_s_zero_shot", "ltm_s_same_freq", "ltm_s_same_freq_zero_flow", "random"],
+                                        "ltm_s_last_flow", "bc_scratch_n1", "ltm_s_n1", "ltm_h_object",
+                                        "ltm_s_fit_forecast", "ltm_s_zero_shot", "ltm_s_same_freq",
+                                        "ltm_s_same_freq_zero_flow", "random"],
                               seeds=1, max_steps=12, videos=1)
     m = run_eval_metaworld(cfg, ["handle-press-v3"], [1000], 32, 5, "exact", tmp / "models", tmp / "flow",
                            tmp / "eval", k=4)

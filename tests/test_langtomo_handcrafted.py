@@ -140,7 +140,7 @@ def _run(sys1: HandcraftedSystem1, hand: np.ndarray, steps: int) -> tuple[np.nda
 
 def test_a_planned_lift_is_grasped_and_carried():
     flow, depth, seg, K, cam_to_world = _square_scene(np.array([0.0, 0.0, 0.15]))
-    sys1 = HandcraftedSystem1(HandcraftedConfig())
+    sys1 = HandcraftedSystem1(HandcraftedConfig(track="object"))
     hand = np.array([0.0, 0.4, 0.2])
     sys1.plan(flow, depth, seg, K, cam_to_world, np.concatenate([hand, np.zeros(36)]))
     assert sys1.mode == "grasp" and np.allclose(sys1.contact, [0.0, 0.6, 0.05], atol=0.01)
@@ -158,7 +158,7 @@ def test_a_planned_lift_is_grasped_and_carried():
 
 def test_a_planned_slide_is_pushed_from_behind_with_the_gripper_open():
     flow, depth, seg, K, cam_to_world = _square_scene(np.array([0.0, 0.06, 0.0]))
-    sys1 = HandcraftedSystem1(HandcraftedConfig())
+    sys1 = HandcraftedSystem1(HandcraftedConfig(track="object"))
     hand = np.array([0.0, 0.4, 0.2])
     sys1.plan(flow, depth, seg, K, cam_to_world, np.concatenate([hand, np.zeros(36)]))
     assert sys1.mode == "push" and np.allclose(sys1.contact, [0.0, 0.6 - 0.03, 0.05], atol=0.01)
@@ -233,7 +233,7 @@ def test_object_tracking_moves_the_hand_toward_the_button():
     menv = mw.make_env("button-press-topdown-v3", "corner", 0, 64)
     obs = menv.reset()
     flow, depth, seg, K, cam_to_world, _ = _expert_lookahead(menv, obs)
-    sys1 = HandcraftedSystem1(HandcraftedConfig())
+    sys1 = HandcraftedSystem1(HandcraftedConfig(track="object"))
     sys1.plan(flow, depth, seg, K, cam_to_world, obs)
     assert sys1.mode == "push" and sys1.phase == "approach"  # the button stays still while the expert approaches
     dist = [np.linalg.norm(o[:3] - o[4:7]) for o in _act(menv, sys1, obs, 10)]
@@ -257,7 +257,7 @@ def test_the_planned_object_motion_matches_the_pushed_puck():
     for _ in range(35):  # until the expert's hand is at the puck and about to push it
         obs = menv.step(policy.get_action(obs))[0]
     flow, depth, seg, K, cam_to_world, future = _expert_lookahead(menv, obs)
-    sys1 = HandcraftedSystem1(HandcraftedConfig())
+    sys1 = HandcraftedSystem1(HandcraftedConfig(track="object"))
     sys1.plan(flow, depth, seg, K, cam_to_world, obs)
     planned = sys1.path[-1] - sys1.path[-2]
     assert np.linalg.norm(future[4:7] - obs[4:7]) > 0.01 and np.linalg.norm(planned - (future[4:7] - obs[4:7])) < 0.005

@@ -29,7 +29,7 @@ def command(
     estimator = p.flow.demos.estimator
     if estimator == "auto":
         estimator = resolve_auto(flow_model, "demos")
-    run_eval_metaworld(p.eval_metaworld, list(p.demos.tasks), p.demos.eval_seeds.seeds(), p.demos.resolution,
+    run_eval_metaworld(p.eval_metaworld, list(p.demos.tasks), p.eval_seeds(), p.demos.resolution,
                        p.langtomo.period(p.flow.demos.offset), estimator, model, flow_model, reports,
                        text_spec=p.langtomo.text, k=p.flow.demos.offset,
                        flow_pretrained=p.flow.pretrained if estimator == "raft" else None,

@@ -164,6 +164,23 @@ def chunk_samples(videos: DemoVideos, sys1_steps: int) -> list[tuple[int, int, i
     return [(e, i, 0) for e, acts in enumerate(videos.actions) for i in range(len(acts) - sys1_steps + 1)]
 
 
+def policy_sample(videos: DemoVideos, sample: tuple[int, int, int], kind: str, sys1_steps: int = 1,
+                  zero_flow: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One (input, instruction, target) of policy_batch_fn's batches; zero_flow: System 1's motion channel zeroed
+    (what it reads from a source with no motion)."""
+    e, i, j = sample
+    current = frame_tensor(videos.rgb[e][i + j])
+    if kind in ("ltm_s", "same_freq"):
+        flows = videos.flow[e]
+        flow = flow_tensor(flows[i, 0]) if i < len(flows) and not zero_flow else \
+            torch.zeros(2, *current.shape[1:])
+        x = ltm_s_input(frame_tensor(videos.rgb[e][i])[None], current[None], flow[None])[0]
+    else:
+        x = current
+    n = sys1_steps if kind == "same_freq" else 1
+    return x, torch.from_numpy(videos.text[e]), torch.from_numpy(videos.actions[e][i + j:i + j + n].reshape(-1))
+
+
 def policy_batch_fn(videos: DemoVideos, samples: list[tuple[int, int, int]], kind: str,
                     cfg: PolicyTrainConfig, sys1_steps: int = 1) -> BatchFn:
     """kind "ltm_s": input [x_i, x_{i+j}, y_{i,i+k}] (the demo flow; zero motion past the last flow row), target
@@ -171,20 +188,29 @@ def policy_batch_fn(videos: DemoVideos, samples: list[tuple[int, int, int]], kin
     x_{i+j} with the instruction, target a_{i+j}."""
 
     def batch(step: int, g: torch.Generator) -> dict[str, torch.Tensor]:
-        xs, texts, actions = [], [], []
-        for s in torch.randint(0, len(samples), (cfg.train.batch_size,), generator=g).tolist():
-            e, i, j = samples[s]
-            current = frame_tensor(videos.rgb[e][i + j])
-            if kind in ("ltm_s", "same_freq"):
-                flows = videos.flow[e]
-                flow = flow_tensor(flows[i, 0]) if i < len(flows) else \
-                    torch.zeros(2, *current.shape[1:])
-                xs.append(ltm_s_input(frame_tensor(videos.rgb[e][i])[None], current[None], flow[None])[0])
-            else:
-                xs.append(current)
-            texts.append(torch.from_numpy(videos.text[e]))
-            n = sys1_steps if kind == "same_freq" else 1
-            actions.append(torch.from_numpy(videos.actions[e][i + j:i + j + n].reshape(-1)))
+        drawn = [policy_sample(videos, samples[s], kind, sys1_steps)
+                 for s in torch.randint(0, len(samples), (cfg.train.batch_size,), generator=g).tolist()]
+        xs, texts, actions = zip(*drawn, strict=True)
         return {"x": torch.stack(xs), "text": torch.stack(texts), "action": torch.stack(actions)}
 
     return batch
+
+
+@torch.no_grad()
+def action_error(model: torch.nn.Module, videos: DemoVideos, kind: str, sys1_steps: int, zero_flow: bool = False,
+                 limit: int = 2000, batch: int = 64) -> float:
+    """Mean squared action error of a policy over (at most `limit`, evenly spaced) samples of held-out demos, fed
+    their own flow or (zero_flow) none: whether System 1 reads its motion channel (issue: oracle gates)."""
+    samples = action_samples(videos, sys1_steps if kind == "ltm_s" else 1)
+    if limit and len(samples) > limit:
+        samples = [samples[int(i)] for i in np.round(np.linspace(0, len(samples) - 1, limit))]
+    model.eval()
+    device = next(model.parameters()).device
+    total, count = 0.0, 0
+    for at in range(0, len(samples), batch):
+        xs, texts, actions = zip(*(policy_sample(videos, s, kind, sys1_steps, zero_flow)
+                                   for s in samples[at:at + batch]), strict=True)
+        pred = model(torch.stack(xs).to(device), torch.stack(texts).to(device)).float().cpu()
+        total += float(((pred - torch.stack(actions)) ** 2).sum())
+        count += int(torch.stack(actions).numel())
+    return total / max(count, 1)

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from pipeline.config import Section, StageParams
+from pipeline.config import Section, SeedRange, StageParams
 from pipeline.data.demos_params import DemosConfig
 from pipeline.flow.params import FlowDemosConfig
 from pipeline.langtomo.handcrafted import HandcraftedConfig
@@ -23,11 +24,12 @@ FLOW_SOURCES = ("oracle", "zero_flow", "last_flow", "zero_shot")
 # [_<source>]
 # ltm_s_same_freq: System 1 decoding all its actions once per System 2 call (Table 6.4 "Sys-1 & 2 same freq")
 # ltm_s_fit_<forecast|exact>: the System 1 fitted on the other langtomo.system1.flow_source (also_fit_other)
+# ltm_h [_object | _controller] [_<source>]: LTM-H tracking eval_metaworld.handcrafted.track's mask, or the one named
 POLICY_PATTERN = re.compile(r"(expert|random)|(bc_scratch)(?:_n(\d+))?|(ltm_s_same_freq)(?:_(\w+))?"
                             r"|(ltm_s)(?:_n(\d+))?(?:_fit_(forecast|exact))?(?:_(\w+))?"
-                            r"|(ltm_h)(_controller)?(?:_(\w+))?")
+                            r"|(ltm_h)(?:_(object|controller))?(?:_(\w+))?")
 ALLOWED = "expert, random, bc_scratch[_n<N>], ltm_s[_n<N>][_fit_forecast|_fit_exact][_<source>], " \
-    "ltm_s_same_freq[_<source>], ltm_h[_controller][_<source>]; source: " + ", ".join(FLOW_SOURCES)
+    "ltm_s_same_freq[_<source>], ltm_h[_object|_controller][_<source>]; source: " + ", ".join(FLOW_SOURCES)
 
 
 @dataclass(frozen=True)
@@ -37,7 +39,7 @@ class PolicyName:
     base: str
     demos: int | None = None
     source: str = "system2"
-    controller: bool = False  # ltm_h_controller: LTM-H tracking the gripper's mask (§6.5.8), not the object's
+    track: str | None = None  # ltm_h_object / ltm_h_controller: the mask LTM-H tracks; None: handcrafted.track
     fit: str | None = None  # ltm_s_fit_<source>: System 1 fitted on that flow source, not langtomo's default
 
 
@@ -45,13 +47,12 @@ def parse_policy(name: str) -> PolicyName:
     m = POLICY_PATTERN.fullmatch(name)
     if m is None:
         raise ValueError(f"unknown policy {name}; allowed: {ALLOWED}")
-    simple, bc, bc_n, same, same_src, ltm_s, s_n, s_fit, s_src, ltm_h, controller, h_src = m.groups()
+    simple, bc, bc_n, same, same_src, ltm_s, s_n, s_fit, s_src, ltm_h, track, h_src = m.groups()
     source = same_src or s_src or h_src or "system2"
     if source != "system2" and source not in FLOW_SOURCES:
         raise ValueError(f"unknown policy {name}: motion source {source!r}; allowed: {ALLOWED}")
     demos = bc_n or s_n
-    return PolicyName(simple or bc or same or ltm_s or ltm_h, int(demos) if demos else None, source,
-                      bool(controller), s_fit)
+    return PolicyName(simple or bc or same or ltm_s or ltm_h, int(demos) if demos else None, source, track, s_fit)
 
 
 class EvalMetaWorldConfig(Section):
@@ -61,7 +62,13 @@ class EvalMetaWorldConfig(Section):
     policies: list[str] = Field(list(BASE_POLICIES), min_length=1, description=f"rows: {ALLOWED}")
     tasks: list[str] = Field([], description="MetaWorld tasks; empty: demos.tasks")
     cameras: list[str] = Field(["corner"], min_length=1, description="evaluation cameras")
-    seeds: int = Field(3, ge=1, description="episodes per task and camera: the first of demos.eval_seeds")
+    # val selects, test reports: every choice made by looking at closed-loop results reads split val, whose starts
+    # are the stage's own (val_seeds); test, demos.eval_seeds, is scored once
+    split: Literal["val", "test"] = Field("test", description="the starts the rows run from: val (val_seeds, for "
+                                          "choosing settings) or test (demos.eval_seeds, scored once)")
+    val_seeds: SeedRange = Field(SeedRange(start=3000, stop=3100), description="closed-loop validation starts; "
+                                 "disjoint from every demos seed range (a check refuses an overlap)")
+    seeds: int = Field(3, ge=1, description="episodes per task and camera: the first of the split's starts")
     # the rows that carry a claim can take more seeds than the diagnostic ones; a row's seeds are always the first
     # of demos.eval_seeds, so rows share their starts (the claims pair by start)
     seeds_by_policy: dict[str, int] = Field({}, description="rows with another number of seeds than `seeds`")
@@ -124,3 +131,18 @@ class EvalMetaWorldParams(StageParams):
     flow: FlowDemosOnly = FlowDemosOnly()
     langtomo: LangToMoConfig = LangToMoConfig()  # period(), text: System 1 steps per System 2 call, encoder
     eval_metaworld: EvalMetaWorldConfig = EvalMetaWorldConfig()
+
+    @model_validator(mode="after")
+    def _val_starts_apart(self) -> EvalMetaWorldParams:
+        val = self.eval_metaworld.val_seeds
+        ranges = {**{f"demos.{k}_seeds": v for k, v in self.demos.split_seeds().items()},
+                  "demos.eval_seeds": self.demos.eval_seeds}
+        for name, r in ranges.items():
+            if val.start < r.stop and r.start < val.stop:
+                raise ValueError(f"eval_metaworld.val_seeds {val.start}..{val.stop} overlaps {name} {r.start}.."
+                                 f"{r.stop}; give the validation starts a range of their own")
+        return self
+
+    def eval_seeds(self) -> list[int]:
+        """The starts of eval_metaworld.split: its own val_seeds, or the held-out demos.eval_seeds (test)."""
+        return (self.eval_metaworld.val_seeds if self.eval_metaworld.split == "val" else self.demos.eval_seeds).seeds()

@@ -31,6 +31,7 @@ from pipeline.langtomo.figures import write_demo_sweep_plot
 from pipeline.langtomo.metaworld_report import (
     eval_metaworld_markdown,
     metaworld_claims,
+    metaworld_gates,
     metaworld_markdown,
     metaworld_outcomes,
 )
@@ -149,7 +150,7 @@ def make_policy(name: str, setup: Setup) -> Any:
         return LTMS(_model(folders[0]), source, period, cfg.bf16)
     if row.base == "ltm_s_same_freq":
         return LTMSSameFreq(_model(folders[0]), source, period, cfg.bf16)
-    track = "controller" if row.controller else cfg.handcrafted.track
+    track = row.track or cfg.handcrafted.track
     return LTMH(cfg.handcrafted.model_copy(update={"track": track}), source, period)
 
 
@@ -276,7 +277,7 @@ def summarise(cfg: EvalMetaWorldConfig, tasks: list[str], seeds: list[int],
     for r in results:
         digests.setdefault((r["task"], r["camera"], r["seed"]), set()).add(r["start"])
     same = all(len(d) == 1 for d in digests.values())
-    return {"protocol": {"tasks": tasks, "cameras": list(cfg.cameras), "seeds": seeds,
+    return {"protocol": {"split": cfg.split, "tasks": tasks, "cameras": list(cfg.cameras), "seeds": seeds,
                          "max_steps": cfg.max_steps, "same_starts": same},
             "policies": policies}
 
@@ -293,8 +294,9 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
     for camera in cfg.cameras:
         mw.check_camera(camera, "eval_metaworld.cameras")
     if cfg.most_seeds() > len(eval_seeds):
-        raise ConfigError(f"eval_metaworld asks for {cfg.most_seeds()} seeds a task and camera, demos.eval_seeds "
-                          f"holds {len(eval_seeds)}; widen demos.eval_seeds or lower eval_metaworld.seeds")
+        where = "eval_metaworld.val_seeds" if cfg.split == "val" else "demos.eval_seeds"
+        raise ConfigError(f"eval_metaworld asks for {cfg.most_seeds()} seeds a task and camera, {where} (split "
+                          f"{cfg.split}) holds {len(eval_seeds)}; widen {where} or lower eval_metaworld.seeds")
     seeds = eval_seeds[:cfg.most_seeds()]
     for name in cfg.policies:  # every model a row needs, before any worker starts
         row = parse_policy(name)
@@ -341,9 +343,10 @@ def run_eval_metaworld(cfg: EvalMetaWorldConfig, demo_tasks: list[str], eval_see
     overall = {p: v["overall"] for p, v in metrics["policies"].items()}
     outcomes = metaworld_outcomes(metrics)  # per-episode success of every claim's arms, paired by start
     write_outcomes(outcomes_path(reports_dir, "eval_metaworld"), outcomes)
-    claims = metaworld_claims(metrics, outcomes)
-    write_report(reports_dir, "eval_metaworld", {"protocol": metrics["protocol"], "overall": overall, "claims": claims},
-                 eval_metaworld_markdown(overall, claims),
+    claims, gates = metaworld_claims(metrics, outcomes), metaworld_gates(metrics, outcomes)
+    write_report(reports_dir, "eval_metaworld", {"protocol": metrics["protocol"], "overall": overall, "claims": claims,
+                                                 **({"gates": gates} if gates else {})},
+                 eval_metaworld_markdown(overall, claims, gates),
                  timings={"precision": precision, "seconds": round(seconds, 2), "episode_seconds_by_policy": per_policy,
                           "workers": cfg.workers})
     print("eval_metaworld: " + ", ".join(f"{p} {v['overall']:.2f}" for p, v in metrics["policies"].items())

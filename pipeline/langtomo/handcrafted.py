@@ -27,8 +27,8 @@ class HandcraftedConfig(Section):
     """LTM-H: flow → rigid motion of the tracked mask → 3D subgoals → position control (thesis §6.5.5)."""
 
     track: Literal["object", "controller"] = Field(
-        "object", description="object: the task object's mask (AVDC's code); controller: the gripper's mask "
-        "(thesis §6.5.8), whose motion moves the hand directly")
+        "controller", description="controller: the gripper's mask (thesis §6.5.5 / §6.5.8, after Ko et al.), whose "
+        "motion moves the hand directly; object: the task object's mask (AVDC's code, row ltm_h_object)")
     points: int = Field(128, ge=MIN_POINTS, description="mask pixels sampled (evenly, in raster order) per plan")
     # 16 samples: 33 ms a fit instead of 142 ms at 64 (a plan every 10 control steps of every LTM-H episode)
     ransac_iters: int = Field(16, ge=0, description="RANSAC samples of 4 points per fit")

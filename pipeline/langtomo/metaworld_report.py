@@ -22,6 +22,17 @@ CLAIMS = [
     ("ltm_h_vs_zero_flow", "ours (control)", "LTM-H succeeds more often fed System 2's forecast than zero flow",
      "ltm_h", "ltm_h_zero_flow", "joint"),
 ]
+# the oracle gates (split val only): each learned System 1 fed perfect motion (the expert's own next frames), before
+# its claims are trusted; id, treatment row, control row, interval_seeds, the rule it must pass (None: shown beside)
+GATES = [
+    ("ltm_s_oracle_vs_zero_flow", "ltm_s_oracle", "ltm_s_zero_flow", "joint",
+     "LTM-S fed the oracle at least 2x and 10 points above its zero-flow rate, the interval above 0"),
+    ("ltm_s_oracle_vs_bc_scratch", "ltm_s_oracle", "bc_scratch", "independent",
+     "LTM-S fed the oracle at least BC-Scratch's rate"),
+    ("ltm_h_oracle_vs_bc_scratch", "ltm_h_oracle", "bc_scratch", "independent",
+     "LTM-H (controller) fed the oracle above BC-Scratch, the interval above 0 (thesis with forecasts: 52.1 vs 16.2)"),
+    ("ltm_h_object_oracle_vs_bc_scratch", "ltm_h_object_oracle", "bc_scratch", "independent", None),
+]
 TRIVIAL_ROW, TRIVIAL_ARM = "random", "random_policy"  # MetaWorld's trivial predictor: the random policy
 # every learned row's models come from stage langtomo, trained at params `seed` (0 in params.yaml and
 # configs/quality.yaml), which reports/metaworld.json does not record; the random policy has no training seed
@@ -69,7 +80,10 @@ def metaworld_outcomes(m: dict[str, Any]) -> pd.DataFrame:
     the task (rliable's stratified bootstrap), value the episode's success; arms the treatment row, the control
     row and the random policy (`random_policy`, seed −1), each on the starts all three ran (paired by start)."""
     frames = []
-    for cid, _, _, treatment, control, _ in CLAIMS:
+    pairs = [(cid, t, c) for cid, _, _, t, c, _ in CLAIMS]
+    if m["protocol"].get("split") == "val":
+        pairs += [(gid, t, c) for gid, t, c, _, _ in GATES]
+    for cid, treatment, control in pairs:
         by_row, common, _ = _common_starts(m, [treatment, control, TRIVIAL_ROW])
         for row, arm, seed in ((treatment, TREATMENT, MODEL_SEED), (control, CONTROL, MODEL_SEED),
                                (TRIVIAL_ROW, TRIVIAL_ARM, NO_SEED)):
@@ -91,7 +105,6 @@ def metaworld_claims(m: dict[str, Any], outcomes: pd.DataFrame | None = None) ->
     by start, bootstrapped over starts within tasks, against the control row and the random policy on the same
     starts; a row that did not run is said so."""
     outcomes = metaworld_outcomes(m) if outcomes is None else outcomes
-    seeds = ", ".join(map(str, m["protocol"]["seeds"]))
     out = []
     for cid, where, statement, treatment, control, interval_seeds in CLAIMS:
         note = _common_starts(m, [treatment, control, TRIVIAL_ROW])[2]
@@ -103,10 +116,64 @@ def metaworld_claims(m: dict[str, Any], outcomes: pd.DataFrame | None = None) ->
         notes = [f"row(s) not in eval_metaworld.policies: {', '.join(missing)}" if missing else "", note]
         out.append(claim_from_outcomes(
             outcomes, cid, where, statement, "success rate", thesis_figure=figure, thesis_gap=gap,
-            split=f"test: closed-loop episodes from the held-out evaluation seeds ({seeds}), every arm on the same "
-                  "(task, camera, seed) starts",
-            interval_over=INTERVAL_OVER, interval_seeds=interval_seeds, note="; ".join(n for n in notes if n)))
+            split=split_text(m), interval_over=INTERVAL_OVER, interval_seeds=interval_seeds,
+            note="; ".join(n for n in notes if n)))
     return out
+
+
+def split_text(m: dict[str, Any]) -> str:
+    """Which starts a claim or gate was scored on: the held-out evaluation seeds (test) or the stage's own val ones."""
+    seeds = ", ".join(map(str, m["protocol"]["seeds"]))
+    if m["protocol"].get("split") == "val":
+        return f"val: closed-loop episodes from eval_metaworld.val_seeds ({seeds}), every arm on the same (task, " \
+               "camera, seed) starts"
+    return f"test: closed-loop episodes from the held-out evaluation seeds ({seeds}), every arm on the same " \
+        "(task, camera, seed) starts"
+
+
+def gate_passed(gid: str, claim: dict[str, Any]) -> bool | None:
+    """A gate's verdict from its claim (diff = treatment − control, ci95 its interval over starts); None: not
+    measured or no rule."""
+    t, c, ci = claim["treatment"], claim["control"], claim["ci95"]
+    if t is None or c is None or ci is None:
+        return None
+    if gid == "ltm_s_oracle_vs_zero_flow":
+        return t >= 2 * c and t - c >= 0.10 and ci[0] > 0
+    if gid == "ltm_s_oracle_vs_bc_scratch":
+        return t >= c
+    if gid == "ltm_h_oracle_vs_bc_scratch":
+        return ci[0] > 0
+    return None
+
+
+def metaworld_gates(m: dict[str, Any], outcomes: pd.DataFrame) -> list[dict[str, Any]]:
+    """The oracle gates of GATES on split val, each a claim of the claims layer (paired by start, bootstrapped over
+    starts within tasks) with its rule and whether it passed; none on test."""
+    if m["protocol"].get("split") != "val":
+        return []
+    out = []
+    for gid, treatment, control, interval_seeds, rule in GATES:
+        note = _common_starts(m, [treatment, control, TRIVIAL_ROW])[2]
+        missing = [r for r in (treatment, control, TRIVIAL_ROW) if r not in m["policies"]]
+        notes = [f"row(s) not in eval_metaworld.policies: {', '.join(missing)}" if missing else "", note]
+        claim = claim_from_outcomes(outcomes, gid, "ours (oracle gate)", rule or "shown beside the gates",
+                                    "success rate", split=split_text(m), interval_over=INTERVAL_OVER,
+                                    interval_seeds=interval_seeds, note="; ".join(n for n in notes if n))
+        out.append({**claim, "rule": rule, "passed": gate_passed(gid, claim) if rule else None})
+    return out
+
+
+def gates_section(gates: list[dict[str, Any]]) -> str:
+    """reports/eval_metaworld.md's gates: each oracle row against its control, its rule and the verdict."""
+    if not gates:
+        return ""
+    pct = lambda v: "—" if v is None else f"{100 * v:.1f}"  # noqa: E731
+    rows = [[g["id"], pct(g["treatment"]), pct(g["control"]),
+             "—" if g["ci95"] is None else f"[{100 * g['ci95'][0]:.1f}, {100 * g['ci95'][1]:.1f}]", g["n"],
+             g["rule"] or "(beside)", {True: "passed", False: "not passed", None: "—"}[g["passed"]]] for g in gates]
+    return ("\n## Oracle gates (val)\n\n" + markdown_table(
+        ["gate", "oracle row %", "control %", "difference 95 % interval (points)", "episodes", "rule", "verdict"],
+        rows) + "\n")
 
 
 CLAIMS_HEADING = "## Claims\n"
@@ -117,10 +184,12 @@ def claims_section(claims: list[dict[str, Any]]) -> str:
     return f"{CLAIMS_HEADING}\n{claims_markdown(claims)}"
 
 
-def eval_metaworld_markdown(overall: dict[str, float], claims: list[dict[str, Any]]) -> str:
-    """reports/eval_metaworld.md: the overall rates, then the claims."""
+def eval_metaworld_markdown(overall: dict[str, float], claims: list[dict[str, Any]],
+                            gates: list[dict[str, Any]] | None = None) -> str:
+    """reports/eval_metaworld.md: the overall rates, then the claims, then (split val) the oracle gates."""
     return ("# eval_metaworld\n\nOverall success: " + ", ".join(f"{p} {v:.3f}" for p, v in overall.items())
-            + ". Per task and camera, with the published rows: metaworld.md.\n\n" + claims_section(claims))
+            + ". Per task and camera, with the published rows: metaworld.md.\n\n" + claims_section(claims)
+            + gates_section(gates or []))
 
 
 def scarce_label_rows(m: dict[str, Any]) -> list[list[Any]]:

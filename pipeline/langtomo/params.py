@@ -116,8 +116,9 @@ class System1Config(PolicyTrainConfig):
 
     # eq 6.3 feeds System 1 the forecast ŷ: "forecast" fits it on System 2's forecasts for the labelled demos,
     # rolled on its own forecasts from each start as an episode runs; "exact" on the demos' flow y
-    flow_source: Literal["forecast", "exact"] = Field("forecast", description="the motion System 1 is fitted on: "
-                                                      "System 2's forecast ŷ (eq 6.3) or the demos' flow")
+    flow_source: Literal["forecast", "exact"] = Field("exact", description="the motion System 1 is fitted on: "
+                                                      "the demos' flow (the public code's) or System 2's forecast "
+                                                      "ŷ for them (eq 6.3's input at run time)")
     also_fit_other: bool = Field(False, description="also fit System 1 on the other flow_source "
                                  "(models/langtomo/system1_fit_<other>, row ltm_s_fit_<other>)")
 

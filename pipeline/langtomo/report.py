@@ -90,6 +90,19 @@ def langtomo_markdown(m: dict[str, Any], cfg: LangToMoConfig) -> str:
         + ("the mean end-point error" if s2.loss == "epe" else "MSE") + " of its prediction target; policies MSE of "
         "the 4-d action.\n",
         markdown_table(["model", "first loss", "last loss"], train_rows),
+        f"Samples seen: System 1 {cfg.system1.train.steps} steps × {cfg.system1.train.batch_size} = "
+        f"{cfg.system1.train.steps * cfg.system1.train.batch_size:,}, BC-Scratch {cfg.bc.train.steps} × "
+        f"{cfg.bc.train.batch_size} = {cfg.bc.train.steps * cfg.bc.train.batch_size:,} (thesis §6.3: 10,000 × 128 = "
+        "1,280,000).\n",
+        "Held-out action error on the val demos (MSE of the 4-d action): System 1 fed the demos' own flow against "
+        "its motion channel zeroed; a System 1 that reads its flow does better with it.\n",
+        markdown_table(["model", "fed the demos' flow", "fed zero flow", "frame only"],
+                       [[k, _num(v.get("flow")), _num(v.get("zero_flow")), _num(v.get("frame"))]
+                        for k, v in m.get("val_action_mse", {}).items()]),
         "Training and stage times: timings/langtomo.json.\n",
         "Closed-loop success of every policy: reports/metaworld.md.\n",
     ])
+
+
+def _num(v: float | None) -> str:
+    return "—" if v is None else f"{v:.4f}"

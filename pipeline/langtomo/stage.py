@@ -21,6 +21,7 @@ from pipeline.io import atomic_dir, check_replaceable
 from pipeline.langtomo.closed_loop import closed_loop_epe, exact_truth, roll, with_forecasts
 from pipeline.langtomo.data import (
     DemoVideos,
+    action_error,
     action_samples,
     chunk_samples,
     motion_samples,
@@ -273,6 +274,11 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
                 ("bc", "bc_scratch", cfg.bc, few)):
             models[f"{name}_n{n}"], training[f"{name}_n{n}"] = train_policy(
                 kind, pcfg, demos_n, period, dim, seed, ckpt_dir / f"n{n}", live / f"n{n}", dev)
+    # System 1 on the val demos fed their own flow and none (does it read its motion channel?), BC-Scratch beside
+    val_error = {name: {"flow": action_error(models[key], val, "ltm_s", period),
+                        "zero_flow": action_error(models[key], val, "ltm_s", period, zero_flow=True)}
+                 for name, key in (("system1", "system1"), (f"system1_fit_{other}", f"fit_{other}")) if key in models}
+    val_error["bc_scratch"] = {"frame": action_error(models["bc"], val, "bc", period)}
     with atomic_dir(model_dir, "langtomo") as tmp:
         models[default].save_pretrained(tmp / "system2")
         if "pretrain_only" in models:
@@ -306,7 +312,7 @@ def run_langtomo(cfg: LangToMoConfig, demos: DemosConfig, seed: int, demos_dir: 
             t: {split: {key: v[key] for key in ("valid", "moving", "magnitude_ratio", "calls")}
                 for split, v in by_split.items()} for t, by_split in loops.items()},
         "k": videos.k, "period": period, "closed_loop": loop,
-        "system1_flow_source": p1.flow_source, "training": training,
+        "system1_flow_source": p1.flow_source, "training": training, "val_action_mse": val_error,
         "data": {"pretrain_videos": len(pretrain) if pretrain else 0, "finetune_videos": len(videos),
                  "held_out_videos": len(held), "val_videos": len(val), "system1_demos": len(labelled),
                  "bc_demos": len(bc_demos),

@@ -27,8 +27,9 @@ def command(
                                              "System 1) or bc_scratch (frame + instruction → action); §6.3.1")]
     = "ltm_s",
     seed: Annotated[int | None, typer.Option(help="episode seed: it fixes the object and goal positions and every "
-                                                  "random draw, as in the stage; default: the first of "
-                                                  "demos.eval_seeds (the stage's first episode)")] = None,
+                                                  "random draw, as in the stage; default: the first start of "
+                                                  "eval_metaworld.split (test: demos.eval_seeds; val: "
+                                                  "eval_metaworld.val_seeds), the stage's first episode")] = None,
     max_steps: Annotated[int, typer.Option(help="success must come within this many control steps (at most "
                                                 "500); 0: the params' eval_metaworld.max_steps")] = 0,
     out: Annotated[Path | None, typer.Option(help="PATH.mp4: every frame of the episode (steps + 1: each step's "
@@ -39,8 +40,9 @@ def command(
     model: Annotated[Path, typer.Option(help="stage langtomo's models folder (system2/, system1/, bc_scratch/), "
                                              "e.g. a paper-tier one")] = Path("models/langtomo"),
     params: Annotated[Path, typer.Option("--params", help="params file: eval_metaworld (max_steps, bf16, "
-                                         "handcrafted), demos (resolution, eval_seeds), langtomo (sys1_steps, "
-                                         "text) and flow.demos.offset, as the stage reads them")] = Path(
+                                         "handcrafted, split, val_seeds), demos (resolution, eval_seeds), "
+                                         "langtomo (sys1_steps, text) and flow.demos.offset, as the stage reads "
+                                         "them")] = Path(
         "params.yaml"),
     device: Annotated[str, typer.Option(help="where System 2's DDIM calls run: auto (CUDA when present), cpu, cuda "
                                              "or cuda:N; System 1, BC-Scratch and the simulator run on the CPU, "
@@ -72,7 +74,7 @@ def command(
     dev = resolve_device(device)
     dims = check_models(model, policy, p.demos.resolution)
     text = instruction if instruction is not None else INSTRUCTIONS[task]
-    seed = p.demos.eval_seeds.seeds()[0] if seed is None else seed
+    seed = p.eval_seeds()[0] if seed is None else seed
     steps = max_steps or p.eval_metaworld.max_steps
 
     import diffusers  # noqa: F401  (before mujoco and cv2: the other order crashed, docs/design.md §3)
