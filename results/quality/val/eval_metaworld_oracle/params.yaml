@@ -436,7 +436,7 @@ eval_metaworld:
   - corner
   - corner2
   - corner3
-  seeds: 1
+  seeds: 3
   seeds_by_policy: {}
   max_steps: 500
   workers: 2
